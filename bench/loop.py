@@ -42,14 +42,20 @@ def _start_daemon(run_dir: Path, port: int):
 
 ROW_KEYS = ("complete", "stop_reason", "actions", "attempts", "successes", "wrong_flips",
             "wrong_flattens", "wrong_pairs", "refused_plans", "attempts_per_sock", "sim_s", "wall_s",
-            "looks", "max_tracking_error_m", "phase_s", "daemon_ms", "problems")
+            "looks", "max_tracking_error_m", "phase_s", "daemon_ms", "problems", "perception_errors")
 
 
 def _row(seed: int, report: dict) -> dict:
-    return {"seed": seed, **{k: report[k] for k in ROW_KEYS}}
+    """One scenario's line in loop.json: its report, the perception errors summed over its looks
+    and the wrong or unsure decisions one by one (``perception_wrong``)."""
+    from sim.diagnosis import wrong_decisions
+
+    return {"seed": seed, **{k: report[k] for k in ROW_KEYS},
+            "perception_wrong": wrong_decisions(report["perception_looks"]),
+            "pair_records": report["pair_records"], "refusals": report["refusals"]}
 
 
-def _oracle_row(seed: int, responder_session, session) -> dict:
+def _oracle_row(seed: int, responder_session, session, looks: list) -> dict:
     """One seed against the ground-truth responder (both Zenoh sessions in this process)."""
     from sim.bullet import BulletScene
     from sim.executive import Executive
@@ -67,6 +73,7 @@ def _oracle_row(seed: int, responder_session, session) -> dict:
                                max_actions=scenario.max_actions).run().to_json()
     finally:
         oracle.close()
+    looks.extend(report["perception_looks"])
     log.info("oracle scenario %d: %s in %.0f s", seed,
              "complete" if report["complete"] else "INCOMPLETE", report["wall_s"])
     return _row(seed, report)
@@ -91,7 +98,10 @@ def _plot(path: Path, rows: list[dict]) -> None:
     plt.close(fig)
 
 
-def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[str]) -> dict:
+def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[str],
+               looks: list[dict] | None = None) -> dict:
+    from sim.diagnosis import summarize
+
     walls = [r["wall_s"] for r in rows] or [float("nan")]
     return {
         "benchmark": "loop",
@@ -111,12 +121,15 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
         "sim_s_per_scenario": float(np.mean([r["sim_s"] for r in rows])) if rows else None,
         "goals": {"completion_rate": ">= 0.95", "wrong_pairs": 0, "wall_s_per_scenario": "< 120"},
         "daemon_degraded": degraded,
+        # every look of every scenario judged against the ground truth (sim/diagnosis.py)
+        "perception_errors": summarize(looks or [], [p for r in rows for p in r["pair_records"]],
+                                       [x for r in rows for x in r["refusals"]]),
         "machine": "2 cores shared with other work (see wall_s)",
         "scenarios": rows,
     }
 
 
-ORACLE_KEYS = ("n_scenarios", "completion_rate", "wrong_flips", "wrong_flattens", "wrong_pairs",
+ORACLE_KEYS = ("n_scenarios", "perception_errors", "completion_rate", "wrong_flips", "wrong_flattens", "wrong_pairs",
                "attempts_per_sock", "wall_s_per_scenario", "wall_s_per_scenario_max",
                "sim_s_per_scenario", "scenarios")
 
@@ -140,6 +153,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     port, oracle_port = free_port(), free_port()
     daemon = _start_daemon(run_dir, port)
     rows: list[dict] = []
+    looks: list[dict] = []
+    oracle_looks: list[dict] = []
     oracle_rows: list[dict] = []
 
     def degraded() -> list[str]:
@@ -147,9 +162,9 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                        if "degraded: " in line})
 
     def summary() -> dict:
-        result = _aggregate(rows, n_planned=n, quick=quick, degraded=degraded())
-        oracle = {k: v for k, v in _aggregate(oracle_rows, n_planned=n, quick=quick,
-                                              degraded=[]).items() if k in ORACLE_KEYS}
+        result = _aggregate(rows, n_planned=n, quick=quick, degraded=degraded(), looks=looks)
+        oracle = {k: v for k, v in _aggregate(oracle_rows, n_planned=n, quick=quick, degraded=[],
+                                              looks=oracle_looks).items() if k in ORACLE_KEYS}
         oracle["data"] = "same seeds, perception from the simulator's ground truth (sim.oracle)"
         result["oracle_baseline"] = oracle
         return result
@@ -159,9 +174,11 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                 zenoh.open(net.zenoh_config(listen=[f"tcp/127.0.0.1:{oracle_port}"])) as responder, \
                 zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{oracle_port}"])) as oracle_session:
             for seed in range(n):
-                oracle_rows.append(_oracle_row(seed, responder, oracle_session))
+                oracle_rows.append(_oracle_row(seed, responder, oracle_session, oracle_looks))
                 scenario = load_scenario(None, seed=seed, max_actions=MAX_ACTIONS)
-                row = _row(seed, run_scenario(scenario, session).to_json())
+                report = run_scenario(scenario, session).to_json()
+                looks.extend(report["perception_looks"])
+                row = _row(seed, report)
                 rows.append(row)
                 log.info("scenario %d: %s in %.0f s wall (%d actions; %s)", seed,
                          "complete" if row["complete"] else "INCOMPLETE", row["wall_s"],

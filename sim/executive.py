@@ -22,6 +22,7 @@ import numpy as np
 
 import primitives
 from daemon import net, rosmsg
+from sim import diagnosis
 from sim.rules import Outcome, Table
 
 log = logging.getLogger("sockd.sim")
@@ -61,6 +62,16 @@ class LoopReport:
                                                    "motion": 0.0})
     #: the daemon's own per-stage timings (ms), summed over the frames the executive acted on
     daemon_ms: dict = field(default_factory=dict)
+    #: per look, the perception judged against the ground truth (:func:`sim.diagnosis.look_record`)
+    perception_looks: list = field(default_factory=list)
+    #: per pair reply, its proposals judged against the true mates (:func:`sim.diagnosis.pair_record`)
+    pair_records: list = field(default_factory=list)
+    #: plans refused or unusable: primitive, code, message, the true sock
+    refusals: list = field(default_factory=list)
+
+    def perception_errors(self) -> dict:
+        """The perception's errors over this run's looks (:func:`sim.diagnosis.summarize`)."""
+        return diagnosis.summarize(self.perception_looks, self.pair_records, self.refusals)
 
     def to_json(self) -> dict:
         return {"complete": self.complete, "stop_reason": self.stop_reason,
@@ -74,7 +85,10 @@ class LoopReport:
                 "sim_s": round(self.sim_s, 2), "wall_s": round(self.wall_s, 2),
                 "n_socks": self.n_socks, "outcomes": list(self.outcomes),
                 "phase_s": {k: round(v, 2) for k, v in self.phase_s.items()},
-                "daemon_ms": {k: round(v, 1) for k, v in self.daemon_ms.items()}}
+                "daemon_ms": {k: round(v, 1) for k, v in self.daemon_ms.items()},
+                "perception_errors": self.perception_errors(),
+                "perception_looks": list(self.perception_looks),
+                "pair_records": list(self.pair_records), "refusals": list(self.refusals)}
 
 
 class CameraStream:
@@ -253,6 +267,7 @@ class Executive:
         self._attempts: list[tuple[str, np.ndarray]] = []
         self.report = LoopReport(n_socks=len(table.socks))
         self._stamp_ns = 0
+        self._look_ids: dict = {}
         self.stop_event = threading.Event()
 
     # ---- looking --------------------------------------------------------------------------
@@ -278,6 +293,10 @@ class Executive:
                                  f"{self.perception_timeout_s:g} s (is the daemon running and "
                                  "connected?)")
         self.report.looks += 1
+        cam = self.scene.camera
+        record = diagnosis.look_record(msg, self.table, k=cam.k, height_m=cam.height_m)
+        self.report.perception_looks.append(record)
+        self._look_ids = record["ids"]
         for stage, ms in (msg.get("timings_ms") or {}).items():
             if isinstance(ms, (int, float)):
                 self.report.daemon_ms[stage] = self.report.daemon_ms.get(stage, 0.0) + float(ms)
@@ -332,8 +351,7 @@ class Executive:
             return planner(sock)
         except primitives.PlanError as exc:
             log.info("%s of sock %s (other end) not planned: %s", primitive, sock["id"], exc)
-            self._attempts.append((primitive, _sock_xy(sock)))
-            self.report.refused += 1
+            self._refuse(primitive, sock, exc.code, exc.message, "planned here")
             return None
 
     def _ask_plan(self, key: str, primitive: str, sock: dict) -> primitives.Plan | None:
@@ -348,16 +366,22 @@ class Executive:
         if not ok:
             log.info("%s of sock %s refused by the daemon: %s %s", primitive, sock["id"],
                      body.get("code"), body.get("message"))
-            self._attempts.append((primitive, _sock_xy(sock)))
-            self.report.refused += 1
+            self._refuse(primitive, sock, body.get("code"), body.get("message"), "daemon")
             return None
         try:
             return primitives.validate_plan(primitives.Plan.from_json(body["plan"]))
         except (KeyError, primitives.PlanError) as exc:
             log.warning("the daemon's %s plan for sock %s is unusable: %s", primitive, sock["id"], exc)
-            self._attempts.append((primitive, _sock_xy(sock)))
-            self.report.refused += 1
+            self._refuse(primitive, sock, getattr(exc, "code", "E_BAD_PLAN"), str(exc), "daemon plan")
             return None
+
+    def _refuse(self, primitive: str, sock: dict, code, message, source: str) -> None:
+        """Count a plan that could not be made as a try at the sock's place, and record why."""
+        self._attempts.append((primitive, _sock_xy(sock)))
+        self.report.refused += 1
+        self.report.refusals.append({"primitive": primitive, "code": code, "source": source,
+                                     "id": sock.get("id"), "true": self._look_ids.get(sock.get("id")),
+                                     "message": str(message)[:200]})
 
     def _pairs(self, msg: dict) -> list[tuple[str, primitives.Plan, list]]:
         # the daemon publishes a perception message a moment before its requests see that frame:
@@ -380,8 +404,12 @@ class Executive:
             time.sleep(0.1)
         if not ok:
             log.warning("pair request refused: %s %s", body.get("code"), body.get("message"))
+            self.report.refusals.append({"primitive": "pair", "code": body.get("code"),
+                                         "source": "daemon", "id": None, "true": None,
+                                         "message": str(body.get("message"))[:200]})
             return []
         frame = self._frame_of(body, msg)
+        self._judge_pairs(body, frame, msg)
         by_id = {s["id"]: s for s in frame.get("socks", [])}
         pairs = sorted(body.get("pairs", []), key=lambda p: (p.get("cost") is None, p.get("cost") or 0.0))
         skipped, batch, used = [], [], set()
@@ -412,13 +440,25 @@ class Executive:
                 used |= set(ids[:2])
             except primitives.PlanError as exc:
                 log.info("pair %s-%s not planned: %s", a["id"], b["id"], exc)
-                self._attempts.append(("pair", _sock_xy(a)))
-                self.report.refused += 1
+                self._refuse("pair", a, exc.code, exc.message, "planned here")
         if not batch:
             log.info("nothing to do in frame %s: %d socks (modes %s), %d pairs offered%s",
                      frame.get("seq"), len(by_id), sorted(str(s.get("mode")) for s in by_id.values()),
                      len(pairs), ("; unusable: " + "; ".join(skipped)) if skipped else "")
         return batch
+
+    def _judge_pairs(self, reply: dict, frame: dict, looked_at: dict) -> None:
+        """Record the pair reply judged against the true mates (nothing has moved since the look,
+        so a newer frame of the same view shows the same truth)."""
+        if not self.report.perception_looks:
+            return
+        if frame is looked_at or frame.get("seq") == looked_at.get("seq"):
+            look = self.report.perception_looks[-1]
+        else:
+            cam = self.scene.camera
+            look = diagnosis.look_record(frame, self.table, k=cam.k, height_m=cam.height_m)
+            self._look_ids = {**self._look_ids, **look["ids"]}
+        self.report.pair_records.append(diagnosis.pair_record(reply, look, self.table))
 
     def _frame_of(self, reply: dict, fallback: dict) -> dict:
         seq = reply.get("frame_seq")

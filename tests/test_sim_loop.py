@@ -80,6 +80,14 @@ def test_loop_with_perfect_perception_completes_and_frames_match_intrinsics(sess
     assert data["stop_reason"] == "nothing left to do in view"
     assert report.sim_s > 0
     assert data["max_tracking_error_m"] < 0.02  # the grippers went where the plans said
+    # the diagnosis finds no perception error in perfect perception
+    errors = data["perception_errors"]
+    assert errors["looks"] == report.looks and errors["sock_looks"] > 0
+    assert errors["bunched"]["fp"] == errors["bunched"]["fn"] == 0
+    assert errors["inside_out"]["fp"] == errors["inside_out"]["fn"] == 0
+    assert errors["inside_out"]["unsure_when_inside_out"] == 0
+    assert errors["landmarks_mm"]["opening"]["within_35mm"] == 1.0
+    assert errors["pairs"]["right"] == 2 and errors["pairs"]["wrong"] == 0
     # frames decode with the daemon's codec and the camera info carries the render intrinsics
     assert oracle.frames and oracle.frames[0] == (cam.height_px, cam.width_px, 3)
     assert oracle.infos
