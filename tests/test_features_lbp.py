@@ -73,6 +73,32 @@ def test_equals_skimage_on_full_frame_and_real_photo():
                                   local_binary_pattern(frame, method=method)), method
 
 
+def test_equals_skimage_on_smooth_full_frame_with_many_ties():
+    # a blurred, quantised frame: ties (flat areas and ramps) at every row and column binade,
+    # where scikit-image's result depends on the float rounding at that position
+    import cv2
+
+    rng = np.random.default_rng(11)
+    noise = rng.random((960, 1280)).astype(np.float32)
+    smooth = cv2.GaussianBlur(noise, (0, 0), 6)
+    frame = cv2.normalize(smooth, None, 0, 40, cv2.NORM_MINMAX).astype(np.uint8)
+    expected = skimage_lbp(frame, 8, 1)
+    got = local_binary_pattern(frame)
+    assert int(np.count_nonzero(expected != got)) == 0
+
+
+def test_lbp_speed_measure_reports_equal_codes():
+    from bench.lbp_speed import measure
+
+    frame = np.random.default_rng(2).integers(0, 4, (60, 80)).astype(np.uint8)
+    result = measure(repeats=2, gray=frame)
+    assert result["equal"] is True and result["shape"] == [60, 80]
+    assert result["ours_ms"]["min"] > 0 and result["skimage_ms"]["min"] > 0
+    assert result["speedup_min"] == round(result["skimage_ms"]["min"] / result["ours_ms"]["min"], 2)
+    with pytest.raises(ValueError, match="uint8"):
+        measure(repeats=1, gray=frame.astype(np.float32))
+
+
 def test_float_images_take_exact_path():
     img = np.random.default_rng(1).random((30, 25))
     with warnings.catch_warnings():

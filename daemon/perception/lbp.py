@@ -14,8 +14,9 @@ correlation of the image (the weights 0.70711 / 0.29289 are known in advance), c
 difference that is not an exact tie is at least ``0.70711e-5 * 71 ~= 5e-4`` away from zero (71 is
 the smallest non-zero ``|70711 a + 29289 b|`` for ``|a| <= 255, |b| <= 510``), so a non-zero
 rounded value has the true sign (the float error is far below 0.5). Pixels that round to zero
-(exact ties of flat areas, where scikit-image's result depends on float rounding, and the rare
-near-ties) are recomputed with scikit-image's exact float64 formula, operation for operation.
+(exact ties of flat areas and ramps, where scikit-image's result depends on float rounding, and
+the rare near-ties; a few per cent of a photograph) are found in one scan and recomputed with
+scikit-image's float64 formula, operation for operation, on those pixels only.
 Wider integer types use a float64 pass and recompute within ``_TIE_TOLERANCE`` of zero.
 Float images take that exact formula everywhere (slower, same codes).
 """
@@ -116,47 +117,48 @@ def _check_gray(gray) -> np.ndarray:
     return gray
 
 
-def _exact_diagonal_bits(padded: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                         bit: int) -> np.ndarray:
-    """scikit-image's float64 bilinear sample and ``>=`` test, for the given pixels only.
-
-    ``padded`` is the image with a one-pixel border of zeros (scikit-image's ``cval=0``).
-    """
-    r = rows + _ROW_OFFSETS[bit]
-    c = cols + _COL_OFFSETS[bit]
-    min_r = np.floor(r)
-    min_c = np.floor(c)
-    dr = r - min_r
-    dc = c - min_c
-    # +1 for the border; the ceil of a non-integer sample position is its floor + 1
-    top_r = min_r.astype(np.intp) + 1
-    left_c = min_c.astype(np.intp) + 1
-
-    def pixel(rr, cc):
-        return padded[rr, cc].astype(np.float64)
-
-    top = (1 - dc) * pixel(top_r, left_c) + dc * pixel(top_r, left_c + 1)
-    bottom = (1 - dc) * pixel(top_r + 1, left_c) + dc * pixel(top_r + 1, left_c + 1)
-    sample = (1 - dr) * top + dr * bottom
-    return (sample - pixel(rows + 1, cols + 1)) >= 0
-
-
 def _set_bit(codes: np.ndarray, flags: np.ndarray, bit: int) -> None:
     """OR ``1 << bit`` into ``codes`` where ``flags`` (bool, or uint8 0/255) is set."""
     if flags.dtype == np.bool_:
         flags = flags.view(np.uint8) * np.uint8(255)
+    # in place on the (fresh) flags; numpy, as cv2's scalar + mask forms are ~100x slower
     np.bitwise_and(flags, np.uint8(1 << bit), out=flags)
     np.bitwise_or(codes, flags, out=codes)
 
 
-def _fix_unsure(bits: np.ndarray, unsure: np.ndarray, padded: np.ndarray, bit: int) -> None:
-    """Recompute with scikit-image's float64 formula diagonal ``bit`` (``bits``: uint8 0/255
-    image, updated in place) at the pixels where ``unsure`` is non-zero."""
-    if not cv2.countNonZero(unsure):
+def _axis_weights(n: int, offset: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """scikit-image's bilinear weights along one axis for pixels ``0..n-1`` at ``offset``.
+
+    Returns ``(1 - d, d, first)``: (n,) float64 each, computed as scikit-image does
+    (``p = i + offset; d = p - floor(p)``), and ``first``, the constant ``floor(p) - i``.
+    """
+    position = np.arange(n, dtype=np.float64) + offset
+    low = np.floor(position)
+    d = position - low
+    return 1 - d, d, int(np.floor(offset))
+
+
+def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: int) -> None:
+    """Set diagonal ``bit`` of ``codes`` with scikit-image's float64 formula (the same operations
+    in the same order) at the pixels of flat ``index`` (into ``codes``); that bit must be 0
+    there, and elsewhere ``codes`` already has it right."""
+    if len(index) == 0:
         return
-    cols, rows = cv2.findNonZero(unsure).reshape(-1, 2).T  # findNonZero gives (x, y)
-    exact = _exact_diagonal_bits(padded, rows, cols, bit)
-    bits[rows, cols] = exact.view(np.uint8) * np.uint8(255)
+    h, w = codes.shape
+    rows, cols = np.divmod(index, w)
+    near_r, far_r, first_r = _axis_weights(h, _ROW_OFFSETS[bit])
+    near_c, far_c, first_c = _axis_weights(w, _COL_OFFSETS[bit])
+    stride = padded.shape[1]
+    # the padded image's flat index of each pixel ((r + 1) * stride + c + 1), then the four
+    # corners of its sample (top-left, top-right, bottom-left, bottom-right) in one take
+    centre = index + 2 * rows + (stride + 1)
+    top_left = centre + (first_r * stride + first_c)
+    corner_offsets = np.array([[0], [1], [stride], [stride + 1]], np.intp)
+    corners = padded.ravel().take(top_left + corner_offsets).astype(np.float64)
+    rows_pair = near_c.take(cols) * corners[0::2] + far_c.take(cols) * corners[1::2]  # top, bottom
+    sample = near_r.take(rows) * rows_pair[0] + far_r.take(rows) * rows_pair[1]
+    sample -= padded.ravel().take(centre)
+    codes.ravel()[index] |= (sample >= 0).view(np.uint8) << bit
 
 
 def _default_codes(gray: np.ndarray) -> np.ndarray:
@@ -165,19 +167,24 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
     fast_uint8 = gray.dtype == np.uint8
 
     # axis neighbours: exact comparisons on a zero-padded copy
-    padded = np.pad(gray, 1, mode="constant", constant_values=0)
+    if fast_uint8:
+        padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    else:
+        padded = np.pad(gray, 1, mode="constant", constant_values=0)
     for bit, (dr, dc) in _AXES.items():
         neighbour = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
         _set_bit(codes, cv2.compare(neighbour, gray, cv2.CMP_GE) if fast_uint8
                  else neighbour >= gray, bit)
 
     if np.issubdtype(gray.dtype, np.floating):
-        rows, cols = np.indices((h, w)).reshape(2, -1)
+        every_pixel = np.arange(h * w)
         for bit in _DIAGONALS:
-            _set_bit(codes, _exact_diagonal_bits(padded, rows, cols, bit).reshape(h, w), bit)
+            _fix_unsure(codes, every_pixel, padded, bit)
         return codes
 
     image64 = None if fast_uint8 else np.ascontiguousarray(gray, dtype=np.float64)
+    # bit b of ``unsure`` is set where diagonal b's fast sign is a tie or a near-tie
+    unsure = np.zeros((h, w), np.uint8)
     for bit in _DIAGONALS:
         if fast_uint8:
             # differences scaled by 128 and rounded to int16 (|diff| <= 255 fits); a non-zero
@@ -185,13 +192,19 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
             scaled = cv2.filter2D(gray, cv2.CV_16S, _KERNELS[bit] * _UINT8_SCALE,
                                   borderType=cv2.BORDER_CONSTANT)
             bits = cv2.compare(scaled, 0, cv2.CMP_GT)
-            unsure = cv2.compare(scaled, 0, cv2.CMP_EQ)
+            tie = cv2.compare(scaled, 0, cv2.CMP_EQ)
         else:
             diff = cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], borderType=cv2.BORDER_CONSTANT)
-            bits = cv2.compare(diff, 0.0, cv2.CMP_GE)
-            unsure = cv2.inRange(diff, -_TIE_TOLERANCE, _TIE_TOLERANCE)
-        _fix_unsure(bits, unsure, padded, bit)
+            bits = cv2.compare(diff, _TIE_TOLERANCE, cv2.CMP_GT)
+            tie = cv2.inRange(diff, -_TIE_TOLERANCE, _TIE_TOLERANCE)
         _set_bit(codes, bits, bit)
+        _set_bit(unsure, tie, bit)
+    # one scan for the pixels any diagonal is unsure of (a few % of a photo: flat areas and
+    # ramps), then each diagonal's own share of them, recomputed exactly
+    candidates = np.flatnonzero(unsure.ravel() != 0)
+    which = unsure.ravel().take(candidates)
+    for bit in _DIAGONALS:
+        _fix_unsure(codes, candidates[(which & np.uint8(1 << bit)) != 0], padded, bit)
     return codes
 
 
