@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from daemon.perception.distance import ReferenceHistograms
 from daemon.perception.features import FeatureParams, bunched_features, patch_lbp_features, sock_view
 from daemon.perception.modelio import load_model, save_model
 from daemon.perception.svm import SvmModel, svm_arrays, svm_from_arrays
@@ -53,6 +54,8 @@ class SockClassifiers:
     bunched_svm: SvmModel | None
     info: dict
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    #: svm name -> its support vectors prepared for the fast float32 chi2 (built on first use)
+    _references: dict = field(default_factory=dict, repr=False, compare=False)
 
     # -- inference ---------------------------------------------------------------------------
     def _features(self, rgb, region: SockRegion, px_per_mm: float):
@@ -68,12 +71,29 @@ class SockClassifiers:
             self._cache.update(key=key, view=view, lbp=X)
         return self._cache["view"], self._cache["lbp"]
 
+    def _decision(self, name: str, svm: SvmModel, X) -> np.ndarray:
+        """``svm.decision_function(X)``, for chi2 SVMs computed with
+        :class:`ReferenceHistograms` in float32 (several times faster; decision values within
+        5e-4 of the float64 ones, about 2e-5 on real patches; tests check)."""
+        if svm.kernel != "chi2" or svm.scale_mean.size:
+            return svm.decision_function(X)
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 1:
+            X = X[None, :]
+        if X.ndim != 2 or X.shape[1] != svm.n_features:
+            raise ValueError(f"SVM expects (N, {svm.n_features}) features, got shape {X.shape}")
+        reference = self._references.get(name)
+        if reference is None:
+            reference = self._references[name] = ReferenceHistograms(svm.support_vectors)
+        kernel = np.exp(-np.float32(svm.gamma) * reference.chi2_distances(X))
+        return kernel.astype(np.float64) @ svm.dual_coef + svm.intercept
+
     def inside_out_patches(self, rgb, region: SockRegion, *, px_per_mm: float) -> np.ndarray:
         """Decision values of the sock's patches, (N,) float64 (> 0: inside-out)."""
         _, X = self._features(rgb, region, px_per_mm)
         if len(X) == 0:
             return np.zeros(0)
-        return self.inside_out_svm.decision_function(X)
+        return self._decision("inside_out", self.inside_out_svm, X)
 
     def sock_probability(self, patch_decisions: np.ndarray) -> float:
         """Probability that the sock is inside out from its patches' decision values."""
@@ -100,7 +120,8 @@ class SockClassifiers:
             raise ValueError("these classifiers were trained without the bunched SVM")
         view, X = self._features(rgb, region, px_per_mm)
         x = bunched_features(view, self.params, patch_lbp=X)
-        return float(self.bunched_svm.predict_proba(x[None, :])[0])
+        decision = self._decision("bunched", self.bunched_svm, x[None, :])
+        return float(self.bunched_svm.probability(decision)[0])
 
     # -- files -------------------------------------------------------------------------------
     def save(self, models_dir: Path | str) -> None:

@@ -81,3 +81,53 @@ def chi2_kernel(X, Y=None, *, gamma: float) -> np.ndarray:
     if not np.isfinite(gamma) or gamma <= 0:
         raise ValueError(f"gamma must be a finite number > 0, got {gamma}")
     return np.exp(-gamma * chi2_distances(X, Y))
+
+
+class ReferenceHistograms:
+    """Fixed histograms (e.g. an SVM's support vectors) prepared for fast chi-squared distances
+    from many query histograms.
+
+    For a query ``x``, only its non-zero bins ``S`` need a division:
+    ``chi2(x, y) = sum_i x_i + sum_i y_i - 4 sum_{i in S} x_i y_i / (x_i + y_i)`` (each term
+    ``(x - y)^2 / (x + y) = x + y - 4 x y / (x + y)``, and the last part is 0 where ``x_i = 0``),
+    so each query row costs ``|S| * M`` operations on the reference columns instead of ``D * M``.
+    Patch LBP histograms fill about 40 % of their 256 bins, so this is several times faster than
+    the dense loop, more so in float32.
+
+    Parameters
+    ----------
+    Y : (M, D) array_like, non-negative, finite
+    dtype : numpy float dtype of the arithmetic and the result; float32 (about 1e-6 absolute
+        error on histograms summing to 1) or float64 (rounding only, ~1e-15)
+    """
+
+    def __init__(self, Y, *, dtype=np.float32):
+        Y = _check_histograms(Y, "Y")
+        self.dtype = np.dtype(dtype)
+        if self.dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"dtype must be float32 or float64, got {self.dtype}")
+        self.n_rows, self.n_bins = Y.shape
+        #: (D, M): one reference column per bin, so a query's bins are a contiguous take
+        self._by_bin = np.ascontiguousarray(Y.T, dtype=self.dtype)
+        self._totals = self._by_bin.sum(axis=0)
+
+    def chi2_distances(self, X) -> np.ndarray:
+        """Chi-squared distances from each row of ``X`` (N, D) to each reference row: (N, M)
+        of ``dtype``; the same as :func:`chi2_distances` ``(X, Y)`` within the dtype's rounding."""
+        X = _check_histograms(X, "X")
+        if X.shape[1] != self.n_bins:
+            raise ValueError(f"X needs {self.n_bins} bins (the reference's), got {X.shape[1]}")
+        X = X.astype(self.dtype, copy=False)
+        out = np.empty((len(X), self.n_rows), dtype=self.dtype)
+        for n, x in enumerate(X):
+            bins = np.flatnonzero(x)
+            ref = self._by_bin.take(bins, axis=0)  # (|S|, M), a copy worked on in place
+            xs = x.take(bins)[:, None]
+            total = ref + xs
+            ref *= xs
+            ref /= total
+            out[n] = ref.sum(axis=0)
+            out[n] *= -4
+            out[n] += self._totals + x.sum()
+        # identical histograms cancel to a tiny negative in float32
+        return np.maximum(out, 0, out=out)
