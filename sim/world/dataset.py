@@ -24,13 +24,13 @@ import cv2
 import numpy as np
 
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
-from sim.world.geometry import MODES, layout_mode
-from sim.world.render import frame_outline_mm, render_sock
+from sim.world.geometry import MODES
+from sim.world.render import frame_outline_mm, render_sock, sock_layout
 from sim.world.scene import BACKGROUNDS, Scene, compose_scene, rotation_that_fits
 from sim.world.specs import SockSpec, sample_sock_specs
 
 #: bump whenever a change to the generator changes its images
-GENERATOR_VERSION = "sockd-world-1.3"
+GENERATOR_VERSION = "sockd-world-1.4"
 SETS = ("paper", "pairing", "piles")
 FLAT_MODES = ("sideways", "heel_up", "heel_down")
 _SET_CODES = {name: k for k, name in enumerate(SETS)}
@@ -57,7 +57,7 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
                     size_wh: tuple[int, int], rng: np.random.Generator,
                     difficulty: WorldDifficulty, rotation_range: tuple[float, float]):
     """Render a sock at a rotation where it fits the image (deformation can grow it a little)."""
-    layout = layout_mode(spec.shape, mode, bunched_inside_share=difficulty.bunched_inside_share)
+    layout = sock_layout(spec, mode, difficulty=difficulty)
     outline = frame_outline_mm(layout, grid_mm=1.0)
     margin = 10.0 * px_per_mm
     for attempt in range(6):

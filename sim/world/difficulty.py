@@ -41,6 +41,11 @@ class WorldDifficulty:
     deform_wavelength_mm : ``(low, high)`` wavelength of the deformation waves, mm.
     bunched_inside_share : share of a bunched sock's visible length that shows the other face
         (the paper: about half).
+    bunched_share_spread : each bunched sock's share is drawn (from its texture seed, so one sock
+        bunches the same way everywhere) uniformly within ``bunched_inside_share`` +- this; a small
+        share leaves a nearly full-length, sock-like outline.
+    bunched_looseness : ``(low, high)`` per bunched sock, in [0, 1]: 0 a tight, thick roll with a
+        deep crease and rim shadow; 1 a loose fold lying almost flat (little widening or shading).
     lighting_gradient : maximum relative brightness change across the image from the light's
         direction (0 = uniform).
     vignette : relative darkening of the image corners.
@@ -70,7 +75,7 @@ class WorldDifficulty:
     stitch_wale_mm: float = 1.6
     stitch_scale_spread: float = 0.15
     course_to_wale: float = 0.75
-    texture_contrast: float = 0.9
+    texture_contrast: float = 1.0
     inside_outside_contrast: float = 1.0
     inside_dullness: float = 0.5
     inside_fuzz_mm: float = 1.2
@@ -84,6 +89,8 @@ class WorldDifficulty:
     bunched_deform_mm: float = 10.0
     deform_wavelength_mm: tuple[float, float] = (180.0, 400.0)
     bunched_inside_share: float = 0.5
+    bunched_share_spread: float = 0.3
+    bunched_looseness: tuple[float, float] = (0.0, 1.0)
     lighting_gradient: float = 0.25
     vignette: float = 0.15
     white_balance_sd: float = 0.04
@@ -91,9 +98,9 @@ class WorldDifficulty:
     shadow_strength: tuple[float, float] = (0.15, 0.4)
     shadow_offset_mm: tuple[float, float] = (1.0, 5.0)
     shadow_blur_mm: float = 4.0
-    noise_sigma: tuple[float, float] = (0.5, 2.5)
+    noise_sigma: tuple[float, float] = (0.3, 1.5)
     shot_noise: float = 3.0
-    blur_sigma_px: tuple[float, float] = (0.2, 0.6)
+    blur_sigma_px: tuple[float, float] = (0.15, 0.45)
     jpeg_quality: tuple[int, int] = (85, 95)
     rotation_range_rad: tuple[float, float] = (-3.14159265, 3.14159265)
     reflect_share: float = 0.5
@@ -106,7 +113,7 @@ class WorldDifficulty:
     contrast_parts_share: float = 0.8
     heather_share: float = 0.3
     logo_share: float = 0.5
-    stitch_irregularity: float = 0.12
+    stitch_irregularity: float = 0.08
 
     def __post_init__(self) -> None:
         unit_knobs = ("inside_outside_contrast", "inside_dullness", "float_share", "terry_strength",
@@ -120,7 +127,8 @@ class WorldDifficulty:
                         "inside_fuzz_factor", "wrinkle_shading", "deform_mm", "bunched_deform_mm",
                         "lighting_gradient", "vignette", "white_balance_sd", "shadow_blur_mm",
                         "shot_noise", "mate_length_sd_mm", "mate_colour_sd",
-                        "mate_pattern_shift_mm", "plain_colour_sd", "stitch_irregularity")
+                        "mate_pattern_shift_mm", "plain_colour_sd", "stitch_irregularity",
+                        "bunched_share_spread")
         for name in non_negative:
             value = getattr(self, name)
             if value < 0:
@@ -128,6 +136,14 @@ class WorldDifficulty:
         if not 0.0 < self.bunched_inside_share < 1.0:
             raise ValueError("WorldDifficulty.bunched_inside_share must be in (0, 1) (some of a bunched "
                              f"sock shows each face), got {self.bunched_inside_share}")
+        lo, hi = self.bunched_inside_share - self.bunched_share_spread, \
+            self.bunched_inside_share + self.bunched_share_spread
+        if not (0.0 < lo and hi < 1.0):
+            raise ValueError("WorldDifficulty.bunched_inside_share +- bunched_share_spread must stay in "
+                             f"(0, 1), got [{lo}, {hi}]")
+        if not (0.0 <= self.bunched_looseness[0] and self.bunched_looseness[1] <= 1.0):
+            raise ValueError(f"WorldDifficulty.bunched_looseness must lie in [0, 1], got "
+                             f"{self.bunched_looseness}")
         if self.stitch_wale_mm <= 0 or self.course_to_wale <= 0:
             raise ValueError("WorldDifficulty.stitch_wale_mm and course_to_wale must be > 0, got "
                              f"{self.stitch_wale_mm} and {self.course_to_wale}")

@@ -47,6 +47,10 @@ class ModeLayout:
     mode: str
     fold_mm: float = 0.0
     heel_bulge_mm: float = 0.0
+    #: bunched: relative widening of the rolled-over part (a tight roll is thick, a loose one flat)
+    roll_widen: float = _ROLL_WIDEN
+    #: bunched: darkening of the roll's crease (tight roll deep, loose roll shallow), in [0, 1]
+    roll_shade: float = 0.25
 
     @property
     def bend_rad(self) -> float:
@@ -59,7 +63,8 @@ class ModeLayout:
         return np.array([self.shape.leg_length_mm, self.shape.width_mm / 2])
 
 
-def layout_mode(shape: SockShape, mode: str, *, bunched_inside_share: float = 0.5) -> ModeLayout:
+def layout_mode(shape: SockShape, mode: str, *, bunched_inside_share: float = 0.5,
+                bunched_looseness: float = 0.0) -> ModeLayout:
     """Lay ``shape`` flat in ``mode``.
 
     Parameters
@@ -68,10 +73,14 @@ def layout_mode(shape: SockShape, mode: str, *, bunched_inside_share: float = 0.
     mode : one of ``MODES``.
     bunched_inside_share : for ``"bunched"``, the share of the visible length that is rolled over
         (shows the other face), in (0, 1).
+    bunched_looseness : for ``"bunched"``, in [0, 1]: 0 a tight roll (thick, deep crease), 1 a
+        loose fold that lies nearly as flat as the sock itself.
     """
     check_mode(mode)
     if not 0.0 < bunched_inside_share < 1.0:
         raise ValueError(f"bunched_inside_share must be in (0, 1), got {bunched_inside_share}")
+    if not 0.0 <= bunched_looseness <= 1.0:
+        raise ValueError(f"bunched_looseness must be in [0, 1], got {bunched_looseness}")
     if mode == "sideways":
         return ModeLayout(shape, mode, heel_bulge_mm=0.25 * shape.heel_size_mm)
     if mode in ("heel_up", "heel_down"):
@@ -79,7 +88,10 @@ def layout_mode(shape: SockShape, mode: str, *, bunched_inside_share: float = 0.
     total = shape.total_length_mm
     fold = bunched_inside_share * total / (1.0 + bunched_inside_share)
     fold = float(np.clip(fold, shape.cuff_length_mm + 10.0, shape.leg_length_mm + shape.heel_size_mm))
-    return ModeLayout(shape, mode, fold_mm=fold, heel_bulge_mm=0.1 * shape.heel_size_mm)
+    loose = float(bunched_looseness)
+    return ModeLayout(shape, mode, fold_mm=fold, heel_bulge_mm=0.1 * shape.heel_size_mm,
+                      roll_widen=1.0 + (_ROLL_WIDEN - 1.0) * (1.0 - 0.8 * loose),
+                      roll_shade=0.25 * (1.0 - 0.7 * loose))
 
 
 def _rounded_end(half_width, dist_from_end, radius):
@@ -143,7 +155,7 @@ def plane_to_material(layout: ModeLayout, x_mm: np.ndarray, y_mm: np.ndarray) ->
         rolled = x < 2 * fold
         s = np.where(rolled, 2 * fold - x, x)
         t = y
-        hw = np.where(rolled, sh.width_mm / 2 * _ROLL_WIDEN, _tube_half_width(layout, s))
+        hw = np.where(rolled, sh.width_mm / 2 * layout.roll_widen, _tube_half_width(layout, s))
         hw = np.where(rolled, _rounded_end(hw, x - fold, _FOLD_CORNER_MM), hw)
         valid = (x >= fold) & (x <= total) & (np.abs(t) <= hw)
         return MaterialCoords(s, t, valid, rolled)
@@ -245,7 +257,7 @@ def frame_extent_mm(layout: ModeLayout) -> tuple[float, float, float, float]:
     pad = sh.width_mm / 2 + layout.heel_bulge_mm + 2.0
     if layout.mode != "sideways":
         x0 = layout.fold_mm - 2.0 if layout.mode == "bunched" else -2.0
-        pad_b = pad * (_ROLL_WIDEN if layout.mode == "bunched" else 1.0) + 2.0
+        pad_b = pad * (layout.roll_widen if layout.mode == "bunched" else 1.0) + 2.0
         return (x0, -pad_b, total + 2.0, pad_b)
     # sample the far corners of the bent foot and the heel sector
     foot_len = sh.foot_length_mm

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from sim.world import labels as L
-from sim.world.appearance import part_labels, shade_sock
+from sim.world.appearance import hash01, part_labels, shade_sock
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.geometry import (LANDMARK_NAMES, ModeLayout, SmoothDeformation, SockPose,
                                 check_mode, frame_extent_mm, landmarks_mm, layout_mode,
@@ -90,6 +90,21 @@ def _deformation(deform, *, mode: str, rng: np.random.Generator,
                      f"got {deform!r}")
 
 
+def sock_layout(spec: SockSpec, mode: str, *,
+                difficulty: WorldDifficulty = DEFAULT_DIFFICULTY) -> ModeLayout:
+    """The sock laid out in ``mode``; a bunched sock's share and looseness come from its texture
+    seed (``difficulty.bunched_share_spread``, ``bunched_looseness``), so one sock bunches the same
+    way in the data set, its ground truth and the simulator."""
+    if mode != "bunched":
+        return layout_mode(spec.shape, mode, bunched_inside_share=difficulty.bunched_inside_share)
+    u_share = float(hash01(np.int64(spec.texture_seed), 11, 2027))
+    u_loose = float(hash01(np.int64(spec.texture_seed), 13, 2027))
+    share = difficulty.bunched_inside_share + difficulty.bunched_share_spread * (2.0 * u_share - 1.0)
+    lo, hi = difficulty.bunched_looseness
+    return layout_mode(spec.shape, mode, bunched_inside_share=share,
+                       bunched_looseness=lo + (hi - lo) * u_loose)
+
+
 def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float,
                 rotation_rad: float = 0.0, reflect: bool = False, deform="random",
                 rng: np.random.Generator | int,
@@ -120,7 +135,7 @@ def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float
     if px_per_mm > 20:
         raise ValueError(f"px_per_mm must be at most 20 (a sock would be thousands of px), got {px_per_mm}")
     rng = as_generator(rng)
-    layout = layout_mode(spec.shape, mode, bunched_inside_share=difficulty.bunched_inside_share)
+    layout = sock_layout(spec, mode, difficulty=difficulty)
     deformation = _deformation(deform, mode=mode, rng=rng, difficulty=difficulty)
     outline_mm = frame_outline_mm(layout)
     pose = SockPose(px_per_mm=float(px_per_mm), rotation_rad=float(rotation_rad), reflect=bool(reflect),
@@ -193,7 +208,7 @@ def _shading(alpha: np.ndarray, mat, layout: ModeLayout, *, px_per_mm: float,
         x = np.where(mat.flipped, 2 * fold - mat.s, mat.s)
         roll = np.exp(-((x - fold) / 6.0) ** 2)
         rim_shadow = np.where(x > 2 * fold, np.exp(-(x - 2 * fold) / 4.0), 0.0)
-        shade = shade * (1.0 - 0.25 * roll) * (1.0 - 0.35 * rim_shadow)
+        shade = shade * (1.0 - layout.roll_shade * roll) * (1.0 - 1.4 * layout.roll_shade * rim_shadow)
     return shade.astype(np.float32)
 
 
