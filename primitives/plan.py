@@ -16,7 +16,9 @@ import numpy as np
 PLAN_SCHEMA = "sockd.plan/1"
 ARMS = ("left", "right")
 GRIPPER_STATES = ("open", "closed")
-PRIMITIVES = ("flip", "flatten", "pair")
+#: relay (pick a flat sock up and lay it back turned, for a second look) is planned by the robot
+#: itself and never travels on the wire (schemas/plan.schema.json lists the other three)
+PRIMITIVES = ("flip", "flatten", "pair", "relay")
 #: a gripper that changes state may not have moved further than this since its last waypoint
 STILL_TOLERANCE_M = 1e-3
 

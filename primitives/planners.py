@@ -272,3 +272,51 @@ def plan_pair(sock_a: dict, sock_b: dict, *, workspace: Workspace = DEFAULT_WORK
         _precondition("RIGHTSIDE_OUT", idb, "rightside-out"),
         _precondition("MATES", ida, f"socks {ida} and {idb} are mates")))
     return validate_plan(plan, workspace=workspace)
+
+
+def plan_relay(sock: dict, *, grasp_xy_m, turn_rad: float = math.pi / 2,
+               workspace: Workspace = DEFAULT_WORKSPACE) -> Plan:
+    """Pick a sock up at ``grasp_xy_m``, turn it by ``turn_rad`` about that point and lay it back.
+
+    For a second look from a different pose when a decision was unsure (the Berkeley executive
+    re-took a picture; on a table the robot moves the sock instead). The grasp point should lie
+    well inside the sock (e.g. the deepest point of its region), since no landmark is needed.
+
+    Parameters
+    ----------
+    sock : perception entry (only ``id`` is used)
+    grasp_xy_m : (2,) table point to pick the sock at (m)
+    turn_rad : in-plane turn about the grasp point (radians, counter-clockwise seen from above)
+
+    Raises
+    ------
+    PlanError
+        ``E_BAD_VALUE`` (no id, a non-finite point or turn), ``E_UNREACHABLE`` (the point is outside
+        the lay area) or any code of :func:`validate_plan`.
+    """
+    if not isinstance(sock, dict) or "id" not in sock:
+        raise PlanError("E_BAD_VALUE", f"a sock is a perception entry with an 'id', got {sock!r:.80}")
+    xy = np.asarray(grasp_xy_m, dtype=np.float64).reshape(-1)
+    if xy.size != 2 or not np.all(np.isfinite(xy)) or not math.isfinite(float(turn_rad)):
+        raise PlanError("E_BAD_VALUE", f"relay needs a finite grasp point (x, y) and turn, got "
+                        f"{grasp_xy_m!r}, {turn_rad!r}")
+    if not workspace.in_lay_area(xy):
+        raise PlanError("E_UNREACHABLE", f"sock {sock['id']}: grasp point {xy.round(3)} is outside the "
+                        "lay area")
+    sid = sock["id"]
+    arm = _arm_for(xy)
+    yaw0 = 0.0
+    yaw1 = math.atan2(math.sin(float(turn_rad)), math.cos(float(turn_rad)))
+    waypoints = [
+        _wp(arm, xy, workspace.approach_z_m, yaw0, "open", "pre_grasp"),
+        _wp(arm, xy, workspace.grasp_z_m, yaw0, "open", "descend"),
+        _wp(arm, xy, workspace.grasp_z_m, yaw0, "closed", "grasp"),
+        _wp(arm, xy, workspace.lift_z_m, yaw0, "closed", "lift"),
+        _wp(arm, xy, workspace.lift_z_m, yaw1, "closed", "turn"),
+        _wp(arm, xy, workspace.grasp_z_m, yaw1, "closed", "lay_start"),
+        _wp(arm, xy, workspace.grasp_z_m, yaw1, "open", "release"),
+        _wp(arm, xy, workspace.approach_z_m, yaw1, "open", "retreat"),
+    ]
+    plan = Plan(primitive="relay", sock_ids=(sid,), waypoints=tuple(waypoints), preconditions=(
+        _precondition("GRASPABLE", sid, "the grasp point lies on the sock"),))
+    return validate_plan(plan, workspace=workspace)

@@ -14,15 +14,18 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 import primitives
 from daemon import net, rosmsg
 from sim import diagnosis
+from sim.mesh import deepest_point
 from sim.rules import Outcome, Table
 
 log = logging.getLogger("sockd.sim")
@@ -31,6 +34,11 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
 STALE_REPLY_WAIT_S = 5.0
+#: a sock the daemon is unsure about is turned this far in place for a second look (half round:
+#: another pose for the camera, nearly the same footprint, so it rarely has to slide aside)
+RELAY_TURN_RAD = math.pi
+#: a relay grasps the sock's centroid when it lies this far inside the perceived region (m)
+RELAY_GRASP_DEPTH_M = 0.02
 
 
 class ExecutiveError(RuntimeError):
@@ -45,9 +53,9 @@ class LoopReport:
     stop_reason: str = ""
     problems: list = field(default_factory=list)
     actions: int = 0
-    attempts: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0})
-    successes: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0})
-    wrong: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0})
+    attempts: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
+    successes: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
+    wrong: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
     refused: int = 0
     #: worst distance (m) between a gripper and the waypoint it was sent to
     max_tracking_error_m: float = 0.0
@@ -268,6 +276,9 @@ class Executive:
         self.report = LoopReport(n_socks=len(table.socks))
         self._stamp_ns = 0
         self._look_ids: dict = {}
+        #: (place, inside-out probability) of flat socks, per look; cleared where a sock changes
+        self._io_seen: list[tuple[np.ndarray, float]] = []
+        self._relays = 0
         self.stop_event = threading.Event()
 
     # ---- looking --------------------------------------------------------------------------
@@ -297,6 +308,10 @@ class Executive:
         record = diagnosis.look_record(msg, self.table, k=cam.k, height_m=cam.height_m)
         self.report.perception_looks.append(record)
         self._look_ids = record["ids"]
+        for sock in msg.get("socks", []):
+            xy, p = _sock_xy(sock), sock.get("inside_out_p")
+            if _flat(sock) and xy is not None and isinstance(p, (int, float)):
+                self._io_seen.append((xy, float(p)))
         for stage, ms in (msg.get("timings_ms") or {}).items():
             if isinstance(ms, (int, float)):
                 self.report.daemon_ms[stage] = self.report.daemon_ms.get(stage, 0.0) + float(ms)
@@ -325,25 +340,103 @@ class Executive:
         planned here from the same perception, when the perception has a toe point.
         """
         socks = msg.get("socks", [])
-        for primitive, wanted in (("flatten", lambda s: s.get("mode") == "bunched"),
-                                  ("flip", lambda s: _flat(s) and s.get("inside_out") is True)):
+        for primitive in ("flatten", "flip"):
             key = net.REQUEST_FLATTEN_KEY if primitive == "flatten" else net.REQUEST_FLIP_KEY
             score = "bunched_p" if primitive == "flatten" else "inside_out_p"
-            candidates = sorted((s for s in socks if wanted(s) and self._allowed(primitive, s)),
+            candidates = sorted((s for s in socks if self._wants(primitive, s)
+                                 and self._allowed(primitive, s)),
                                 key=lambda s: -(s.get(score) or 0.0))
             batch = []
             for sock in candidates:
-                tries = self._tries_near(primitive, _sock_xy(sock))
+                xy = _sock_xy(sock)
+                tries = self._tries_near(primitive, xy)
+                if self._needs_second_look(primitive, sock, tries):
+                    relay = self._plan_relay(sock)
+                    if relay is not None:
+                        batch.append(("relay", *relay))
+                    continue
+                if primitive == "flip" and not self._believed_inside_out(sock):
+                    continue
+                if primitive == "flatten" and tries >= 2 and self._tries_near("relay", xy):
+                    # drawn at twice from two poses and never moved: not a bunch we can open
+                    continue
                 other_end = swapped_ends(sock) if tries % 2 == 1 else None
-                if other_end is not None:
+                if primitive == "flip" and sock.get("inside_out") is not True:
+                    # unsure twice, from two poses: decided on the mean probability of the looks
+                    plan = self._plan_here(primitive, {**(other_end or sock), "inside_out": True})
+                elif other_end is not None:
                     plan = self._plan_here(primitive, other_end)
                 else:
                     plan = self._ask_plan(key, primitive, sock)
                 if plan is not None:
-                    batch.append((primitive, plan, [_sock_xy(sock)]))
+                    batch.append((primitive, plan, [xy]))
             if batch:
                 return batch
         return self._pairs(msg)
+
+    # ---- second looks ---------------------------------------------------------------------
+    def _mean_inside_out_p(self, xy) -> float | None:
+        """Mean inside-out probability of the looks at a place since the sock there last changed."""
+        ps = [p for at, p in self._io_seen if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
+        return float(np.mean(ps)) if ps else None
+
+    def _believed_inside_out(self, sock: dict) -> bool:
+        """Inside-out as the daemon said, or unsure from two poses with a mean probability > 0.5."""
+        if sock.get("inside_out") is True:
+            return True
+        xy = _sock_xy(sock)
+        if sock.get("inside_out") is not None or xy is None or not self._tries_near("relay", xy):
+            return False
+        p = self._mean_inside_out_p(xy)
+        return p is not None and p > 0.5
+
+    def _wants(self, primitive: str, sock: dict) -> bool:
+        if primitive == "flatten":
+            return sock.get("mode") == "bunched"
+        if not _flat(sock):
+            return False
+        xy = _sock_xy(sock)
+        unsure_once = (sock.get("inside_out") is None and sock.get("inside_out_p") is not None
+                       and xy is not None and not self._tries_near("relay", xy))
+        return unsure_once or self._believed_inside_out(sock)
+
+    def _needs_second_look(self, primitive: str, sock: dict, tries: int) -> bool:
+        """Whether to turn the sock for a look from another pose before acting: an unsure
+        inside-out decision, or a bunched sock still lying where a flatten failed (it did not
+        move: perhaps it is flat). Once per place, and at most once per sock in all."""
+        xy = _sock_xy(sock)
+        if xy is None or self._tries_near("relay", xy) or self._relays >= self.report.n_socks:
+            return False
+        if primitive == "flip":
+            return sock.get("inside_out") is None
+        return tries >= 1
+
+    def _plan_relay(self, sock: dict) -> tuple[primitives.Plan, list] | None:
+        """Turn the sock half round in place: ``(plan, places)``, places being where the sock is
+        and where it will be (its centroid turned about the grasp point), for tracking it.
+
+        The grasp is at the sock's centroid when that lies well inside its perceived region (the
+        sock then turns on the spot), else at the region's deepest point.
+        """
+        xy = _sock_xy(sock)
+        grasp = xy
+        contour = np.asarray(sock.get("contour_px") or [], dtype=np.float64).reshape(-1, 2)
+        if len(contour) >= 3:
+            cam = self.scene.camera
+            region = diagnosis.pixel_to_table(contour, k=cam.k, height_m=cam.height_m)
+            inside = cv2.pointPolygonTest(region.astype(np.float32).reshape(-1, 1, 2),
+                                          (float(xy[0]), float(xy[1])), True)
+            if inside < RELAY_GRASP_DEPTH_M:
+                grasp = deepest_point(region, cell=0.002)
+        try:
+            plan = primitives.plan_relay(sock, grasp_xy_m=grasp, turn_rad=RELAY_TURN_RAD)
+        except primitives.PlanError as exc:
+            self._refuse("relay", sock, exc.code, exc.message, "planned here")
+            return None
+        self._relays += 1
+        c, s_ = math.cos(RELAY_TURN_RAD), math.sin(RELAY_TURN_RAD)
+        turned = np.asarray(grasp) + np.array([[c, -s_], [s_, c]]) @ (xy - np.asarray(grasp))
+        return plan, [xy, turned]
 
     def _plan_here(self, primitive: str, sock: dict) -> primitives.Plan | None:
         planner = {"flip": primitives.plan_flip, "flatten": primitives.plan_flatten}[primitive]
@@ -421,7 +514,7 @@ class Executive:
             if a is None or b is None:
                 skipped.append(f"{ids}: not in frame {body.get('frame_seq')}")
                 continue
-            if not (_flat(a) and _flat(b)) or a.get("inside_out") is True or b.get("inside_out") is True:
+            if not (_flat(a) and _flat(b)) or self._believed_inside_out(a) or self._believed_inside_out(b):
                 skipped.append(f"{ids}: modes {a.get('mode')}/{b.get('mode')}, inside_out "
                                f"{a.get('inside_out')}/{b.get('inside_out')}")
                 continue
@@ -474,14 +567,25 @@ class Executive:
             log.warning("%s plan: a gripper strayed %.0f mm from its waypoints", primitive,
                         motion["max_tracking_error_m"] * 1000)
         needed = {"flip": ("grasp", "lay_start", "lay_end"), "flatten": ("grasp", "release"),
-                  "pair": ("grasp", "place_on_mate", "grasp_pair")}[primitive]
+                  "pair": ("grasp", "place_on_mate", "grasp_pair"), "relay": ("grasp", "release")}[primitive]
         missing = [k for k in needed if k not in points]
         if missing:
             raise primitives.PlanError("E_BAD_VALUE", f"{primitive} plan lacks {missing}")
-        outcome = self.table.apply(primitive, {k: points[k] for k in needed})
+        turn = 0.0
+        if primitive == "relay":
+            turn = plan.find("release").yaw_rad - plan.find("grasp").yaw_rad
+        outcome = self.table.apply(primitive, {k: points[k] for k in needed}, turn_rad=turn)
+        if primitive == "relay" and len(places) == 2:
+            # the looks so far follow the sock to where it was laid
+            self._io_seen += [(places[1], p) for at, p in self._io_seen
+                              if np.linalg.norm(at - places[0]) < SAME_SOCK_RADIUS_M]
         for xy in places or [np.asarray(points["grasp"][:2])]:
             if xy is not None:
                 self._attempts.append((primitive, np.asarray(xy)))
+                if primitive != "relay":
+                    # the sock there changes (or was tried): its earlier looks no longer count
+                    self._io_seen = [(at, p) for at, p in self._io_seen
+                                     if np.linalg.norm(at - xy) >= SAME_SOCK_RADIUS_M]
         return outcome
 
     def _act(self, primitive: str, plan: primitives.Plan, places) -> None:

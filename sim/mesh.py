@@ -1,4 +1,4 @@
-"""Triangulate a sock outline into a flat textured mesh (pure numpy)."""
+"""Triangulate a sock outline into a flat textured mesh; the deepest point of a polygon (pure: numpy, cv2)."""
 
 from __future__ import annotations
 
@@ -97,3 +97,37 @@ def _any_inside_triangle(points: np.ndarray, a, b, c) -> bool:
 def polygon_area(points: np.ndarray) -> float:
     """Unsigned area of a simple polygon ``(N, 2)``."""
     return abs(_signed_area(np.asarray(points, dtype=np.float64)))
+
+
+def deepest_point(polygon, *, cell: float) -> np.ndarray:
+    """The point inside a polygon farthest from its edge (the safest place to pick cloth up).
+
+    Parameters
+    ----------
+    polygon : (N, 2) float64, N >= 3, any units
+    cell : raster cell size in the polygon's units (the answer is within about one cell)
+
+    Returns
+    -------
+    (2,) float64
+    """
+    import cv2
+
+    pts = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 3:
+        raise ValueError(f"polygon needs at least 3 points, got {len(pts)}")
+    if not cell > 0:
+        raise ValueError(f"cell must be > 0, got {cell}")
+    origin = pts.min(axis=0) - 2 * cell
+    size = np.ceil((pts.max(axis=0) - origin) / cell).astype(int) + 3
+    mask = np.zeros((int(size[1]), int(size[0])), dtype=np.uint8)
+    cv2.fillPoly(mask, [np.round((pts - origin) / cell).astype(np.int32).reshape(-1, 1, 2)], 1)
+    if not mask.any():
+        return pts.mean(axis=0)
+    depth = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+    # of the (near-)deepest cells, the one nearest the region's centroid (a bar has a ridge of them)
+    rows, cols = np.nonzero(depth >= depth.max() - 1.0)
+    mr, mc = np.nonzero(mask)
+    d2 = (rows - mr.mean()) ** 2 + (cols - mc.mean()) ** 2
+    k = int(np.argmin(d2))
+    return origin + np.array([cols[k], rows[k]], dtype=np.float64) * cell

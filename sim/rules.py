@@ -4,7 +4,8 @@ Pure (numpy and cv2, no pybullet, no I/O). Outcomes come from this ground truth 
 the daemon's perception:
 
 * a grasp meant for a sock's opening succeeds when it lies within ``opening_tolerance_m`` of the
-  true opening landmark (the middle of the opening's rim, a few mm inside the cloth);
+  true opening rim (the segment across the sock through the opening landmark, a few mm inside
+  the cloth; for a bunched sock the rolled-back rim);
 * **flip**: a flat sock grasped at its opening is pulled over the dowel and comes off turned the
   other way (inside-out becomes rightside-out; a rightside-out sock becomes inside-out, a wrong
   flip) and is laid flat with its opening at the plan's ``lay_start`` and its toe towards
@@ -13,6 +14,8 @@ the daemon's perception:
   plan's ``release`` point, the sock stretching back towards where it was grasped; a bunched sock
   grasped elsewhere stays bunched and is dragged half way (left bunched elsewhere); a flat sock
   grasped at the opening is dragged flat (a wrong flatten);
+* **relay**: a sock picked up anywhere on its cloth is laid back turned about the grasp point
+  (for a second look from another pose); never wrong, it changes only the pose;
 * **pair**: sock A grasped at its opening and laid onto sock B's opening, then both grasped at B's
   opening, go to the paired bin; correct only when A and B are true mates. Any failed grasp or
   placement leaves both where they were.
@@ -139,6 +142,45 @@ def pose_aligning(look: SockLook, opening_xy_m, toward_xy_m) -> tuple[np.ndarray
     yaw = math.atan2(math.sin(yaw), math.cos(yaw))
     xy = np.asarray(opening_xy_m, dtype=np.float64) - _rot(yaw) @ local[0]
     return xy, yaw
+
+
+#: the opening rim ends this far inside the sock's side edges (as the landmarks lie inside the edge)
+RIM_INSET_MM = 6.0
+
+
+def opening_rim_mm(outline_mm, opening_mm) -> np.ndarray:
+    """The opening rim in the sock frame: ``(2, 2)`` end points (mm) of the cut through the
+    outline along the sock frame's y at the opening landmark's x, on the stretch that holds the
+    landmark, ``RIM_INSET_MM`` short of the edges (the landmark itself when the cut is narrower).
+
+    Parameters
+    ----------
+    outline_mm : (N, 2) float64 sock outline (sock frame: the leg along +x from the opening)
+    opening_mm : (2,) the opening landmark
+    """
+    poly = np.asarray(outline_mm, dtype=np.float64).reshape(-1, 2)
+    o = np.asarray(opening_mm, dtype=np.float64).reshape(2)
+    if len(poly) < 3:
+        raise ValueError(f"outline needs at least 3 points, got {len(poly)}")
+    x = o[0]
+    p, q = poly, np.roll(poly, -1, axis=0)
+    crosses = (p[:, 0] - x) * (q[:, 0] - x) < 0
+    crosses |= (p[:, 0] == x) & (q[:, 0] != x)
+    t = (x - p[crosses, 0]) / (q[crosses, 0] - p[crosses, 0])
+    ys = np.sort(p[crosses, 1] + t * (q[crosses, 1] - p[crosses, 1]))
+    lo, hi = o[1], o[1]
+    for y0, y1 in zip(ys[0::2], ys[1::2]):
+        if y0 - RIM_INSET_MM <= o[1] <= y1 + RIM_INSET_MM:
+            lo, hi = min(o[1], y0 + RIM_INSET_MM), max(o[1], y1 - RIM_INSET_MM)
+            break
+    return np.array([[x, lo], [x, hi]])
+
+
+def _point_segment_distance(point, a, b) -> float:
+    ab = b - a
+    denom = float(ab @ ab)
+    t = 0.0 if denom == 0.0 else float(np.clip((point - a) @ ab / denom, 0.0, 1.0))
+    return float(np.linalg.norm(point - (a + t * ab)))
 
 
 def _point_polygon_distance(point, polygon) -> float:
@@ -273,22 +315,48 @@ class Table:
                     best, best_key = s, key
         return best
 
+    def opening_rim_m(self, sock: SockState) -> np.ndarray:
+        """The true opening rim, ``(2, 2)`` table points (m): the segment across the sock through
+        the opening landmark (the middle of the rim, a few mm inside the cloth), ending
+        ``RIM_INSET_MM`` inside the sock's side edges (for a bunched sock, across the rolled-back
+        rim)."""
+        look = self.look(sock)
+        rim = opening_rim_mm(look.outline_mm, look.landmarks_mm["opening"])
+        return frame_to_table(rim, sock.xy_m, sock.yaw_rad)
+
     def opening_error_m(self, sock: SockState, xy_m) -> float:
-        return float(np.linalg.norm(np.asarray(xy_m, dtype=np.float64)[:2] - self.landmark_m(sock, "opening")))
+        """Distance (m) from a grasp point to the sock's true opening rim."""
+        return _point_segment_distance(np.asarray(xy_m, dtype=np.float64)[:2], *self.opening_rim_m(sock))
 
     # ---- primitives -----------------------------------------------------------------------
-    def apply(self, primitive: str, points: dict) -> Outcome:
+    def apply(self, primitive: str, points: dict, *, turn_rad: float = 0.0) -> Outcome:
         """Apply an executed plan. ``points`` maps plan labels to table xy (see module docstring):
         flip needs ``grasp``, ``lay_start``, ``lay_end``; flatten ``grasp``, ``release``; pair
-        ``grasp``, ``place_on_mate``, ``grasp_pair``."""
+        ``grasp``, ``place_on_mate``, ``grasp_pair``; relay ``grasp``, ``release`` (and the
+        gripper's turn between them, ``turn_rad``)."""
         pts = {k: np.asarray(v, dtype=np.float64)[:2] for k, v in points.items()}
+        if primitive == "relay":
+            return self._relay(pts, float(turn_rad))
         if primitive == "flip":
             return self._flip(pts)
         if primitive == "flatten":
             return self._flatten(pts)
         if primitive == "pair":
             return self._pair(pts)
-        raise ValueError(f"unknown primitive {primitive!r}; use flip, flatten or pair")
+        raise ValueError(f"unknown primitive {primitive!r}; use flip, flatten, pair or relay")
+
+    def _relay(self, pts, turn_rad: float) -> Outcome:
+        """A sock picked up anywhere on its cloth moves rigidly with the gripper: turned by
+        ``turn_rad`` about the grasp point and laid at ``release`` (then slides to free space)."""
+        sock = self.touched(pts["grasp"])
+        if sock is None:
+            return Outcome("relay", False, "the grasp closed on no sock")
+        grasp = pts["grasp"]
+        xy = pts["release"] + _rot(turn_rad) @ (sock.xy_m - grasp)
+        self.place(sock, mode=sock.mode, inside_out=sock.inside_out, xy_m=xy,
+                   yaw_rad=math.atan2(math.sin(sock.yaw_rad + turn_rad), math.cos(sock.yaw_rad + turn_rad)))
+        return Outcome("relay", True, f"turned {math.degrees(turn_rad):.0f} deg and laid back",
+                       (sock.index,))
 
     def _flip(self, pts) -> Outcome:
         sock = self.touched(pts["grasp"])

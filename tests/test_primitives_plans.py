@@ -176,3 +176,20 @@ def test_from_json_refuses_malformed_plans():
     assert err.value.code == "E_BAD_VALUE"
     with pytest.raises(PlanError):
         Plan.from_json([1, 2])
+
+
+def test_relay_picks_the_sock_up_turns_it_and_lays_it_back_at_the_point():
+    from primitives import plan_relay
+
+    plan = plan_relay(make_sock("r"), grasp_xy_m=(0.25, -0.1), turn_rad=math.pi)
+    assert plan.primitive == "relay" and plan.sock_ids == ("r",)
+    grasp, release = plan.find("grasp"), plan.find("release")
+    assert grasp.gripper == "closed" and release.gripper == "open" and grasp.arm == "right"
+    np.testing.assert_allclose(grasp.xyz_m[:2], (0.25, -0.1))
+    np.testing.assert_allclose(release.xyz_m[:2], (0.25, -0.1))
+    assert abs(abs(release.yaw_rad - grasp.yaw_rad) - math.pi) < 1e-9
+    assert min(w.xyz_m[2] for w in plan.waypoints) >= 0.0
+    with pytest.raises(PlanError, match="E_UNREACHABLE"):
+        plan_relay(make_sock("r"), grasp_xy_m=(2.0, 0.0))
+    with pytest.raises(PlanError, match="E_BAD_VALUE"):
+        plan_relay(make_sock("r"), grasp_xy_m=(float("nan"), 0.0))

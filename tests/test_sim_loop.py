@@ -168,3 +168,35 @@ def test_pair_reply_about_an_older_frame_is_asked_again():
     batch = exe._pairs(msg)
     assert session.asked == 2
     assert [plan.sock_ids for _, plan, _ in batch] == [("n-0", "n-1")]
+
+
+def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
+    """Unsure: turn the sock in place and look again; still unsure: the mean of the two looks."""
+    from tests.test_primitives_plans import make_sock
+
+    def look(p):
+        sock = make_sock("u", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
+        sock.update(inside_out=None, inside_out_p=p, centroid_table_m=[-0.2, 0.1, 0.0])
+        return {"seq": 1, "socks": [sock]}
+
+    def executive():
+        session = _ScriptedSession([{"frame_seq": 1, "pairs": [], "strays": ["u"]}] * 3)
+        exe = Executive(session, scene=None, table=type("T", (), {"socks": [0]})())
+        exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: None})()
+        return exe
+
+    for second_p, flipped in ((0.62, True), (0.30, False)):
+        exe = executive()
+        first = look(0.66)
+        exe._io_seen.append((np.array([-0.2, 0.1]), 0.66))
+        batch = exe.next_actions(first)
+        assert [primitive for primitive, _, _ in batch] == ["relay"]
+        _, plan, places = batch[0]
+        np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.2, 0.1))
+        exe._attempts += [("relay", np.asarray(p)) for p in places]  # as execute() records it
+        exe._io_seen.append((np.array([-0.2, 0.1]), second_p))
+        batch = exe.next_actions(look(second_p))
+        # mean 0.64 > 0.5: flipped at the perceived opening; mean 0.48: rightside-out, not flipped
+        assert [primitive for primitive, _, _ in batch] == (["flip"] if flipped else [])
+        if flipped:
+            np.testing.assert_allclose(batch[0][1].find("grasp").xyz_m[:2], (-0.3, 0.1))

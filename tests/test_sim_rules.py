@@ -45,10 +45,13 @@ def test_flip_succeeds_only_at_the_opening():
     opening = t.landmark_m(t.socks[0], "opening")
     toe = t.landmark_m(t.socks[0], "toe")
     lay = {"lay_start": opening, "lay_end": toe}
-    for offset in ((0.05, 0.0), (0.0, 0.05), (-0.05, 0.0)):  # 5 cm into, across, beyond the rim
+    # 5 cm into the sock (also 3 cm along the rim), 5 cm beyond the rim, 5 cm past the rim's end
+    for offset in ((0.05, 0.0), (0.05, 0.03), (-0.05, 0.0), (0.0, 0.039 + 0.05)):
         out = t.apply("flip", {"grasp": opening + np.array(offset), **lay})
         assert not out.success, offset
         assert t.socks[0].inside_out  # left as it was
+    # the rim is the whole opening edge: 36 mm from its middle but on it is a grasp of the rim
+    assert t.opening_error_m(t.socks[0], opening + np.array([0.005, 0.036])) == pytest.approx(0.005)
     out = t.apply("flip", {"grasp": opening + np.array([0.01, 0.01]), **lay})
     assert out.success and not out.wrong
     assert not t.socks[0].inside_out
@@ -192,3 +195,42 @@ def test_a_grasp_takes_the_sock_under_the_fingers_before_a_neighbour_at_the_marg
                  [((0.0, 0.0), 0.0), ((-0.252, 0.0), 0.0)])
     s0 = t.socks[0]
     assert t.touched(t.landmark_m(s0, "opening")) is s0
+
+
+def test_relay_turns_the_sock_about_the_grasp_point_and_keeps_its_state():
+    t = table_of([(0, "sideways", True)], [((0.0, 0.0), 0.0)])
+    s = t.socks[0]
+    opening, toe = t.landmark_m(s, "opening"), t.landmark_m(s, "toe")
+    grasp = (opening + toe) / 2
+    out = t.apply("relay", {"grasp": grasp, "release": grasp}, turn_rad=math.pi)
+    assert out.success and not out.wrong and out.socks == (0,)
+    assert s.inside_out and s.mode == "sideways"
+    # half round about the grasp point: opening and toe change places
+    np.testing.assert_allclose(t.landmark_m(s, "opening"), toe, atol=1e-9)
+    np.testing.assert_allclose(t.landmark_m(s, "toe"), opening, atol=1e-9)
+    assert not t.apply("relay", {"grasp": np.array([0.5, 0.4]), "release": grasp}).success
+
+
+def test_deepest_point_of_an_l_shape_lies_in_its_wider_arm():
+    from sim.mesh import deepest_point
+
+    np.testing.assert_allclose(deepest_point([[0, 0], [10, 0], [10, 4], [0, 4]], cell=0.1), (5, 2), atol=0.15)
+    # an L: a 10 x 2 bar and a 4 x 8 foot; the centroid-free answer sits in the foot
+    ell = [[0, 0], [10, 0], [10, 8], [6, 8], [6, 2], [0, 2]]
+    x, y = deepest_point(ell, cell=0.05)
+    assert 6.0 < x < 10.0 and 2.0 < y < 8.0
+    with pytest.raises(ValueError, match="at least 3"):
+        deepest_point([[0, 0], [1, 1]], cell=0.1)
+
+
+def test_opening_rim_spans_the_cut_through_the_opening_landmark():
+    from sim.rules import opening_rim_mm
+
+    outline = np.array([[0, -45], [250, -45], [250, 45], [0, 45]], dtype=np.float64)
+    np.testing.assert_allclose(opening_rim_mm(outline, (6.0, 0.0)), [[6, -39], [6, 39]])
+    # a bunched tube seen from x = 90 with its rim (and landmark) at x = 174: the cut there
+    tube = np.array([[90, -40], [260, -40], [260, 40], [90, 40]], dtype=np.float64)
+    np.testing.assert_allclose(opening_rim_mm(tube, (174.0, 0.0)), [[174, -34], [174, 34]])
+    # a cut narrower than the insets leaves the landmark itself
+    sliver = np.array([[0, -4], [50, -4], [50, 4], [0, 4]], dtype=np.float64)
+    np.testing.assert_allclose(opening_rim_mm(sliver, (6.0, 1.0)), [[6, 1], [6, 1]])
