@@ -145,6 +145,7 @@ class DaemonUnderTest:
 
         self.sub = self.session.declare_subscriber(net.perception_key(CAMERA), on_result)
         self.pub = image_publisher(self.session, net.camera_image_key(CAMERA))
+        self.pub_compressed = image_publisher(self.session, net.camera_compressed_key(CAMERA))
         self._wait_ready()
         self.session.put(net.camera_info_key(CAMERA), camera_info_bytes())
         time.sleep(0.2)
@@ -169,9 +170,10 @@ class DaemonUnderTest:
             return json.loads(reply.ok.payload.to_bytes())
         raise RuntimeError("no status reply")
 
-    def publish(self, frame: bytearray, stamp_ns: int) -> None:
-        _set_stamp(frame, stamp_ns)
-        self.pub.put(bytes(frame))
+    def publish(self, frame: bytearray, stamp_ns: int, *, compressed: bool = False) -> None:
+        """Publish a CDR Image (or CompressedImage) with its header stamp set to ``stamp_ns``."""
+        _set_stamp(frame, stamp_ns)  # both messages start with std_msgs/Header
+        (self.pub_compressed if compressed else self.pub).put(bytes(frame))
 
     def wait_for(self, stamp_ns: int, timeout_s: float) -> tuple[dict, int] | None:
         deadline = time.monotonic() + timeout_s
@@ -194,6 +196,7 @@ class DaemonUnderTest:
         stop_s = time.monotonic() - t0
         self.sub.undeclare()
         self.pub.undeclare()
+        self.pub_compressed.undeclare()
         self.session.close()
         return {"exit_code": rc, "stop_s": round(stop_s, 3)}
 
@@ -208,15 +211,20 @@ def _summary(values) -> dict:
             "mean": None if not v.size else round(float(v.mean()), 2), "max": None if not v.size else round(float(v.max()), 2)}
 
 
-def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout_s: float = 120.0) -> dict:
-    """One frame in flight at a time: publish, wait for its perception message."""
+def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout_s: float = 120.0,
+                compressed: bool = False) -> dict:
+    """One frame in flight at a time: publish, wait for its perception message.
+
+    ``compressed``: send a JPEG CompressedImage (quality 90) instead of the raw rgb8 Image."""
     from daemon import rosmsg
 
-    frame = bytearray(rosmsg.encode_image(rgb, frame_id=CAMERA))
+    load_before = os.getloadavg()[0]
+    frame = bytearray(rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90) if compressed
+                      else rosmsg.encode_image(rgb, frame_id=CAMERA))
     e2e, t_in, t_out, stages, n_socks = [], [], [], {}, []
     for i in range(n_frames + 1):  # the first frame warms up (lazy imports, caches): not counted
         stamp = time.time_ns()
-        dut.publish(frame, stamp)
+        dut.publish(frame, stamp, compressed=compressed)
         got = dut.wait_for(stamp, timeout_s)
         if got is None:
             raise RuntimeError(f"no perception message within {timeout_s} s")
@@ -232,7 +240,9 @@ def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout
             stages.setdefault(k, []).append(v)
         n_socks.append(len(msg["socks"]))
     transport = np.asarray(t_in) + np.asarray(t_out)
-    return {"end_to_end_ms": _summary(e2e), "transport_in_ms": _summary(t_in),
+    return {"input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
+            "loadavg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+            "end_to_end_ms": _summary(e2e), "transport_in_ms": _summary(t_in),
             "transport_out_ms": _summary(t_out), "transport_total_ms": _summary(transport),
             "stages_ms_p50": {k: _pct(v, 50) for k, v in stages.items()},
             "socks_found": {"min": int(min(n_socks)), "max": int(max(n_socks))}}
@@ -325,7 +335,8 @@ def _plot(out_dir: Path, result: dict) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=80)
     ax = axes[0]
     labels, p50, p99 = [], [], []
-    for key, label in (("one_sock", "1 sock"), ("ten_socks", "10 socks"), ("one_sock_rerun_serve", "1 sock, Rerun serve")):
+    for key, label in (("one_sock", "1 sock"), ("one_sock_jpeg", "1 sock, JPEG"), ("ten_socks", "10 socks"),
+                       ("one_sock_rerun_serve", "1 sock, Rerun serve")):
         if key in result["latency"]:
             s = result["latency"][key]["end_to_end_ms"]
             labels.append(label)
@@ -358,6 +369,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     n_one, n_ten, n_serve = (8, 4, 6) if quick else (40, 15, 20)
     sustained_s, soak_s = (15.0, 60.0) if quick else (60.0, 600.0)
+    from sim.world.dataset import GENERATOR_VERSION
+
     t_bench = time.monotonic()
     one, seed_one, skipped_one = scene_that_segments(1, seed=1)
     ten, seed_ten, skipped_ten = scene_that_segments(10, seed=100)
@@ -367,7 +380,10 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                  "seeds": {"one_sock": seed_one, "ten_socks": seed_ten},
                  "seeds_skipped_segmentation_miscount": {"one_sock": skipped_one, "ten_socks": skipped_ten}},
         "quick": quick, "goals": GOALS,
-        "machine": {"cpus": os.cpu_count(), "note": "shared 2-core machine; other work ran at the same time"},
+        "generator_version": GENERATOR_VERSION,
+        "machine": {"cpus": os.cpu_count(), "loadavg_at_start": [round(v, 2) for v in os.getloadavg()],
+                    "note": "shared 2-core machine; other work ran at the same time (load averages "
+                            "per run below)"},
         "decode": decode_cost(one, repeats=10 if quick else 50),
         "latency": {},
     }
@@ -376,6 +392,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         result["degraded_stages"] = dut.status()["degraded"]
         log.info("latency, one sock ...")
         result["latency"]["one_sock"] = latency_run(dut, one, n_frames=n_one)
+        log.info("latency, one sock, JPEG CompressedImage input ...")
+        result["latency"]["one_sock_jpeg"] = latency_run(dut, one, n_frames=n_one, compressed=True)
         log.info("latency, ten socks ...")
         result["latency"]["ten_socks"] = latency_run(dut, ten, n_frames=n_ten)
         log.info("sustained 30 Hz for %.0f s ...", sustained_s)
@@ -405,6 +423,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "backlog_grows": bool(result["soak"]["latency_slope_ms_per_s"] is not None
                               and result["soak"]["latency_slope_ms_per_s"] > 1.0),
     }
+    result["machine"]["loadavg_at_end"] = [round(v, 2) for v in os.getloadavg()]
     result["wall_s"] = round(time.monotonic() - t_bench, 1)
     (out_dir / "daemon.json").write_text(json.dumps(result, indent=2) + "\n")
     _plot(out_dir, result)

@@ -217,10 +217,16 @@ class Perceiver:
     lazy_signatures : leave the pairing signatures out of :meth:`process` (they are not in the
         perception message); :meth:`ensure_signatures` computes them when a pair request or the
         inventory needs them, after the message is out
+    overlap : run the classifiers (bunched, inside-out) of all socks on one extra thread while
+        this thread fits (fit i waits for bunched i only). It helps where a core is free; on a
+        saturated 2-core machine the two threads only contend for the GIL (measured: no gain
+        for one sock, ten socks 15 % slower), so :meth:`from_config` leaves it off. Call
+        :meth:`close` to stop the thread.
     """
 
     def __init__(self, stages: Stages, *, max_socks: int = 20, bunched_threshold: float = 0.5,
-                 degraded: dict[str, str] | None = None, lazy_signatures: bool = False):
+                 degraded: dict[str, str] | None = None, lazy_signatures: bool = False,
+                 overlap: bool = False):
         if max_socks < 1:
             raise ValueError(f"max_socks must be >= 1, got {max_socks}")
         if not 0.0 <= bunched_threshold <= 1.0:
@@ -230,6 +236,24 @@ class Perceiver:
         self.bunched_threshold = bunched_threshold
         self.degraded: dict[str, str] = dict(degraded or {})
         self.lazy_signatures = lazy_signatures
+        self.overlap = overlap
+        self._classify_pool = None  # one thread, made on the first overlapped frame
+        self._pool_lock = threading.Lock()
+
+    def close(self) -> None:
+        """Stop the classifier thread of ``overlap`` (waits for the stage it is in)."""
+        with self._pool_lock:
+            pool, self._classify_pool = self._classify_pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def _pool(self):
+        from concurrent.futures import ThreadPoolExecutor
+
+        with self._pool_lock:
+            if self._classify_pool is None:
+                self._classify_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sockd-classify")
+            return self._classify_pool
 
     @classmethod
     def from_config(cls, perception, *, models_dir: str | None = None) -> "Perceiver":
@@ -237,7 +261,7 @@ class Perceiver:
         stages, degraded = build_real_stages(perception, models_dir=models_dir or None)
         return cls(stages, max_socks=perception.max_socks,
                    bunched_threshold=perception.bunched_threshold, degraded=degraded,
-                   lazy_signatures=True)
+                   lazy_signatures=True, overlap=False)
 
     def process(self, rgb: np.ndarray, *, camera: CameraContext, seq: int = 0,
                 cancelled: Callable[[], bool] | None = None) -> FrameResult:
@@ -264,6 +288,7 @@ class Perceiver:
         st = self.stages
         px_per_mm = camera.px_per_mm
         timings: dict[str, float] = {}
+        timings_lock = threading.Lock()
 
         def timed(name, fn, *args, **kwargs):
             if cancelled is not None and cancelled():
@@ -272,35 +297,73 @@ class Perceiver:
             try:
                 return fn(*args, **kwargs)
             finally:
-                timings[name] = timings.get(name, 0.0) + (time.perf_counter() - t0) * 1e3
+                dt_ms = (time.perf_counter() - t0) * 1e3
+                with timings_lock:
+                    timings[name] = timings.get(name, 0.0) + dt_ms
+
+        def bunched(a: SockAnalysis) -> None:
+            a.bunched_p = float(timed("bunched", st.bunched, rgb, a.region, px_per_mm=px_per_mm))
+
+        def inside_out(a: SockAnalysis) -> None:
+            p, decision = timed("inside_out", st.inside_out, rgb, a.region, px_per_mm=px_per_mm)
+            a.inside_out_p = float(p)
+            a.inside_out = None if decision is None else bool(decision)
+
+        def fit(a: SockAnalysis) -> None:
+            is_bunched = a.bunched_p is not None and a.bunched_p >= self.bunched_threshold
+            out = timed("fit", st.fit, rgb, a.region, px_per_mm=px_per_mm,
+                        mode="bunched" if is_bunched else None)
+            a.fit, a.responses = out if isinstance(out, tuple) else (out, {})
 
         t_start = time.perf_counter()
         regions = timed("segment", st.segment, rgb, px_per_mm=px_per_mm)
         regions = sorted(regions, key=lambda r: -int(r.area_px))[: self.max_socks]
-        analyses = []
-        for i, region in enumerate(regions):
-            a = SockAnalysis(id=f"{camera.name}-{seq}-{i}", region=region)
-            if st.bunched is not None:
-                a.bunched_p = float(timed("bunched", st.bunched, rgb, region, px_per_mm=px_per_mm))
-            if st.inside_out is not None:
-                p, decision = timed("inside_out", st.inside_out, rgb, region, px_per_mm=px_per_mm)
-                a.inside_out_p = float(p)
-                a.inside_out = None if decision is None else bool(decision)
-            if st.fit is not None:
-                bunched = a.bunched_p is not None and a.bunched_p >= self.bunched_threshold
-                out = timed("fit", st.fit, rgb, region, px_per_mm=px_per_mm,
-                            mode="bunched" if bunched else None)
-                a.fit, a.responses = out if isinstance(out, tuple) else (out, {})
+        analyses = [SockAnalysis(id=f"{camera.name}-{seq}-{i}", region=region)
+                    for i, region in enumerate(regions)]
+        if self.overlap and st.fit is not None and (st.bunched or st.inside_out) and analyses:
+            # the classifiers run on their own thread, in order (bunched_i, inside_out_i,
+            # bunched_i+1, ...), while this thread fits: fit i waits only for bunched i (its
+            # mode depends on it). numpy / cv2 release the GIL, so the two cores share the work.
+            self._process_overlapped(analyses, bunched if st.bunched else None,
+                                     inside_out if st.inside_out else None, fit)
+        else:
+            for a in analyses:
+                if st.bunched is not None:
+                    bunched(a)
+                if st.inside_out is not None:
+                    inside_out(a)
+                if st.fit is not None:
+                    fit(a)
+        for a in analyses:
             if st.signature is not None and not self.lazy_signatures:
-                a.signature = np.asarray(timed("signature", st.signature, rgb, region.mask,
+                a.signature = np.asarray(timed("signature", st.signature, rgb, a.region.mask,
                                                px_per_mm=px_per_mm), dtype=np.float64)
-            analyses.append(a)
         t0 = time.perf_counter()
         socks = [sock_to_wire(a, camera=camera, bunched_threshold=self.bunched_threshold) for a in analyses]
         timings["wire"] = (time.perf_counter() - t0) * 1e3
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         return FrameResult(socks=socks, timings_ms={k: round(v, 3) for k, v in timings.items()},
                            analyses=analyses, px_per_mm=px_per_mm, rgb=rgb if self.lazy_signatures else None)
+
+    def _process_overlapped(self, analyses, bunched, inside_out, fit) -> None:
+        pool = self._pool()
+        bunched_done, classified = [], []
+        for a in analyses:
+            bunched_done.append(pool.submit(bunched, a) if bunched is not None else None)
+            classified.append(pool.submit(inside_out, a) if inside_out is not None else None)
+        try:
+            for a, b in zip(analyses, bunched_done):
+                if b is not None:
+                    b.result()
+                fit(a)
+            for c in classified:
+                if c is not None:
+                    c.result()
+        finally:
+            # on an error or a cancel, the classifier thread must not go on with this frame
+            for f in bunched_done + classified:
+                if f is not None:
+                    f.cancel()
 
     def ensure_signatures(self, result: FrameResult, *, only=None) -> float:
         """Compute the missing pairing signatures of a frame's socks (``only``: a predicate on

@@ -184,6 +184,7 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
         t0 = time.monotonic()
         if runner is not None:
             runner.stop(timeout_s=0.8)
+        perceiver.close()
         if transport is not None:
             transport.close()
         session.close()
