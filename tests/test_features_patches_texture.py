@@ -120,3 +120,56 @@ def test_macro_lbp_adds_a_half_scale_histogram():
     assert both.shape == (plain.shape[0], 512)
     np.testing.assert_allclose(both[:, :256] * 2, plain)
     np.testing.assert_allclose(both.sum(1), 1.0)
+
+
+def test_size_mm_golden_and_equal_to_all_pixel_extents():
+    from daemon.perception.features import size_mm
+
+    rect = np.zeros((20, 30), bool)
+    rect[5:9, 3:13] = True  # 10 x 4 px, long axis horizontal
+    assert size_mm(rect, px_per_mm=2.0) == (5.0, 2.0)
+
+    def all_pixels(mask, px_per_mm):
+        ys, xs = np.nonzero(mask)
+        theta = principal_angle_rad(mask)
+        u = np.array([np.cos(theta), -np.sin(theta)])
+        v = np.array([-u[1], u[0]])
+        pts = np.stack([xs, ys], 1).astype(np.float64)
+        a, b = pts @ u, pts @ v
+        return (a.max() - a.min() + 1) / px_per_mm, (b.max() - b.min() + 1) / px_per_mm
+
+    rng = np.random.default_rng(0)
+    for _ in range(60):  # blobs with holes, several components, one-pixel speckle
+        h, w = rng.integers(5, 120, 2)
+        if rng.random() < 0.3:
+            mask = rng.random((h, w)) > 0.7
+        else:
+            mask = cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+        if mask.any():
+            np.testing.assert_allclose(size_mm(mask, px_per_mm=1.5), all_pixels(mask, 1.5),
+                                       rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="non-empty"):
+        size_mm(np.zeros((4, 4), bool), px_per_mm=1.0)
+
+
+def test_upright_mask_equals_the_all_pixel_reference():
+    from daemon.perception.features import upright_mask
+
+    def reference(mask, size_px):
+        theta = principal_angle_rad(mask)
+        ys, xs = np.nonzero(mask)
+        half = int(np.ceil(np.hypot(mask.shape[0], mask.shape[1]) / 2)) + 2
+        big = extract_patches(mask.view(np.uint8), np.array([[xs.mean(), ys.mean()]]),
+                              np.array([theta]), size_px=2 * half,
+                              interpolation=cv2.INTER_NEAREST)[0]
+        ys, xs = np.nonzero(big)
+        crop = big[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
+        return cv2.resize(crop * 255, tuple(size_px), interpolation=cv2.INTER_AREA)
+
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        h, w = rng.integers(8, 150, 2)
+        mask = cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+        if mask.any():
+            np.testing.assert_array_equal(upright_mask(mask, size_px=(128, 64)),
+                                          reference(mask, (128, 64)))

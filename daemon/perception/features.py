@@ -199,13 +199,16 @@ def view_mr8_samples(view: SockView, *, n: int, rng: np.random.Generator) -> np.
 def upright_mask(mask: np.ndarray, *, size_px: tuple[int, int]) -> np.ndarray:
     """The mask turned so its long axis is horizontal, cropped and resized to ``size_px`` (w, h)."""
     theta = principal_angle_rad(mask)
-    ys, xs = np.nonzero(mask)
-    cx, cy = xs.mean(), ys.mean()
+    # centroid from the moments: exact integer sums over the pixels, as a mean of their indices
+    m = cv2.moments(np.ascontiguousarray(mask).view(np.uint8), binaryImage=True)
+    if m["m00"] == 0:
+        raise ValueError("upright_mask needs a non-empty mask")
+    cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
     half = int(np.ceil(np.hypot(mask.shape[0], mask.shape[1]) / 2)) + 2
     big = extract_patches(mask.view(np.uint8), np.array([[cx, cy]]), np.array([theta]),
                           size_px=2 * half, interpolation=cv2.INTER_NEAREST)[0]
-    ys, xs = np.nonzero(big)
-    crop = big[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
+    x0, y0, w, h = cv2.boundingRect(big)
+    crop = big[y0:y0 + h, x0:x0 + w]
     return cv2.resize(crop * 255, tuple(size_px), interpolation=cv2.INTER_AREA)
 
 
@@ -234,11 +237,16 @@ def shape_features(view: SockView, params: FeatureParams = FeatureParams()) -> n
 
 def size_mm(mask: np.ndarray, *, px_per_mm: float) -> tuple[float, float]:
     """Length and width of the mask along its principal axes, mm (length >= width)."""
-    ys, xs = np.nonzero(mask)
     theta = principal_angle_rad(mask)
     u = np.array([np.cos(theta), -np.sin(theta)])
     v = np.array([-u[1], u[0]])
-    pts = np.stack([xs, ys], 1).astype(np.float64)
+    # a linear function's extremes over the mask's pixels lie on its outer borders (past the
+    # extreme pixel, the whole ray is background): those pixels give the same extents, ~20x fewer
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask).view(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        raise ValueError("size_mm needs a non-empty mask")
+    pts = np.vstack([c.reshape(-1, 2) for c in contours]).astype(np.float64)
     a, b = pts @ u, pts @ v
     return float((a.max() - a.min() + 1) / px_per_mm), float((b.max() - b.min() + 1) / px_per_mm)
 
