@@ -524,6 +524,10 @@ class Executive:
             if not (self._allowed("pair", a) and self._allowed("pair", b)):
                 skipped.append(f"{ids}: tried {self.max_attempts_per_sock} times")
                 continue
+            # A (grasped first) is the sock further left (then nearer), whatever order the daemon
+            # names them in, so the retries below go through the four end choices of one pair
+            if tuple(_sock_xy(b)) < tuple(_sock_xy(a)):
+                a, b = b, a
             # tries so far: as perceived, A's ends swapped, B's swapped, both swapped
             n = max(self._tries_near("pair", _sock_xy(a)), self._tries_near("pair", _sock_xy(b)))
             a_use = (swapped_ends(a) if n % 2 == 1 else None) or a

@@ -292,6 +292,23 @@ class Table:
                         return xy, yaw
         return base, yaw_rad
 
+    def scan_free_pose(self, sock: SockState, mode: str, *, rng: np.random.Generator,
+                       occupied: np.ndarray | None = None, step_m: float = 0.02,
+                       n_turns: int = 12) -> tuple[np.ndarray, float] | None:
+        """Any placement of ``sock`` in ``mode`` that fits: every point of a ``step_m`` grid over
+        the view at ``n_turns`` turns, tried in random order; None when the view is full."""
+        occupied = self.occupancy(exclude=(sock.index,)) if occupied is None else occupied
+        outline = self._look_for(sock, mode).outline_mm
+        xs = np.arange(self.view_x_m[0], self.view_x_m[1], step_m)
+        ys = np.arange(self.view_y_m[0], self.view_y_m[1], step_m)
+        yaws = np.arange(n_turns) * (2 * math.pi / n_turns) - math.pi
+        grid = np.array(np.meshgrid(np.arange(len(xs)), np.arange(len(ys)), np.arange(n_turns))).reshape(3, -1).T
+        for i, j, k in grid[rng.permutation(len(grid))]:
+            xy = np.array([xs[i], ys[j]])
+            if self.fits(frame_to_table(outline, xy, yaws[k]), occupied):
+                return xy, float(yaws[k])
+        return None
+
     def place(self, sock: SockState, *, mode: str, inside_out: bool, xy_m, yaw_rad: float) -> None:
         """Set a sock's new state and lay it at the nearest free spot to the asked pose."""
         sock.inside_out = bool(inside_out)
@@ -461,15 +478,35 @@ class Table:
 def make_layout(specs: list, *, modes: list[str], inside_out: list[bool], looks: LookProvider,
                 view_x_m, view_y_m, rng: np.random.Generator, rules: Rules = Rules(),
                 poses: list | None = None) -> Table:
-    """Scatter socks (non-overlapping) in the view: random poses unless ``poses`` gives
-    ``(xy_m, yaw_rad)`` (or None) per sock."""
+    """Scatter socks (non-overlapping, with ``rules.clearance_m`` between them) in the view:
+    random poses unless ``poses`` gives ``(xy_m, yaw_rad)`` (or None) per sock. A crowded table
+    is scattered afresh (up to ``LAYOUT_ATTEMPTS`` times) rather than letting socks overlap."""
     if not (len(specs) == len(modes) == len(inside_out)):
         raise ValueError(f"specs, modes and inside_out need the same length, got {len(specs)}, "
                          f"{len(modes)}, {len(inside_out)}")
-    table = Table([], looks=looks, view_x_m=view_x_m, view_y_m=view_y_m, rules=rules, rng=rng)
-    for i, (spec, mode, inv) in enumerate(zip(specs, modes, inside_out)):
+    for i, mode in enumerate(modes):
         if mode not in (*FLAT_MODES, "bunched"):
             raise ValueError(f"sock {i}: unknown mode {mode!r}")
+    table = Table([], looks=looks, view_x_m=view_x_m, view_y_m=view_y_m, rules=rules, rng=rng)
+    for attempt in range(LAYOUT_ATTEMPTS):
+        last = attempt == LAYOUT_ATTEMPTS - 1
+        if _scatter(table, specs, modes, inside_out, poses, rng=rng, last_attempt=last):
+            break
+    return table
+
+
+#: a crowded table is scattered afresh this many times before socks are squeezed in
+LAYOUT_ATTEMPTS = 8
+
+
+def _scatter(table: Table, specs, modes, inside_out, poses, *, rng: np.random.Generator,
+             last_attempt: bool) -> bool:
+    """One try at scattering the socks onto ``table`` (its sock list is replaced). A sock without
+    a given pose that finds no free spot in 300 random draws fails the try, except on the last
+    one, where the whole view is scanned and, failing that, the nearest free spot to the centre
+    (or an overlap) is taken."""
+    table.socks = []
+    for i, (spec, mode, inv) in enumerate(zip(specs, modes, inside_out)):
         sock = SockState(index=i, spec=spec, pair_id=getattr(spec, "pair_id", None), mode=mode,
                          inside_out=bool(inv), xy_m=np.zeros(2), yaw_rad=0.0, place="limbo")
         table.socks.append(sock)
@@ -484,8 +521,15 @@ def make_layout(specs: list, *, modes: list[str], inside_out: list[bool], looks:
                 sock.xy_m, sock.yaw_rad, placed = xy, yaw, True
                 break
         sock.place = "table"
+        if not placed and given is None:
+            if not last_attempt:
+                return False
+            # a crowded table: scan the whole view (2 cm grid, 12 turns) in random order
+            found = table.scan_free_pose(sock, mode, rng=rng, occupied=occupied)
+            if found is not None:
+                (sock.xy_m, sock.yaw_rad), placed = found, True
         if not placed:
             xy0, yaw0 = (given if given is not None else ((0.0, 0.0), 0.0))
             sock.xy_m, sock.yaw_rad = table.free_pose(sock, mode, xy0, float(yaw0))
             sock.xy_m = np.asarray(sock.xy_m, dtype=np.float64)
-    return table
+    return True

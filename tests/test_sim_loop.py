@@ -200,3 +200,22 @@ def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
         assert [primitive for primitive, _, _ in batch] == (["flip"] if flipped else [])
         if flipped:
             np.testing.assert_allclose(batch[0][1].find("grasp").xyz_m[:2], (-0.3, 0.1))
+
+
+def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_names_the_socks():
+    from tests.test_primitives_plans import make_sock
+
+    a = make_sock("a", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
+    b = make_sock("b", opening=(0.2, -0.1), toe=(0.4, -0.1))
+    a["centroid_table_m"], b["centroid_table_m"] = [-0.2, 0.1, 0.0], [0.3, -0.1, 0.0]
+    msg = {"seq": 3, "socks": [a, b]}
+    session = _ScriptedSession([{"frame_seq": 3, "pairs": [{"sock_ids": ["a", "b"], "cost": 0.1}]},
+                                {"frame_seq": 3, "pairs": [{"sock_ids": ["b", "a"], "cost": 0.1}]}])
+    exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
+    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
+    first = exe._pairs(msg)[0]
+    np.testing.assert_allclose(first[1].find("grasp").xyz_m[:2], (-0.3, 0.1))
+    exe._attempts += [("pair", np.asarray(p)) for p in first[2]]   # the try failed: still there
+    second = exe._pairs(msg)[0]
+    assert second[1].sock_ids == ("a", "b")
+    np.testing.assert_allclose(second[1].find("grasp").xyz_m[:2], (-0.1, 0.1))   # A's other end

@@ -234,3 +234,27 @@ def test_opening_rim_spans_the_cut_through_the_opening_landmark():
     # a cut narrower than the insets leaves the landmark itself
     sliver = np.array([[0, -4], [50, -4], [50, 4], [0, 4]], dtype=np.float64)
     np.testing.assert_allclose(opening_rim_mm(sliver, (6.0, 1.0)), [[6, 1], [6, 1]])
+
+
+def test_a_crowded_table_is_scattered_again_rather_than_overlapping():
+    from sim import rules as rules_mod
+
+    n = 8
+    calls = []
+    real = rules_mod._scatter
+
+    def counting(*args, **kw):
+        calls.append(kw["last_attempt"])
+        return real(*args, **kw)
+
+    rules_mod._scatter, saved = counting, rules_mod._scatter
+    try:
+        t = make_layout([Spec(i // 2) for i in range(n)], modes=["sideways"] * n, inside_out=[False] * n,
+                        looks=rect_looks, view_x_m=(-0.4, 0.4), view_y_m=(-0.3, 0.3),
+                        rng=np.random.default_rng(5))
+    finally:
+        rules_mod._scatter = saved
+    assert len(calls) > 1  # the first scatter got stuck and was drawn again
+    for s in t.socks:
+        others = t.occupancy(exclude=(s.index,))
+        assert t.fits(t.outline_m(s), others), s.index
