@@ -32,8 +32,7 @@ def test_overlap_gives_the_sequential_result():
 
 def test_classifiers_run_on_another_thread_beside_the_fits():
     threads = {"classify": set(), "fit": set()}
-    fit_started = threading.Event()
-    inside_out_while_fitting = []
+    in_fit, classified_during_fit = threading.Event(), threading.Event()
 
     def bunched(rgb, region, *, px_per_mm):
         threads["classify"].add(threading.get_ident())
@@ -41,13 +40,16 @@ def test_classifiers_run_on_another_thread_beside_the_fits():
 
     def inside_out(rgb, region, *, px_per_mm):
         threads["classify"].add(threading.get_ident())
-        inside_out_while_fitting.append(fit_started.is_set())
+        # a handshake with the first fit: it waits for this, so both run at the same time
+        if in_fit.wait(5.0):
+            classified_during_fit.set()
         return fake_inside_out(rgb, region, px_per_mm=px_per_mm)
 
     def fit(rgb, region, *, px_per_mm, mode):
         threads["fit"].add(threading.get_ident())
-        fit_started.set()
-        time.sleep(0.05)  # a slow fit: the classifiers of the next socks go on meanwhile
+        in_fit.set()
+        assert classified_during_fit.wait(5.0), "no classifier ran while the fit did"
+        time.sleep(0.01)
         return fake_fit(rgb, region, px_per_mm=px_per_mm, mode=mode)
 
     p = Perceiver(Stages(segment=fake_segment, bunched=bunched, inside_out=inside_out, fit=fit),
@@ -56,12 +58,11 @@ def test_classifiers_run_on_another_thread_beside_the_fits():
         result = p.process(scene(COLOURS, width=480), camera=CAMERA)
     finally:
         p.close()
-    assert len(result.socks) == 4
+    assert len(result.socks) == 4 and classified_during_fit.is_set()
     assert threads["fit"] == {threading.get_ident()}
     assert len(threads["classify"]) == 1 and threads["classify"] != threads["fit"]
-    assert any(inside_out_while_fitting)
     # stage times are summed per stage; overlapped, their sum may exceed the frame's total
-    assert result.timings_ms["fit"] >= 4 * 50 * 0.9
+    assert result.timings_ms["fit"] >= 4 * 10 * 0.9
 
 
 def test_overlap_errors_and_cancels_propagate_and_the_next_frame_works():
