@@ -190,11 +190,13 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
     counts, ``strays_with_mate``: refused socks whose true mate was also offered for pairing
     (pairable and in view: a pair the matcher left out), ``true_strays_paired``, and
     ``pairable_true_pairs``: true pairs whose both socks the daemon could pair (flat and
-    rightside-out in truth, one region each).
+    rightside-out in truth, one region each); ``judged``: each proposal's true socks, whether
+    they are mates, its cost and confidence.
     """
     ids = look.get("ids", {})
     by_index = {s.index: s for s in table.socks}
     right = wrong = unknown = strays_paired = 0
+    judged = []
     for pair in reply.get("pairs") or []:
         sock_ids = pair.get("sock_ids") or [pair.get("a"), pair.get("b")]
         a, b = (ids.get(i) for i in sock_ids[:2])
@@ -204,10 +206,11 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
         pa, pb = by_index[a].pair_id, by_index[b].pair_id
         if pa is None or pb is None:
             strays_paired += int(pa is None) + int(pb is None)
-        if pa is not None and pa == pb:
-            right += 1
-        else:
-            wrong += 1
+        mates = pa is not None and pa == pb
+        right += int(mates)
+        wrong += int(not mates)
+        judged.append({"true": [a, b], "mates": mates, "cost": _num(pair.get("cost")),
+                       "confidence": _num(pair.get("confidence"))})
     offered = [i for i in (*(i for p in reply.get("pairs") or [] for i in
                               (p.get("sock_ids") or [p.get("a"), p.get("b")])[:2]),
                            *(reply.get("strays") or []))]
@@ -226,7 +229,7 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
                    if all(s.index in single for s in table.socks if s.pair_id == pid))
     return {"seq": reply.get("frame_seq"), "proposed": right + wrong + unknown, "right": right,
             "wrong": wrong, "unknown": unknown, "true_strays_paired": strays_paired,
-            "strays_with_mate": strays_with_mate, "pairable_true_pairs": pairable}
+            "strays_with_mate": strays_with_mate, "pairable_true_pairs": pairable, "judged": judged}
 
 
 def summarize(looks: list[dict], pairs: list[dict], refusals: list[dict]) -> dict:

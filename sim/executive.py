@@ -32,6 +32,8 @@ log = logging.getLogger("sockd.sim")
 
 #: two attempts closer than this (m) are counted as attempts on the same sock
 SAME_SOCK_RADIUS_M = 0.06
+#: a sock whose centroid moved less than this (m) since a try at it has not moved
+STUCK_RADIUS_M = 0.02
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
 STALE_REPLY_WAIT_S = 5.0
 #: a sock the daemon is unsure about is turned this far in place for a second look (half round:
@@ -350,14 +352,14 @@ class Executive:
             for sock in candidates:
                 xy = _sock_xy(sock)
                 tries = self._tries_near(primitive, xy)
-                if self._needs_second_look(primitive, sock, tries):
+                if self._needs_second_look(primitive, sock):
                     relay = self._plan_relay(sock)
                     if relay is not None:
                         batch.append(("relay", *relay))
                     continue
                 if primitive == "flip" and not self._believed_inside_out(sock):
                     continue
-                if primitive == "flatten" and tries >= 2 and self._tries_near("relay", xy):
+                if primitive == "flatten" and self._stuck(xy) >= 2 and self._tries_near("relay", xy):
                     # drawn at twice from two poses and never moved: not a bunch we can open
                     continue
                 other_end = swapped_ends(sock) if tries % 2 == 1 else None
@@ -400,7 +402,7 @@ class Executive:
                        and xy is not None and not self._tries_near("relay", xy))
         return unsure_once or self._believed_inside_out(sock)
 
-    def _needs_second_look(self, primitive: str, sock: dict, tries: int) -> bool:
+    def _needs_second_look(self, primitive: str, sock: dict) -> bool:
         """Whether to turn the sock for a look from another pose before acting: an unsure
         inside-out decision, or a bunched sock still lying where a flatten failed (it did not
         move: perhaps it is flat). Once per place, and at most once per sock in all."""
@@ -409,7 +411,13 @@ class Executive:
             return False
         if primitive == "flip":
             return sock.get("inside_out") is None
-        return tries >= 1
+        return self._stuck(xy) >= 1
+
+    def _stuck(self, xy) -> int:
+        """Flatten tries at the very spot a sock still lies on (a failed flatten of a bunched
+        sock drags it aside; one that slips off a flat sock leaves it where it was)."""
+        return sum(1 for p, at in self._attempts
+                   if p == "flatten" and np.linalg.norm(at - xy) < STUCK_RADIUS_M)
 
     def _plan_relay(self, sock: dict) -> tuple[primitives.Plan, list] | None:
         """Turn the sock half round in place: ``(plan, places)``, places being where the sock is

@@ -219,3 +219,18 @@ def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_nam
     second = exe._pairs(msg)[0]
     assert second[1].sock_ids == ("a", "b")
     np.testing.assert_allclose(second[1].find("grasp").xyz_m[:2], (-0.1, 0.1))   # A's other end
+
+
+def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_one_dragged_aside_is_flattened_again():
+    import primitives
+    from tests.test_primitives_plans import make_sock
+
+    sock = make_sock("k", opening=(-0.2, 0.1), toe=None, mode="bunched")
+    sock["centroid_table_m"] = [-0.25, 0.1, 0.0]
+    plan = primitives.plan_flatten(sock).to_json()
+    for tried_at, expected in (((-0.25, 0.1), "relay"), ((-0.25, 0.05), "flatten")):
+        session = _ScriptedSession([{"plan": plan, "frame_seq": 1}])
+        exe = Executive(session, scene=None, table=type("T", (), {"socks": [0]})())
+        exe._attempts.append(("flatten", np.asarray(tried_at)))
+        batch = exe.next_actions({"seq": 1, "socks": [sock]})
+        assert [primitive for primitive, _, _ in batch] == [expected]
