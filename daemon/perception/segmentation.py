@@ -2,31 +2,47 @@
 
 Backgrounds
 -----------
-``green``: the paper's set-up. A pixel is background when its hue is green and it is saturated
-enough (HSV thresholds); everything else is sock.
+``green``: the paper's set-up. The cloth's colour is modelled in chroma only (CIE a*, b*), so
+shadows on it (darker, same chroma) stay background while green socks and green stripes, whose
+chroma differs from the cloth's, are kept (a hue test alone would cut them out).
 
 ``uniform``: a plain sheet or floor (grey, white, marble...), possibly with a lighting gradient.
 The background colour is modelled as a smooth (quadratic) function of image position in CIE Lab,
-fitted robustly (iteratively re-weighted least squares on the pixels that agree with it, which
-are the majority); a pixel is sock when its colour distance to that surface, in units of the
-background's own robust spread, exceeds ``threshold``. Local texture contrast (the socks' knit
-against a smooth sheet) is added to the score so that white socks on a light sheet still separate.
+fitted robustly (iteratively re-weighted least squares, started from the image border, then on the
+pixels that agree with it, which are the majority); a pixel is sock when its colour distance to
+that surface, in units of the background's own robust spread, exceeds ``threshold``. Local texture
+contrast (the socks' knit against a smooth sheet) is added to the score so that white socks on a
+light sheet still separate.
 
 ``auto``: green when most of the image border is green cloth, else uniform.
 
-Work happens on a copy downscaled to at most ``work_max_px`` pixels on its long side; masks are
-scaled back to the input size.
+Resolution
+----------
+The masks are found on a working copy at about ``work_px_per_mm`` (1 px/mm; at most
+``work_max_px`` on the long side): a sock is then ~90 px wide, plenty for the morphology and the
+splitting, and a 1280x960 frame costs a few milliseconds. Each sock's outline is then refined at
+the input resolution: inside a band of one working pixel around the working-resolution outline,
+the background score is interpolated (bilinearly) to the full-resolution pixels and thresholded
+again, so contours keep sub-working-pixel accuracy.
+
+Clean-up (all sizes in mm)
+--------------------------
+Closing then opening with a disk of ``2 mm`` (gaps in the knit, thin background texture such as
+veins or wrinkles), holes filled, specks under ``min_area_mm2`` dropped, and objects lying along the
+image border for more than ``max_border_contact_mm`` (the edge of the sheet, a floor strip, a
+blanket) dropped: a sock cut by the image border touches it for at most about its width.
 
 Touching socks
 --------------
 Each connected foreground component is split by a marker-controlled watershed on its distance
-transform: markers are the "cores" where the distance is at least ``1 - split_h`` of the
-component's largest inscribed radius (and at least ``min_sock_width_mm / 2``). Two socks touching
-through a neck narrower than their bodies give two cores; then pieces whose shared boundary is
-wider than ``neck_ratio`` of the smaller piece's own radius are merged back (one sock whose
-width varies along its length is not cut). Regions that come from such a split are flagged
+transform (:func:`split_touching`): markers are the "cores" where the distance is at least
+``1 - split_h`` of the component's largest inscribed radius (and at least ``min_sock_width_mm / 2``).
+Two socks touching through a neck narrower than their bodies give two cores; then pieces whose
+shared boundary is wider than ``neck_ratio`` of the smaller piece's own radius are merged back (one
+sock whose width varies along its length is not cut), unless the merged piece would be wider than
+a sock can be (``max_sock_width_mm``). Regions that come from such a split are flagged
 ``touching_others=True``. Socks lying on top of one another with no neck are not separated
-(documented limitation). Specks smaller than ``min_area_mm2`` are dropped.
+(documented limitation).
 """
 
 from __future__ import annotations
@@ -40,6 +56,8 @@ from daemon.perception.checks import check_positive, check_rgb
 from daemon.perception.types import SockRegion
 
 BACKGROUNDS = ("auto", "green", "uniform")
+#: nominal length of a sock lying flat (opening to toe), for :func:`estimate_px_per_mm` (mm)
+NOMINAL_SOCK_LENGTH_MM = 240.0
 
 
 def green_cloth_mask(rgb: np.ndarray, *, hue_range_deg=(70.0, 170.0),
@@ -51,13 +69,13 @@ def green_cloth_mask(rgb: np.ndarray, *, hue_range_deg=(70.0, 170.0),
             & (hsv[..., 1] >= min_saturation * 255) & (hsv[..., 2] >= min_value * 255))
 
 
-def _border(mask_or_img: np.ndarray, frac: float = 0.04) -> np.ndarray:
-    h, w = mask_or_img.shape[:2]
+def _border_values(image: np.ndarray, frac: float = 0.04) -> np.ndarray:
+    """The pixels of a strip of ``frac`` of the short side along the four image borders."""
+    h, w = image.shape[:2]
     b = max(1, int(round(min(h, w) * frac)))
-    return np.concatenate([mask_or_img[:b].reshape(-1, *mask_or_img.shape[2:]),
-                           mask_or_img[-b:].reshape(-1, *mask_or_img.shape[2:]),
-                           mask_or_img[:, :b].reshape(-1, *mask_or_img.shape[2:]),
-                           mask_or_img[:, -b:].reshape(-1, *mask_or_img.shape[2:])])
+    rest = image.shape[2:]
+    return np.concatenate([image[:b].reshape(-1, *rest), image[-b:].reshape(-1, *rest),
+                           image[:, :b].reshape(-1, *rest), image[:, -b:].reshape(-1, *rest)])
 
 
 def _quadratic_design(h: int, w: int, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -66,131 +84,215 @@ def _quadratic_design(h: int, w: int, ys: np.ndarray, xs: np.ndarray) -> np.ndar
     return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
 
 
-def uniform_background_score(rgb: np.ndarray, *, iterations: int = 4, texture_weight: float = 1.0,
-                             use_lightness: bool = True) -> np.ndarray:
-    """How unlike a smooth uniform background each pixel is: (H, W) float32, in robust sigmas.
-
-    ``use_lightness=False`` scores chroma only (a*, b*), so shadows on a coloured cloth, which
-    are darker but of the same chroma, stay background.
-    """
-    rgb = check_rgb(rgb)
-    h, w = rgb.shape[:2]
-    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-    lab = cv2.GaussianBlur(lab, (0, 0), 1.5)
-    step = max(1, int(np.sqrt(h * w / 20000)))
-    ys, xs = np.mgrid[0:h:step, 0:w:step]
-    ys, xs = ys.ravel().astype(np.float64), xs.ravel().astype(np.float64)
-    samples = lab[ys.astype(int), xs.astype(int)].astype(np.float64)
+def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float,
+                      use_lightness: bool, n_samples: int = 6000) -> np.ndarray:
+    """:func:`uniform_background_score` on a smoothed float32 Lab image."""
+    h, w = lab.shape[:2]
+    step = max(1, int(np.sqrt(h * w / n_samples)))
+    grid = lab[step // 2::step, step // 2::step]
+    samples = grid.reshape(-1, 3).astype(np.float64)
+    ys, xs = np.mgrid[step // 2:h:step, step // 2:w:step].astype(np.float64)
+    ys, xs = ys.ravel(), xs.ravel()
     design = _quadratic_design(h, w, ys, xs)
     # start from the image border (mostly floor), so that a column of socks in the middle cannot
     # pull the first fit towards itself; later rounds keep every pixel that agrees with the fit
     bw = max(1.0, 0.06 * min(h, w))
     weights = ((ys < bw) | (ys > h - 1 - bw) | (xs < bw) | (xs > w - 1 - bw)).astype(np.float64)
-    weights += 1e-6
     for _ in range(iterations):
-        sw = np.sqrt(weights)[:, None]
-        coef, *_ = np.linalg.lstsq(design * sw, samples * sw, rcond=None)
+        # weighted least squares by the normal equations: a 6x6 solve, no threaded LAPACK call
+        wd = design * (weights + 1e-6)[:, None]
+        coef = np.linalg.solve(wd.T @ design + 1e-9 * np.eye(6), wd.T @ samples)
         resid = samples - design @ coef
-        inl = resid[weights > 0.5]
+        inl = resid[weights > 0.5] if np.count_nonzero(weights > 0.5) >= 12 else resid
         spread = 1.4826 * np.median(np.abs(inl - np.median(inl, axis=0)), axis=0) + 0.5
         dist = np.sqrt(np.sum((resid / spread) ** 2, axis=1))
-        weights = (dist < 2.5).astype(np.float64) + 1e-6
+        weights = (dist < 2.5).astype(np.float64)
     # the surface is smooth: evaluate it on a coarse grid and enlarge
     gh, gw = max(2, h // 8), max(2, w // 8)
     gy, gx = np.mgrid[0:gh, 0:gw].astype(np.float64)
     coarse = _quadratic_design(h, w, (gy * (h - 1) / (gh - 1)).ravel(), (gx * (w - 1) / (gw - 1)).ravel())
     surface = cv2.resize((coarse @ coef).reshape(gh, gw, 3).astype(np.float32), (w, h),
                          interpolation=cv2.INTER_LINEAR)
-    resid = (lab - surface) / spread.astype(np.float32)
-    if not use_lightness:
-        resid = resid[..., 1:]
-    score = np.sqrt(np.sum(resid ** 2, axis=2))
+    channels = (0, 1, 2) if use_lightness else (1, 2)
+    lab_c, surface_c = cv2.split(lab), cv2.split(surface)
+    sq = None
+    for c in channels:
+        # one channel at a time with OpenCV (no full-size temporaries of all three)
+        d = cv2.subtract(lab_c[c], surface_c[c])
+        d = cv2.multiply(d, d, scale=float(1.0 / spread[c] ** 2))
+        sq = d if sq is None else cv2.add(sq, d)
+    score = cv2.sqrt(sq)
     if texture_weight > 0 and use_lightness:
-        gray = lab[..., 0]
+        gray = lab_c[0]
         mean = cv2.blur(gray, (7, 7))
         local_sd = np.sqrt(np.maximum(cv2.blur(gray * gray, (7, 7)) - mean * mean, 0))
-        bg_sd = float(np.median(local_sd))  # the background is the majority of pixels
-        score = score + texture_weight * np.maximum(local_sd - bg_sd, 0) / (bg_sd + 1.0)
-    return score.astype(np.float32)
+        bg_sd = float(np.median(local_sd[::2, ::2]))  # the background is the majority of pixels
+        score += (texture_weight / (bg_sd + 1.0)) * np.maximum(local_sd - bg_sd, 0)
+    return score.astype(np.float32, copy=False)
+
+
+def _smoothed_lab(rgb: np.ndarray, sigma_px: float) -> np.ndarray:
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+    return cv2.GaussianBlur(lab, (0, 0), sigma_px) if sigma_px > 0 else lab
+
+
+def uniform_background_score(rgb: np.ndarray, *, iterations: int = 4, texture_weight: float = 1.0,
+                             use_lightness: bool = True, smooth_px: float = 1.5) -> np.ndarray:
+    """How unlike a smooth uniform background each pixel is: (H, W) float32, in robust sigmas.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8
+    iterations : rounds of the robust (re-weighted) fit of the background surface
+    texture_weight : weight of the local-contrast term (0: colour only)
+    use_lightness : False scores chroma only (a*, b*), so shadows on a coloured cloth, which
+        are darker but of the same chroma, stay background.
+    smooth_px : Gaussian smoothing (sigma, px) of the Lab image before scoring
+    """
+    rgb = check_rgb(rgb)
+    return _background_score(_smoothed_lab(rgb, smooth_px), iterations=iterations,
+                             texture_weight=texture_weight, use_lightness=use_lightness)
 
 
 def _auto_background(rgb: np.ndarray) -> str:
     green = green_cloth_mask(rgb)
-    return "green" if _border(green).mean() > 0.5 else "uniform"
+    return "green" if _border_values(green).mean() > 0.5 else "uniform"
 
 
-def _components_to_regions(labels: np.ndarray, n: int, *, scale: float, out_shape, min_area_px: float,
-                           touching: set[int]) -> list[SockRegion]:
-    regions = []
-    for lab in range(1, n + 1):
-        small = labels == lab
-        if not small.any():
-            continue
-        if scale != 1.0:
-            mask = cv2.resize(small.view(np.uint8), (out_shape[1], out_shape[0]),
-                              interpolation=cv2.INTER_NEAREST).astype(bool)
-        else:
-            mask = small
-        area = int(np.count_nonzero(mask))
-        if area < min_area_px:
-            continue
-        regions.append(region_from_mask(mask, touching_others=lab in touching))
-    return regions
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool mask with every background area not connected to the image border filled."""
+    padded = np.pad(np.asarray(mask, dtype=bool), 1).view(np.uint8)
+    flood = padded.copy()
+    cv2.floodFill(flood, None, (0, 0), 1)
+    return padded[1:-1, 1:-1].astype(bool) | (flood[1:-1, 1:-1] == 0)
 
 
 def region_from_mask(mask: np.ndarray, *, touching_others: bool = False) -> SockRegion:
     """Build a :class:`SockRegion` (largest outer contour, counter-clockwise, bbox, area)."""
     mask = np.asarray(mask, dtype=bool)
-    if not mask.any():
+    if mask.ndim != 2:
+        raise ValueError(f"region_from_mask needs a 2-D (H, W) mask, got shape {mask.shape}")
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    if w == 0 or h == 0:
         raise ValueError("region_from_mask needs a mask with at least one pixel")
-    contours, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return _region_in_box(mask, x, y, w, h, touching_others=touching_others)
+
+
+def _region_in_box(mask: np.ndarray, x: int, y: int, w: int, h: int, *,
+                   touching_others: bool) -> SockRegion:
+    """:func:`region_from_mask` when the mask's pixels all lie in the box (x, y, w, h)."""
+    crop = np.ascontiguousarray(mask[y:y + h, x:x + w]).view(np.uint8)
+    contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(x, y))
     contour = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64)
     # counter-clockwise as seen in the image (y down): positive signed area in (x, -y)
-    x, y = contour[:, 0], -contour[:, 1]
-    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:
+    cx, cy = contour[:, 0], -contour[:, 1]
+    if np.sum(cx * np.roll(cy, -1) - np.roll(cx, -1) * cy) < 0:
         contour = contour[::-1].copy()
-    ys, xs = np.nonzero(mask)
-    bbox = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
-    return SockRegion(mask=mask, contour_px=contour, bbox_px=bbox, area_px=int(mask.sum()),
-                      touching_others=touching_others)
+    bx, by, bw, bh = cv2.boundingRect(crop)
+    return SockRegion(mask=mask, contour_px=contour, bbox_px=(x + bx, y + by, x + bx + bw, y + by + bh),
+                      area_px=int(np.count_nonzero(crop)), touching_others=touching_others)
 
 
-def _merge_wide_necks(ws: np.ndarray, dist: np.ndarray, n: int, *, neck_ratio: float) -> np.ndarray:
+# --------------------------------------------------------------------------------------------
+# Splitting touching socks
+# --------------------------------------------------------------------------------------------
+
+
+def _boundary_necks(ws: np.ndarray, dist: np.ndarray, n: int) -> np.ndarray:
+    """(n + 1, n + 1) float: half the widest width of the shared boundary of each pair of pieces
+    (the largest distance-transform value on it), 0 where two pieces do not touch."""
+    neck = np.zeros((n + 1, n + 1), np.float32)
+    for a, b, da, db in ((ws[:, :-1], ws[:, 1:], dist[:, :-1], dist[:, 1:]),
+                         (ws[:-1], ws[1:], dist[:-1], dist[1:])):
+        t = (a != b) & (a > 0) & (b > 0)
+        if t.any():
+            d = np.maximum(da[t], db[t])
+            np.maximum.at(neck, (a[t], b[t]), d)
+            np.maximum.at(neck, (b[t], a[t]), d)
+    return neck
+
+
+def _inscribed_radius(mask: np.ndarray) -> float:
+    """Radius (px) of the largest disk inside a bool mask."""
+    return float(cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5).max())
+
+
+def _merge_wide_necks(ws: np.ndarray, dist: np.ndarray, n: int, *, neck_ratio: float,
+                      max_radius_px: float | None = None) -> np.ndarray:
     """Merge watershed pieces whose shared boundary is not a real neck.
 
     Two pieces stay apart only when the widest point of the boundary between them (the largest
     distance-transform value on it, i.e. half the neck width) is below ``neck_ratio`` times the
-    smaller of the two pieces' own largest inscribed radius.
+    smaller of the two pieces' own largest inscribed radius, or when their union would have an
+    inscribed radius above ``max_radius_px`` (wider than one sock: two socks side by side).
     """
     ws = ws.copy()
+    labels = np.arange(n + 1)
+    peaks = np.zeros(n + 1, np.float32)
+    np.maximum.at(peaks, ws.ravel(), dist.ravel())
+    peaks[0] = 0
+    neck = _boundary_necks(ws, dist, n)
+    refused: set[tuple[int, int]] = set()
     while True:
-        peaks = {m: float(dist[ws == m].max()) for m in range(1, n + 1) if np.any(ws == m)}
-        best = None
-        for axis in (0, 1):
-            a = ws.take(range(ws.shape[axis] - 1), axis=axis)
-            b = ws.take(range(1, ws.shape[axis]), axis=axis)
-            da = dist.take(range(ws.shape[axis] - 1), axis=axis)
-            touching = (a != b) & (a > 0) & (b > 0)
-            for i, j, d in zip(a[touching], b[touching], da[touching]):
-                key = (min(i, j), max(i, j))
-                if best is None or key not in best:
-                    best = best or {}
-                    best[key] = d
-                else:
-                    best[key] = max(best[key], d)
-        merged = False
-        for (i, j), neck in sorted((best or {}).items(), key=lambda kv: -kv[1]):
-            if neck >= neck_ratio * min(peaks[i], peaks[j]):
-                ws[ws == j] = i
-                merged = True
-                break
-        if not merged:
-            return ws
+        smaller = np.minimum(peaks[:, None], peaks[None, :])
+        ratio = np.where(neck > 0, neck / np.maximum(smaller, 1e-6), 0)
+        for i, j in refused:
+            ratio[i, j] = ratio[j, i] = 0
+        i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        if ratio[i, j] < neck_ratio:
+            return labels[ws]
+        if max_radius_px is not None:
+            current = labels[ws]
+            radius_i, radius_j, radius = (_inscribed_radius(m) for m in
+                                          (current == i, current == j, (current == i) | (current == j)))
+            # two socks side by side: the union is much fatter than either piece, and fatter
+            # than a sock can be (a sock bent at a neck is not: its union is as thick as its body)
+            if radius > max_radius_px and radius > 1.25 * max(radius_i, radius_j):
+                refused.add((min(i, j), max(i, j)))
+                continue
+        labels[labels == j] = i
+        neck[i] = np.maximum(neck[i], neck[j])
+        neck[:, i] = neck[i]
+        neck[i, i] = 0
+        neck[j] = 0
+        neck[:, j] = 0
+        peaks[i] = max(peaks[i], peaks[j])
+        peaks[j] = 0
+
+
+def _split_component(part: np.ndarray, *, min_width_px: float, split_h: float, neck_ratio: float,
+                     max_radius_px: float | None) -> tuple[np.ndarray, int]:
+    """Split one connected component (a bool crop): (labels 0..n, n)."""
+    dist = cv2.distanceTransform(np.pad(part, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    peak = float(dist.max())
+    # cores: where the component is thicker than (1 - split_h) of its thickest point; a neck
+    # thinner than that separates two cores
+    core = (dist >= max((1.0 - split_h) * peak, min_width_px / 2)).view(np.uint8)
+    n_markers, markers = cv2.connectedComponents(core, connectivity=8)
+    n_markers -= 1
+    if n_markers <= 1:
+        return part.astype(np.int32), 1
+    ws = watershed(-dist, markers, mask=part)
+    ws = _merge_wide_necks(ws, dist, n_markers, neck_ratio=neck_ratio, max_radius_px=max_radius_px)
+    pieces = np.unique(ws[ws > 0])
+    relabel = np.zeros(int(ws.max()) + 1, np.int32)
+    relabel[pieces] = np.arange(1, pieces.size + 1)
+    return relabel[ws], int(pieces.size)
 
 
 def split_touching(mask: np.ndarray, *, min_width_px: float, split_h: float = 0.35,
-                   neck_ratio: float = 0.6):
-    """Split one foreground mask into sock components (watershed on the distance transform).
+                   neck_ratio: float = 0.6, max_radius_px: float | None = None):
+    """Split a foreground mask into sock components (watershed on the distance transform).
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+    min_width_px : a split piece must be at least this wide
+    split_h : relative depth of a distance-transform saddle that splits two cores
+    neck_ratio : pieces whose shared boundary is wider than this fraction of the smaller piece's
+        inscribed radius are merged back
+    max_radius_px : pieces are not merged back when their union would have a larger inscribed
+        radius (None: no limit)
 
     Returns
     -------
@@ -198,38 +300,91 @@ def split_touching(mask: np.ndarray, *, min_width_px: float, split_h: float = 0.
     n : int
     split : set of labels that came out of a split component
     """
-    comp, n_comp = ndi.label(mask)
+    mask = np.asarray(mask, dtype=bool)
+    if mask.ndim != 2:
+        raise ValueError(f"split_touching needs a 2-D (H, W) mask, got shape {mask.shape}")
+    n_comp, comp, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
     labels = np.zeros(mask.shape, np.int32)
     next_label = 1
     split = set()
-    for c in range(1, n_comp + 1):
-        sl = ndi.find_objects((comp == c).astype(np.int8))[0]
-        sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+    for c in range(1, n_comp):
+        x, y, w, h = stats[c, :4]
+        sl = (slice(y, y + h), slice(x, x + w))
         part = comp[sl] == c
-        dist = cv2.distanceTransform(np.pad(part, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
-        peak = float(dist.max())
-        # cores: where the component is thicker than (1 - split_h) of its thickest point; a neck
-        # thinner than that separates two cores
-        core = dist >= max((1.0 - split_h) * peak, min_width_px / 2)
-        markers, n_markers = ndi.label(core)
-        if n_markers <= 1:
-            labels[sl][part] = next_label
-            next_label += 1
-            continue
-        ws = watershed(-dist, markers, mask=part)
-        ws = _merge_wide_necks(ws, dist, n_markers, neck_ratio=neck_ratio)
-        pieces = [m for m in range(1, n_markers + 1) if np.any(ws == m)]
-        for m in pieces:
-            labels[sl][ws == m] = next_label
-            if len(pieces) > 1:
-                split.add(next_label)
-            next_label += 1
+        pieces, n = _split_component(part, min_width_px=min_width_px, split_h=split_h,
+                                     neck_ratio=neck_ratio, max_radius_px=max_radius_px)
+        view = labels[sl]
+        view[part] = pieces[part] + (next_label - 1)
+        if n > 1:
+            split.update(range(next_label, next_label + n))
+        next_label += n
     return labels, next_label - 1, split
+
+
+# --------------------------------------------------------------------------------------------
+# From the working resolution back to the input
+# --------------------------------------------------------------------------------------------
+
+
+def _label_medians(values: np.ndarray, labels: np.ndarray, n: int, *, bin_width: float = 0.25,
+                   n_bins: int = 512) -> np.ndarray:
+    """Median of ``values`` (>= 0) per label 1..n from a histogram (``bin_width`` resolution, values
+    above the last bin counted in it): (n + 1,) float32, 0 for labels without pixels."""
+    inside = labels > 0
+    bins = np.minimum((values[inside] / bin_width).astype(np.int64), n_bins - 1)
+    hist = np.bincount(labels[inside].astype(np.int64) * n_bins + bins,
+                       minlength=(n + 1) * n_bins).reshape(n + 1, n_bins)
+    cum = np.cumsum(hist, axis=1)
+    half = cum[:, -1:] / 2.0
+    median_bin = np.argmax(cum >= np.maximum(half, 1e-9), axis=1)
+    medians = ((median_bin + 0.5) * bin_width).astype(np.float32)
+    medians[cum[:, -1] == 0] = 0.0
+    return medians
+
+
+def _refine_labels(labels: np.ndarray, score: np.ndarray, threshold: float, *, crop_work,
+                   crop_full, edge_level: float, band_px: int = 2) -> np.ndarray:
+    """Labels at the input resolution inside ``crop_full``, each outline re-thresholded on the
+    bilinearly interpolated score in a band of ``band_px`` working pixels around it.
+
+    A sock's edge is blurred over a pixel or two; the threshold in the band is ``edge_level`` of
+    the way from the background (score 0) to the sock's own median score (at least
+    ``threshold``), so the outline sits where the edge is, not where the background's noise ends.
+    """
+    wy, wx = crop_work
+    lab = np.ascontiguousarray(labels[wy, wx])
+    labf = lab.astype(np.float32)
+    kernel = np.ones((2 * band_px + 1, 2 * band_px + 1), np.uint8)
+    # inner: the whole neighbourhood carries the same label; grown: background next to a label
+    lo = cv2.erode(labf, kernel)
+    hi = cv2.dilate(labf, np.ones((3, 3), np.uint8))
+    inner = np.where((lo == cv2.dilate(labf, kernel)) & (lab > 0), labf, 0)
+    grown = np.where(lab > 0, labf, hi)
+    n = int(lab.max())
+    crop_score = np.ascontiguousarray(score[wy, wx])
+    level = _label_medians(crop_score[::2, ::2], inner[::2, ::2].astype(np.int32), n)
+    per_label = np.maximum(threshold, edge_level * level)
+    per_label[0] = np.inf
+    normalised = crop_score / per_label[grown.astype(np.int32)]
+    fy, fx = crop_full
+    size = (fx.stop - fx.start, fy.stop - fy.start)
+    inner_up = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST_EXACT)
+    grown_up = cv2.resize(grown, size, interpolation=cv2.INTER_NEAREST_EXACT)
+    score_up = cv2.resize(normalised.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
+    out = np.where(inner_up > 0, inner_up, np.where(score_up > 1.0, grown_up, 0))
+    return out.astype(np.int32)
+
+
+def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int) -> float:
+    return min(1.0, work_px_per_mm / px_per_mm, work_max_px / max(shape[:2]))
 
 
 def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold: float = 4.0,
                   min_area_mm2: float = 2000.0, min_sock_width_mm: float = 40.0,
-                  split_h: float = 0.35, work_max_px: int = 640) -> list[SockRegion]:
+                  max_sock_width_mm: float = 130.0, split_h: float = 0.35,
+                  max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
+                  work_px_per_mm: float = 1.0,
+                  work_max_px: int = 640) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
 
     Parameters
@@ -237,11 +392,14 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     rgb : (H, W, 3) uint8
     px_per_mm : float > 0, image scale (decides the speck and width limits)
     background : {"auto", "green", "uniform"}
-    threshold : float, background-distance score above which a pixel is sock (uniform model)
+    threshold : float, background-distance score above which a pixel is sock
     min_area_mm2 : float, drop components smaller than this
     min_sock_width_mm : float, a split piece must be at least this wide
+    max_sock_width_mm : float, pieces are not merged into something wider than this
     split_h : float in (0, 1), relative depth of a distance-transform saddle that splits socks
-    work_max_px : int, long side of the working copy
+    max_border_contact_mm : float, drop objects lying along the image border for longer than this
+    work_px_per_mm : float, scale of the working copy (never above the input's)
+    work_max_px : int, most pixels on the long side of the working copy
 
     Returns
     -------
@@ -251,28 +409,100 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
     if background not in BACKGROUNDS:
         raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
+    check_positive(threshold, "threshold")
+    check_positive(work_px_per_mm, "work_px_per_mm")
+    if not 0.0 < split_h < 1.0:
+        raise ValueError(f"split_h must be in (0, 1), got {split_h}")
+    if int(work_max_px) < 16:
+        raise ValueError(f"work_max_px must be at least 16, got {work_max_px}")
     h, w = rgb.shape[:2]
-    scale = min(1.0, work_max_px / max(h, w))
-    small = rgb if scale == 1.0 else cv2.resize(rgb, (max(1, round(w * scale)), max(1, round(h * scale))),
-                                                interpolation=cv2.INTER_AREA)
-    work_px_per_mm = px_per_mm * scale
+    scale = _work_scale(rgb.shape, px_per_mm, work_px_per_mm, int(work_max_px))
+    if scale < 1.0:
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    else:
+        small = rgb
+    sh, sw = small.shape[:2]
+    ppm = px_per_mm * sw / w  # the working copy's scale
     kind = _auto_background(small) if background == "auto" else background
-    # a green cloth is a uniform background too: the colour-distance model keeps green socks and
-    # green stripes (a hue test alone would cut them out); the hue decides "auto" only
-    fg = uniform_background_score(small, use_lightness=kind != "green") > threshold
+    lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
+    score = _background_score(lab, iterations=4, texture_weight=1.0, use_lightness=kind != "green")
+    fg = (score > threshold).view(np.uint8)
     # clean-up: close small gaps in the knit, remove thin background texture (veins, wrinkles)
-    k = max(3, int(round(2.0 * work_px_per_mm)) | 1)
+    k = max(3, int(round(2.0 * ppm)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    fg = cv2.morphologyEx(fg.view(np.uint8), cv2.MORPH_CLOSE, kernel)
-    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel).astype(bool)
-    fg = ndi.binary_fill_holes(fg)
-    min_area_work = min_area_mm2 * work_px_per_mm ** 2
-    comp, n = ndi.label(fg)
-    if n:
-        areas = ndi.sum(np.ones_like(comp), comp, index=np.arange(1, n + 1))
-        fg = np.isin(comp, np.nonzero(areas >= min_area_work)[0] + 1)
-    labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * work_px_per_mm,
-                                      split_h=split_h)
-    regions = _components_to_regions(labels, n, scale=scale, out_shape=(h, w),
-                                     min_area_px=min_area_mm2 * px_per_mm ** 2, touching=split)
+    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
+    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
+    fg = fill_holes(fg.view(bool))
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.view(np.uint8), connectivity=8)
+    if n <= 1:
+        return []
+    on_border = np.bincount(np.concatenate([comp[0], comp[-1], comp[1:-1, 0], comp[1:-1, -1]]),
+                            minlength=n)
+    # an object along the border (the sheet's edge, a floor strip): long contact that is a good
+    # share of its outline; a sock cut by the border touches it for about its width only
+    outline = 2 * (stats[:, cv2.CC_STAT_WIDTH] + stats[:, cv2.CC_STAT_HEIGHT])
+    along_border = (on_border > max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
+    keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_mm2 * ppm ** 2) & ~along_border
+    keep[0] = False
+    fg = keep[comp]
+    labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
+                                      max_radius_px=max_sock_width_mm * ppm / 2)
+    if n == 0:
+        return []
+    # one crop (working and input resolution) around all socks, a working pixel of margin
+    ys, xs = np.nonzero(labels.any(axis=1))[0], np.nonzero(labels.any(axis=0))[0]
+    y0, y1 = max(int(ys[0]) - 2, 0), min(int(ys[-1]) + 3, sh)
+    x0, x1 = max(int(xs[0]) - 2, 0), min(int(xs[-1]) + 3, sw)
+    # the input-resolution crop that maps back onto the working crop
+    fy = slice(round(y0 * h / sh), round(y1 * h / sh))
+    fx = slice(round(x0 * w / sw), round(x1 * w / sw))
+    if scale < 1.0:
+        full = _refine_labels(labels, score, threshold, crop_work=(slice(y0, y1), slice(x0, x1)),
+                              crop_full=(fy, fx), edge_level=edge_level)
+    else:
+        full = np.where(labels[y0:y1, x0:x1] > 0, labels[y0:y1, x0:x1], 0)
+    regions = []
+    min_area_px = min_area_mm2 * px_per_mm ** 2
+    # each label's box inside the input-resolution crop, from its working-resolution box
+    boxes = ndi.find_objects(labels[y0:y1, x0:x1])
+    ry, rx = full.shape[0] / (y1 - y0), full.shape[1] / (x1 - x0)
+    for lab_id, box in enumerate(boxes, start=1):
+        if box is None:
+            continue
+        by = slice(max(int((box[0].start - 1) * ry), 0), min(int(np.ceil((box[0].stop + 1) * ry)), full.shape[0]))
+        bx = slice(max(int((box[1].start - 1) * rx), 0), min(int(np.ceil((box[1].stop + 1) * rx)), full.shape[1]))
+        piece = full[by, bx] == lab_id
+        if np.count_nonzero(piece) < min_area_px:
+            continue
+        mask = np.zeros((h, w), bool)
+        oy, ox = fy.start + by.start, fx.start + bx.start
+        mask[oy:oy + piece.shape[0], ox:ox + piece.shape[1]] = piece
+        regions.append(_region_in_box(mask, ox, oy, piece.shape[1], piece.shape[0],
+                                      touching_others=lab_id in split))
     return sorted(regions, key=lambda r: -r.area_px)
+
+
+def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOCK_LENGTH_MM,
+                       rough_px_per_mm: float | None = None) -> float:
+    """Estimate the scale of a photograph of flat socks from the socks' own lengths.
+
+    The image is segmented at a rough scale (``rough_px_per_mm``; default: the long side is taken
+    to span 1.6 m, a bed or a stretch of floor), and the median long side of the socks'
+    minimum-area rectangles is taken to be ``sock_length_mm``. For photographs without a ruler
+    (the real piles); a camera with calibration knows its scale instead.
+
+    Returns
+    -------
+    float, px per mm; the rough scale when no sock is found
+    """
+    rgb = check_rgb(rgb)
+    check_positive(sock_length_mm, "sock_length_mm")
+    rough = (max(rgb.shape[:2]) / 1600.0 if rough_px_per_mm is None
+             else check_positive(rough_px_per_mm, "rough_px_per_mm"))
+    segment = segment_socks if segment is None else segment
+    regions = segment(rgb, px_per_mm=rough)
+    if not regions:
+        return rough
+    longs = [max(cv2.minAreaRect(r.contour_px.astype(np.float32))[1]) for r in regions]
+    return float(np.median(longs)) / sock_length_mm

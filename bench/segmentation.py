@@ -1,0 +1,246 @@
+"""Segmentation benchmark: accuracy on the synthetic world, the real pile photographs, and speed.
+
+Data
+----
+- synthetic paper set (``bench.common.paper_dataset()``, subset ``paper``): one sock per
+  1280x960 image at 3 px/mm on the green cloth. Per image: the number of regions found (1
+  expected), the IoU of the best region with the true mask, and the boundary error (mean and
+  95th percentile distance, in mm, from the found contour to the true one).
+- synthetic piles (subset ``piles``): 10 socks per image at 1 px/mm on the green cloth, a grey
+  sheet and a light floor, socks placed without overlap. Regions are matched to true socks one
+  to one (Hungarian on IoU); count, mean matched IoU, socks found (IoU > 0.5).
+- real piles: ``../shared/real-socks/dev/piles-*.jpg`` (10 socks each, a grey bed sheet), scaled
+  to 1600 px on the long side; the scale is estimated from the socks' own lengths
+  (:func:`daemon.perception.segmentation.estimate_px_per_mm`). Count of regions, and an overlay
+  PNG per photo (``bench/out/segmentation_<photo>.png``) to judge the masks by eye.
+- timing: ``segment_socks`` on 1280x960 frames from the sock world (``bench.daemon_bench``'s
+  ``synthetic_frame``: one sock and ten socks at 1 px/mm on the green cloth) and on one paper
+  image (3 px/mm): wall p50 / p95 and process CPU time per call.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+log = logging.getLogger("sockd.bench.segmentation")
+
+REPO = Path(__file__).resolve().parents[1]
+REAL_DIR = REPO.parent / "shared" / "real-socks" / "dev"
+#: processing size (long side) of the real photographs (they are ~4000 px), as bench/pairing.py
+REAL_LONG_SIDE_PX = 1600
+#: socks per real pile photograph (README of the photographs)
+REAL_PILE_SOCKS = 10
+
+
+def _stats(values) -> dict:
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return {"n": 0}
+    return {"n": int(v.size), "mean": round(float(v.mean()), 4), "p5": round(float(np.percentile(v, 5)), 4),
+            "p50": round(float(np.median(v)), 4), "p95": round(float(np.percentile(v, 95)), 4),
+            "min": round(float(v.min()), 4), "max": round(float(v.max()), 4)}
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 0.0
+
+
+def boundary_error_px(found: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Distance (px) from each boundary pixel of ``found`` to the boundary of ``truth``."""
+    def edge(m):
+        m = m.view(np.uint8)
+        return (m - cv2.erode(m, np.ones((3, 3), np.uint8))).astype(bool)
+
+    truth_edge = edge(truth)
+    if not truth_edge.any():
+        return np.array([np.inf])
+    dist = cv2.distanceTransform((~truth_edge).view(np.uint8), cv2.DIST_L2, 5)
+    return dist[edge(found)]
+
+
+def match_regions(regions, instances: np.ndarray, n_true: int) -> tuple[list[float], int]:
+    """One-to-one match of regions to true socks by IoU; (IoU per true sock, regions unmatched)."""
+    ious = np.zeros((n_true, len(regions)))
+    for k in range(1, n_true + 1):
+        truth = instances == k
+        x0, y0, x1, y1 = cv2.boundingRect(truth.view(np.uint8))
+        for j, r in enumerate(regions):
+            rx0, ry0, rx1, ry1 = r.bbox_px
+            if rx0 < x0 + x1 and x0 < rx1 and ry0 < y0 + y1 and y0 < ry1:
+                ious[k - 1, j] = _iou(r.mask, truth)
+    rows, cols = linear_sum_assignment(-ious) if len(regions) else ([], [])
+    per_sock = [0.0] * n_true
+    for i, j in zip(rows, cols):
+        per_sock[i] = float(ious[i, j])
+    return per_sock, len(regions) - len(rows)
+
+
+def synthetic_paper(segment, root: Path, *, limit: int | None) -> dict:
+    from sim.world import load_dataset
+
+    counts, ious, err_mean_mm, err_p95_mm = [], [], [], []
+    for i, (rgb, gt) in enumerate(load_dataset(root, subset="paper")):
+        if limit is not None and i >= limit:
+            break
+        ppm = float(gt["px_per_mm"])
+        regions = segment(rgb, px_per_mm=ppm)
+        truth = gt["instances"] == 1
+        counts.append(len(regions))
+        if not regions:
+            ious.append(0.0)
+            continue
+        best = max(regions, key=lambda r: _iou(r.mask, truth))
+        ious.append(_iou(best.mask, truth))
+        err = boundary_error_px(best.mask, truth) / ppm
+        err_mean_mm.append(float(err.mean()))
+        err_p95_mm.append(float(np.percentile(err, 95)))
+    counts = np.asarray(counts)
+    return {"images": int(counts.size), "px_per_mm": 3.0,
+            "one_region": round(float(np.mean(counts == 1)), 4),
+            "count_histogram": {int(c): int(n) for c, n in zip(*np.unique(counts, return_counts=True))},
+            "iou": _stats(ious), "boundary_error_mean_mm": _stats(err_mean_mm),
+            "boundary_error_p95_mm": _stats(err_p95_mm)}
+
+
+def synthetic_piles(segment, root: Path) -> dict:
+    from sim.world import load_dataset
+
+    by_bg: dict[str, dict] = {}
+    for rgb, gt in load_dataset(root, subset="piles"):
+        n_true = len(gt["socks"])
+        regions = segment(rgb, px_per_mm=float(gt["px_per_mm"]))
+        per_sock, extra = match_regions(regions, gt["instances"], n_true)
+        entry = by_bg.setdefault(gt["background"], {"images": 0, "exact_count": 0, "counts": [],
+                                                    "socks": 0, "found_iou_0.5": 0, "ious": []})
+        entry["images"] += 1
+        entry["exact_count"] += int(len(regions) == n_true)
+        entry["counts"].append(f"{len(regions)}/{n_true}")
+        entry["socks"] += n_true
+        entry["found_iou_0.5"] += int(np.sum(np.asarray(per_sock) > 0.5))
+        entry["ious"].extend(per_sock)
+    for entry in by_bg.values():
+        entry["iou"] = _stats(entry.pop("ious"))
+    return by_bg
+
+
+def estimate_scale(segment, rgb) -> float:
+    from daemon.perception.segmentation import estimate_px_per_mm
+
+    return estimate_px_per_mm(rgb, segment=segment)
+
+
+def overlay(rgb: np.ndarray, regions, *, long_side_px: int = 900) -> np.ndarray:
+    """BGR picture: each region's mask tinted in its own colour, its contour and its number."""
+    s = long_side_px / max(rgb.shape[:2])
+    small = cv2.resize(rgb, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    out = small[:, :, ::-1].astype(np.float32)
+    rng = np.random.default_rng(0)
+    for k, r in enumerate(sorted(regions, key=lambda r: (r.bbox_px[1], r.bbox_px[0]))):
+        colour = rng.integers(60, 255, 3).astype(np.float32)
+        m = cv2.resize(r.mask.view(np.uint8), (small.shape[1], small.shape[0]),
+                       interpolation=cv2.INTER_NEAREST).astype(bool)
+        out[m] = 0.55 * out[m] + 0.45 * colour
+        pts = np.round(r.contour_px * s).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], True, colour.tolist(), 2, cv2.LINE_AA)
+        cy, cx = np.mean(np.nonzero(m), axis=1) if m.any() else (0, 0)
+        cv2.putText(out, str(k + 1), (int(cx) - 8, int(cy) + 8), cv2.FONT_HERSHEY_SIMPLEX, 0.8,
+                    (0, 0, 255), 2, cv2.LINE_AA)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
+    files = sorted(REAL_DIR.glob("piles-*.jpg"))
+    if not files:
+        return {"skipped": f"real photographs not found at {REAL_DIR}"}
+    result = {}
+    for path in files:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        s = REAL_LONG_SIDE_PX / max(bgr.shape[:2])
+        rgb = cv2.cvtColor(cv2.resize(bgr, None, fx=s, fy=s, interpolation=cv2.INTER_AREA),
+                           cv2.COLOR_BGR2RGB)
+        t0 = time.perf_counter()
+        ppm = estimate_scale(segment, rgb)
+        regions = segment(rgb, px_per_mm=ppm)
+        wall = time.perf_counter() - t0
+        stem = path.stem.replace("piles-straight_line-", "pile_")
+        png = out_dir / f"segmentation_{stem}.png"
+        if write_png:
+            cv2.imwrite(str(png), overlay(rgb, regions), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        result[path.name] = {"regions": len(regions), "expected": REAL_PILE_SOCKS,
+                             "px_per_mm_estimated": round(ppm, 3),
+                             "image_wh": [rgb.shape[1], rgb.shape[0]],
+                             "areas_mm2": sorted((round(r.area_px / ppm ** 2) for r in regions), reverse=True),
+                             "touching_flagged": int(sum(r.touching_others for r in regions)),
+                             "scale_and_segment_s": round(wall, 3), "overlay": png.name}
+    return result
+
+
+def time_segment(segment, rgb, *, px_per_mm: float, repeats: int) -> dict:
+    regions = segment(rgb, px_per_mm=px_per_mm)  # warm-up (imports, caches)
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        segment(rgb, px_per_mm=px_per_mm)
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return {"regions": len(regions), "image_wh": [rgb.shape[1], rgb.shape[0]], "px_per_mm": px_per_mm,
+            "wall_ms": {k: v for k, v in _stats(wall).items() if k in ("n", "p50", "p95", "mean", "max")},
+            "cpu_ms": {k: v for k, v in _stats(cpu).items() if k in ("p50", "p95", "mean")}}
+
+
+def timing(segment, root: Path, *, repeats: int) -> dict:
+    from bench.daemon_bench import synthetic_frame
+    from sim.world import load_dataset
+
+    one, seed_one = synthetic_frame(1, seed=1)
+    ten, seed_ten = synthetic_frame(10, seed=100)
+    paper_rgb, paper_gt = next(iter(load_dataset(root, subset="paper")))
+    return {"one_sock_1280x960_green_1ppm": {**time_segment(segment, one, px_per_mm=1.0, repeats=repeats),
+                                             "seed": seed_one},
+            "ten_socks_1280x960_green_1ppm": {**time_segment(segment, ten, px_per_mm=1.0, repeats=repeats),
+                                              "seed": seed_ten},
+            "paper_image_1280x960_3ppm": time_segment(segment, paper_rgb,
+                                                      px_per_mm=float(paper_gt["px_per_mm"]),
+                                                      repeats=repeats)}
+
+
+def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> dict:
+    """Every measurement above for one segmentation function (``segment(rgb, *, px_per_mm)``)."""
+    from bench.common import paper_dataset
+    from sim.world.dataset import GENERATOR_VERSION
+
+    root = paper_dataset()
+    t0 = time.perf_counter()
+    result = {
+        "data": {"synthetic": f"sock world {GENERATOR_VERSION}, data set {root.name} "
+                              "(paper subset: 1 sock / image, 3 px/mm, green cloth; piles: 10 socks, "
+                              "1 px/mm, green cloth / grey sheet / light floor)",
+                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side",
+                 "generator_version": GENERATOR_VERSION},
+        "quick": quick,
+        "timing": timing(segment, root, repeats=10 if quick else 50),
+        "synthetic_paper": synthetic_paper(segment, root, limit=40 if quick else None),
+        "synthetic_piles": synthetic_piles(segment, root),
+        "real_piles": real_piles(segment, out_dir, write_png=write_png),
+    }
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    return result
+
+
+def main(out_dir: Path, *, quick: bool) -> dict:
+    from daemon.perception.segmentation import segment_socks
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = evaluate(segment_socks, out_dir, quick=quick)
+    result["machine"] = {"cpus": 2, "note": "shared 2-core machine; other work ran at the same time"}
+    (out_dir / "segmentation.json").write_text(json.dumps(result, indent=2))
+    return result
