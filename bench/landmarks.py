@@ -100,6 +100,9 @@ def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_conto
             preds["model_unknown"] = ({n: np.array(l.px) for n, l in sock_fit.landmarks.items()}
                                       if sock_fit.ok else {})
             preds["mode_unknown"] = sock_fit.mode
+            if known is not None and mode != "sideways":
+                # heel up or down when the model (a flat tube) is known, the face is not
+                preds["heel_side"] = fitter.heel_up_or_down(obs, known)
         if need_contour:
             cfits, _ = shape_fitter.fit_models(rgb, region, px_per_mm=ppm,
                                                mode="bunched" if mode == "bunched" else mode)
@@ -175,6 +178,20 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
     return results
 
 
+def mode_report(pairs: list[tuple[str, str | None]]) -> dict:
+    """Accuracy over (true, chosen) mode pairs, per true mode, and the confusion counts."""
+    if not pairs:
+        return {"accuracy": None, "n": 0}
+    per_mode, confusion = {}, {}
+    for true in sorted({t for t, _ in pairs}):
+        chosen = [c for t, c in pairs if t == true]
+        per_mode[true] = {"accuracy": round(float(np.mean([c == true for c in chosen])), 4),
+                          "n": len(chosen)}
+        confusion[true] = {str(c): chosen.count(c) for c in sorted(set(chosen), key=str)}
+    return {"accuracy": round(float(np.mean([t == c for t, c in pairs])), 4), "n": len(pairs),
+            "per_true_mode": per_mode, "confusion": confusion}
+
+
 def iter_socks(root: Path, *, keep):
     """Stream ``(rgb, sample, truth_sock)`` of the paper set's socks whose id ``keep`` accepts
     (read from disk on each pass, so 800 full images never sit in memory together)."""
@@ -225,7 +242,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     log.info("patch features of every sock in %.0f s", time.perf_counter() - t0)
     per_split = []
     fit_ms, fit_cpu_ms = [], []
-    mode_hits = []
+    mode_pairs: list[tuple[str, str | None]] = []       # (true mode, model-unknown mode)
+    heel_side_pairs: list[tuple[str, str]] = []          # (true, chosen) with the heel model known
     for split in range(n_splits):
         rng = np.random.default_rng(1000 + split)
         shuffled = rng.permutation(sock_ids)
@@ -251,7 +269,9 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
             if ms is not None:
                 fit_ms.append(ms[0])
                 fit_cpu_ms.append(ms[1])
-                mode_hits.append(preds.get("mode_unknown") == sample.mode)
+                mode_pairs.append((sample.mode, preds.get("mode_unknown")))
+            if "heel_side" in preds:
+                heel_side_pairs.append((sample.mode, preds["heel_side"]))
             for k, val in _score(preds, sample, sock).items():
                 scores.setdefault(k, []).append(val)
         per_split.append(scores)
@@ -300,7 +320,10 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                            "initialisations), detector responses included; p50/p95 wall clock "
                            "and cpu_* process CPU time, on this shared 2-core machine (loaded by "
                            "other work while it ran: the CPU time is the fairer figure)"},
-        "mode_unknown_accuracy": round(float(np.mean(mode_hits)), 4) if mode_hits else None,
+        "mode_unknown_accuracy": (round(float(np.mean([t == p for t, p in mode_pairs])), 4)
+                                  if mode_pairs else None),
+        "mode_unknown": mode_report(mode_pairs),
+        "heel_side_model_known": mode_report(heel_side_pairs),
         "real_photographs": real,
     }
     (out_dir / "landmarks.json").write_text(json.dumps(result, indent=2))

@@ -44,6 +44,7 @@ class FitSettings:
     max_sweeps_per_phase : coordinate-descent sweeps per phase at most
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
+    distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
     """
 
     weights: sf.CostWeights = sf.CostWeights()
@@ -56,6 +57,8 @@ class FitSettings:
     landmark_inset_mm: float = LANDMARK_INSET_MM
     max_sweeps_per_phase: int = 12
     prune_margin: float | None = 0.35
+    distance_cell_mm: float = 0.5
+    min_improvement: float = 1e-12
 
 
 @dataclass(frozen=True)
@@ -161,7 +164,9 @@ class SockModelFitter:
         margin = 0.15 * float(np.ptp(contour, axis=0).max())
         obs = sf.SockObservation(
             sf.resample_closed(contour, n_points=self.settings.n_contour_points),
-            sf.contour_distance_grid(contour, margin_px=margin), px_per_mm)
+            sf.contour_distance_grid(contour, margin_px=margin,
+                                     cell_px=max(1.0, self.settings.distance_cell_mm * px_per_mm)),
+            px_per_mm)
         if self.detectors is not None:
             obs.crop = self.detectors.crop(rgb, region, px_per_mm=px_per_mm)
             obs.patches = self.detectors.patch_responses(obs.crop, region, px_per_mm=px_per_mm,
@@ -182,16 +187,17 @@ class SockModelFitter:
             return sf.tube_cost(obs, p, k, weights=weights, bounds=st.bounds,
                                 segments=segments).total
 
-        def segments_fn(p, k):
-            return sf.nearest_segments(obs.contour_px, geo.tube_polygon(p, heel_sign=k)[0],
-                                       n_nearest=3)
+        def exact_fn(p, k):
+            c = sf.tube_cost(obs, p, k, weights=weights, bounds=st.bounds, n_nearest=3)
+            return c.total, c.nearest
 
         coords = sf.coordinates_for(sf.TUBE_LAYOUT, size_px=frame.length_px, width_px=x0[0, 7],
                                     free_points=(0, 1, 2), free_lengths=(7,), late_lengths=(6,))
         res = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.TUBE_LAYOUT,
-                                    segments_fn=segments_fn,
+                                    exact_fn=exact_fn,
                                     max_sweeps_per_phase=st.max_sweeps_per_phase,
-                                    prune_margin=st.prune_margin)
+                                    prune_margin=st.prune_margin,
+                                    min_improvement=st.min_improvement)
         detail = sf.tube_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.tube_polygon(res.params, heel_sign=kinds, inset_px=inset)
         out = []
@@ -213,16 +219,18 @@ class SockModelFitter:
             return sf.bunched_cost(obs, p, k, weights=weights, bounds=st.bounds,
                                    segments=segments).total
 
-        def segments_fn(p, k):
-            return sf.nearest_segments(obs.contour_px, geo.bunched_polygon(p)[0], n_nearest=3)
+        def exact_fn(p, k):
+            c = sf.bunched_cost(obs, p, k, weights=weights, bounds=st.bounds, n_nearest=3)
+            return c.total, c.nearest
 
         coords = sf.coordinates_for(sf.BUNCHED_LAYOUT, size_px=frame.length_px,
                                     width_px=2 * x0[0, 6], free_points=(0, 1),
                                     free_lengths=(6, 7, 8), late_lengths=(4, 5))
         res = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.BUNCHED_LAYOUT,
-                                    segments_fn=segments_fn,
+                                    exact_fn=exact_fn,
                                     max_sweeps_per_phase=st.max_sweeps_per_phase,
-                                    prune_margin=st.prune_margin)
+                                    prune_margin=st.prune_margin,
+                                    min_improvement=st.min_improvement)
         detail = sf.bunched_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.bunched_polygon(res.params, inset_px=inset)
         return [ModelFit("bunched", res.params[i], 0.0, float(res.cost[i]),
@@ -286,8 +294,7 @@ class SockModelFitter:
         if best.model == "side":
             out_mode, names = "sideways", ("opening", "heel", "toe")
         elif best.model == "heel":
-            out_mode = (mode if mode in ("heel_up", "heel_down")
-                        else self._heel_up_or_down(rgb, region, obs, best))
+            out_mode = mode if mode in ("heel_up", "heel_down") else self.heel_up_or_down(obs, best)
             names = ("opening", "toe")
         else:
             out_mode, names = "bunched", ("opening",)
@@ -299,10 +306,18 @@ class SockModelFitter:
         return SockFit(ok=True, mode=out_mode, landmarks=landmarks, polygon_px=best.polygon_px,
                        cost=best.cost)
 
-    def _heel_up_or_down(self, rgb: np.ndarray, region: SockRegion, obs: sf.SockObservation,
-                         fit: ModelFit) -> str:
-        """heel_up when the interior heel detector responds around the joint, else heel_down."""
-        if self.detectors is None or "heel.heel_visible" not in self.detectors.svms:
+    def heel_up_or_down(self, obs: sf.SockObservation, fit: ModelFit) -> str:
+        """heel_up or heel_down: the heel up / down classifier on the fitted opening and toe
+        (``LandmarkDetectors.heel_up_probability``); detectors without one fall back to the
+        interior heel detector around the joint."""
+        if self.detectors is None:
+            return "heel_down"
+        p_up = self.detectors.heel_up_probability(obs.crop, fit.landmarks_px["opening"],
+                                                  fit.landmarks_px["toe"],
+                                                  px_per_mm=obs.px_per_mm)
+        if p_up is not None:
+            return "heel_up" if p_up >= 0.5 else "heel_down"
+        if "heel.heel_visible" not in self.detectors.svms:
             return "heel_down"
         # the heel pocket's cup shows on the upper face somewhere along the middle of the tube
         toe, joint, opening = fit.params[0:2], fit.params[2:4], fit.params[4:6]
@@ -318,7 +333,7 @@ class SockModelFitter:
                      names: tuple[str, ...]) -> np.ndarray:
         """Detector response at each landmark times how well the outline fits near it."""
         out = []
-        _, c2m = sf.shape_cost_mm(obs, fit.polygon_px[None], np.full((1, len(fit.polygon_px)),
+        _, c2m, _ = sf.shape_cost_mm(obs, fit.polygon_px[None], np.full((1, len(fit.polygon_px)),
                                   1.0 / len(fit.polygon_px)), alpha=0.5)
         for n in names:
             p = fit.landmarks_px[n]

@@ -23,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from daemon.perception.distance import chi2_distances
 from daemon.perception.modelio import load_model, save_model
@@ -35,10 +35,11 @@ from daemon.perception.lbp import N_BINS, local_binary_pattern
 from daemon.perception.sockmodel_fit import Grid, resample_closed
 from daemon.perception.types import SockRegion
 
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4   # 4: patch statistics read every 2nd pixel of large patches; uint8 grey
 LBP_METHOD = "uniform"
 MODEL_STEM = "landmarks"
 MODEL_KIND = "sock landmark detectors"
+HEEL_SIDE_STEM = "heel_side"
 
 CONTOUR_DETECTORS = {"sideways": ("opening", "heel", "toe", "generic"),
                      "heel": ("opening", "toe", "generic")}
@@ -64,11 +65,18 @@ class PatchSettings:
 DEFAULT_PATCHES = PatchSettings()
 
 
-def _disk_offsets(radius_px: float) -> np.ndarray:
+def _disk_offsets(radius_px: float, *, stride: int = 1) -> np.ndarray:
+    """Integer offsets (n, 2) within ``radius_px`` of the origin, every ``stride``-th pixel."""
     r = int(np.ceil(radius_px))
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-    keep = xx * xx + yy * yy <= radius_px * radius_px
+    keep = (xx * xx + yy * yy <= radius_px * radius_px) & (xx % stride == 0) & (yy % stride == 0)
     return np.stack([xx[keep], yy[keep]], axis=1)
+
+
+def patch_stride(radius_px: float) -> int:
+    """Pixel stride of the patch statistics: every pixel of small patches, every 2nd row and
+    column of patches over 12 px in radius (still ~100+ pixels per histogram, 4x fewer reads)."""
+    return 2 if radius_px > 12.0 else 1
 
 
 @dataclass(frozen=True)
@@ -82,42 +90,43 @@ class SockCrop:
 
     codes: np.ndarray        # (h, w) uint8
     hue: np.ndarray          # (h, w) uint8 in [0, 20)
-    gray: np.ndarray         # (h, w) float32
+    gray: np.ndarray         # (h, w) uint8
     mask: np.ndarray         # (h, w) bool
     origin_px: tuple[int, int]
     sock_hue: np.ndarray     # (20,) float64
     sock_gray: float
 
 
+#: OpenCV hue (0..179) -> bin of ``color.hue_histogram``, as a lookup table
+_HUE_LUT = np.minimum(np.arange(256) * N_HUE_BINS // 180, N_HUE_BINS - 1).astype(np.uint8)
+
+
 def _hue_bins(rgb: np.ndarray, *, min_saturation: float = 0.15, min_value: float = 0.15) -> np.ndarray:
     """Per-pixel bins of ``color.hue_histogram`` (same rule): (h, w) uint8 in [0, 20)."""
-    import cv2
-
     hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
-    bins = np.minimum(hsv[..., 0].astype(np.int32) * N_HUE_BINS // 180, N_HUE_BINS - 1)
-    colourless = (hsv[..., 1] < min_saturation * 255) | (hsv[..., 2] < min_value * 255)
-    return np.where(colourless, N_HUE_BINS, bins).astype(np.uint8)
+    bins = cv2.LUT(np.ascontiguousarray(hsv[..., 0]), _HUE_LUT)
+    # saturation or value below the thresholds (same strict "<" as hue_histogram)
+    colourless = (cv2.compare(np.ascontiguousarray(hsv[..., 1]), min_saturation * 255, cv2.CMP_LT)
+                  | cv2.compare(np.ascontiguousarray(hsv[..., 2]), min_value * 255, cv2.CMP_LT))
+    bins[colourless.astype(bool)] = N_HUE_BINS
+    return bins
 
 
 def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int) -> SockCrop:
     """Codes and maps of the sock's bounding box padded by ``pad_px`` (clipped to the image)."""
-    import cv2
-
     bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
     if bw == 0 or bh == 0:
         raise ValueError("the sock mask is empty; need at least one pixel")
     h, w = mask.shape
     x0, x1 = max(0, bx - pad_px), min(w, bx + bw + pad_px)
     y0, y1 = max(0, by - pad_px), min(h, by + bh + pad_px)
-    sub = rgb[y0:y1, x0:x1]
-    subf = sub.astype(np.float32)
-    gray = subf[..., 0] * 0.299 + subf[..., 1] * 0.587 + subf[..., 2] * 0.114
+    sub = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+    gray = cv2.cvtColor(sub, cv2.COLOR_RGB2GRAY)          # 0.299 R + 0.587 G + 0.114 B, rounded
     m = mask[y0:y1, x0:x1]
     hue = _hue_bins(sub)
     sock_hue = np.bincount(hue[m], minlength=N_COLOUR_BINS).astype(np.float64)
-    return SockCrop(local_binary_pattern(np.round(gray).astype(np.uint8), method=LBP_METHOD), hue,
-                    gray, m, (int(x0), int(y0)), sock_hue / sock_hue.sum(),
-                    float(gray[m].mean()))
+    return SockCrop(local_binary_pattern(gray, method=LBP_METHOD), hue, gray, m,
+                    (int(x0), int(y0)), sock_hue / sock_hue.sum(), float(gray[m].mean()))
 
 
 def patch_crop(rgb: np.ndarray, mask: np.ndarray, *, px_per_mm: float,
@@ -128,7 +137,7 @@ def patch_crop(rgb: np.ndarray, mask: np.ndarray, *, px_per_mm: float,
 
 
 def _gather(crop: SockCrop, centres_px: np.ndarray, radius_px: float):
-    off = _disk_offsets(radius_px)
+    off = _disk_offsets(radius_px, stride=patch_stride(radius_px))
     h, w = crop.mask.shape
     c = np.round(centres_px - np.array(crop.origin_px)).astype(np.intp)
     x = c[:, None, 0] + off[None, :, 0]
@@ -145,18 +154,25 @@ def _binned(values: np.ndarray, valid: np.ndarray, n_bins: int) -> np.ndarray:
     return hist / np.maximum(valid.sum(axis=1), 1)[:, None]
 
 
-def _patch_stats(crop: SockCrop, centres_px: np.ndarray, *, radius_px: float):
-    """LBP histograms (P, n_bins), disc fills (P,) and relative grey / colour (P, 2) in one pass."""
+def _patch_means(crop: SockCrop, centres_px: np.ndarray, *, radius_px: float):
+    """LBP histograms (P, n_bins), disc fills (P,), grey level / the sock's (P,) and hue
+    chi-squared distance to the sock's (P,), in one pass over the patch pixels."""
     xi, yi, valid, n_off = _gather(crop, centres_px, radius_px)
     hist = _binned(crop.codes[yi, xi], valid, N_BINS[LBP_METHOD])
     n = np.maximum(valid.sum(axis=1), 1)
     mean_gray = np.where(valid, crop.gray[yi, xi], 0.0).sum(axis=1) / n
-    rel = np.clip(0.5 + 4.0 * (mean_gray / max(crop.sock_gray, 1.0) - 1.0), 0.0, 1.0)
     hue = _binned(crop.hue[yi, xi], valid, N_COLOUR_BINS)
     num = (hue - crop.sock_hue) ** 2
     den = hue + crop.sock_hue
     chi = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0).sum(axis=1)
-    return hist, valid.sum(axis=1) / n_off, np.stack([rel, np.clip(chi / 2.0, 0.0, 1.0)], axis=1)
+    return hist, valid.sum(axis=1) / n_off, mean_gray / max(crop.sock_gray, 1.0), chi
+
+
+def _patch_stats(crop: SockCrop, centres_px: np.ndarray, *, radius_px: float):
+    """LBP histograms (P, n_bins), disc fills (P,) and relative grey / colour (P, 2) in one pass."""
+    hist, fill, grey, chi = _patch_means(crop, centres_px, radius_px=radius_px)
+    rel = np.clip(0.5 + 4.0 * (grey - 1.0), 0.0, 1.0)
+    return hist, fill, np.stack([rel, np.clip(chi / 2.0, 0.0, 1.0)], axis=1)
 
 
 def patch_histograms(crop: SockCrop, centres_px: np.ndarray, *, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -189,8 +205,6 @@ def contour_centres(contour_px: np.ndarray, *, px_per_mm: float,
 def interior_centres(mask: np.ndarray, *, px_per_mm: float,
                      patches: PatchSettings = DEFAULT_PATCHES) -> np.ndarray:
     """Patch centres on a square grid inside the mask (at least half a radius from the edge)."""
-    import cv2
-
     step = patches.interior_step_mm * px_per_mm
     ys, xs = np.nonzero(mask)
     gx = np.arange(xs.min() + step / 2, xs.max(), step)
@@ -208,8 +222,6 @@ def box_fill(mask: np.ndarray, centres_px: np.ndarray, *, radius_px: float,
              origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
     """Share of the sock in the square of a disc's area about each centre (P,), via an integral
     image (pixels beyond the crop count as background)."""
-    import cv2
-
     half = max(1, int(round(radius_px * np.sqrt(np.pi) / 2)))
     padded = np.pad(mask.astype(np.uint8), half + 1)
     integral = cv2.integral(padded)
@@ -252,19 +264,36 @@ def response_grids_at(centres_px: np.ndarray, values: dict[str, np.ndarray], *,
     """Put patch responses on a regular grid: each cell takes its nearest centre's response,
     fading with a Gaussian of the distance to it (so points far from every patch read ~0).
 
+    The nearest centre comes from a distance transform with labels of the centres' cells (a
+    cell on a tie or near one may take a neighbouring centre, whose patch overlaps); the fade
+    uses the exact distance to the centre taken.
+
     Parameters
     ----------
     centres_px : (P, 2) patch centres; values : name -> (P,) responses at those centres
     bbox_px : (x0, y0, x1, y1) the area to cover, padded by ``pad_px``
     """
+    centres_px = np.asarray(centres_px, dtype=np.float64)
+    if centres_px.ndim != 2 or centres_px.shape[1] != 2 or len(centres_px) == 0:
+        raise ValueError(f"centres_px needs shape (P>=1, 2), got {centres_px.shape}")
     x0, y0, x1, y1 = bbox_px
     gx = np.arange(x0 - pad_px, x1 + pad_px + cell_px, cell_px)
     gy = np.arange(y0 - pad_px, y1 + pad_px + cell_px, cell_px)
-    px, py = np.meshgrid(gx, gy)
-    d, i = cKDTree(centres_px).query(np.stack([px.ravel(), py.ravel()], axis=1))
-    fade = np.exp(-0.5 * (d / falloff_px) ** 2)
-    return {name: Grid((v[i] * fade).reshape(px.shape), (float(gx[0]), float(gy[0])), float(cell_px))
-            for name, v in values.items()}
+    cx = np.clip(np.round((centres_px[:, 0] - gx[0]) / cell_px).astype(np.intp), 0, len(gx) - 1)
+    cy = np.clip(np.round((centres_px[:, 1] - gy[0]) / cell_px).astype(np.intp), 0, len(gy) - 1)
+    seeds = np.full((len(gy), len(gx)), 255, np.uint8)
+    seeds[cy, cx] = 0
+    _, labels = cv2.distanceTransformWithLabels(seeds, cv2.DIST_L2, cv2.DIST_MASK_5,
+                                                labelType=cv2.DIST_LABEL_PIXEL)
+    # label of each seed cell -> a centre in it (centres sharing a cell: the last one)
+    centre_of = np.zeros(int(labels.max()) + 1, np.intp)
+    centre_of[labels[cy, cx]] = np.arange(len(centres_px))
+    i = centre_of[labels]
+    dx = gx[None, :] - centres_px[i, 0]
+    dy = gy[:, None] - centres_px[i, 1]
+    fade = np.exp(-0.5 * (dx * dx + dy * dy) / falloff_px ** 2)
+    return {name: Grid(np.asarray(v, dtype=np.float64)[i] * fade, (float(gx[0]), float(gy[0])),
+                       float(cell_px)) for name, v in values.items()}
 
 
 class LandmarkDetectors:
@@ -275,20 +304,36 @@ class LandmarkDetectors:
     svms : "<configuration>.<detector>" -> SvmModel (chi2 kernel, Platt probabilities)
     patches : PatchSettings the detectors were trained with
     meta : free metadata (training set, accuracies), saved in the JSON
+    heel_side : optional linear SvmModel on :func:`heel_side_features` (True = heel up), the
+        heel up / down decision of a fitted heel model
     """
 
     def __init__(self, svms: dict[str, SvmModel], *, patches: PatchSettings = DEFAULT_PATCHES,
-                 meta: dict | None = None):
+                 meta: dict | None = None, heel_side: SvmModel | None = None):
         for name, svm in svms.items():
             if svm.kernel != "chi2":
                 raise ValueError(f"detector {name} must use the chi2 kernel, got {svm.kernel!r}")
+        if heel_side is not None and heel_side.n_features != len(HEEL_SIDE_FEATURES):
+            raise ValueError(f"heel_side needs {len(HEEL_SIDE_FEATURES)} features, "
+                             f"got {heel_side.n_features}")
         self.svms = dict(svms)
         self.patches = patches
         self.meta = dict(meta or {})
+        self.heel_side = heel_side
 
     def feature_params(self) -> dict:
         """The feature settings a stored model must have been trained with."""
-        return {"format": FORMAT_VERSION, "lbp_method": LBP_METHOD, "patches": self.patches.to_json()}
+        return {"format": FORMAT_VERSION, "lbp_method": LBP_METHOD, "patches": self.patches.to_json(),
+                "heel_side_features": list(HEEL_SIDE_FEATURES)}
+
+    def heel_up_probability(self, crop: SockCrop, opening_px, toe_px, *,
+                            px_per_mm: float) -> float | None:
+        """Probability that a flat tube with these opening / toe landmarks lies heel up (None
+        without a trained heel up / down classifier)."""
+        if self.heel_side is None:
+            return None
+        f = heel_side_features(crop, opening_px, toe_px, px_per_mm=px_per_mm, patches=self.patches)
+        return float(self.heel_side.predict_proba(f[None, :])[0])
 
     # --- storage (daemon.perception.modelio: arrays in .npz, no pickle; checked on load) --------
 
@@ -299,9 +344,12 @@ class LandmarkDetectors:
             a, prm = svm_arrays(svm, prefix=f"{name}.")
             arrays.update(a)
             svm_params[name] = prm
+        params = {"features": self.feature_params(), "detectors": svm_params}
+        if self.heel_side is not None:
+            a, params["heel_side"] = svm_arrays(self.heel_side, prefix=f"{HEEL_SIDE_STEM}.")
+            arrays.update(a)
         return save_model(Path(models_dir) / MODEL_STEM, kind=MODEL_KIND,
-                          arrays=arrays, params={"features": self.feature_params(),
-                                                 "detectors": svm_params}, info=self.meta)
+                          arrays=arrays, params=params, info=self.meta)
 
     @classmethod
     def load(cls, models_dir: str | Path | None = None) -> "LandmarkDetectors":
@@ -318,7 +366,11 @@ class LandmarkDetectors:
                                   expect_params={"features": expected})
         svms = {name: svm_from_arrays(arrays, prm, prefix=f"{name}.")
                 for name, prm in meta["params"]["detectors"].items()}
-        return cls(svms, patches=DEFAULT_PATCHES, meta=meta.get("info", {}))
+        heel_side = None
+        if "heel_side" in meta["params"]:
+            heel_side = svm_from_arrays(arrays, meta["params"]["heel_side"],
+                                        prefix=f"{HEEL_SIDE_STEM}.")
+        return cls(svms, patches=DEFAULT_PATCHES, meta=meta.get("info", {}), heel_side=heel_side)
 
     # --- responses ----------------------------------------------------------------------------
 
@@ -399,3 +451,82 @@ class LandmarkDetectors:
         feats = interior_features(crop, np.asarray(points_px, dtype=np.float64),
                                   px_per_mm=px_per_mm, patches=p)
         return self.svms[detector].predict_proba(feats)
+
+
+# ---------------------------------------------------------------------------------------------
+# heel up or heel down: which face of a flat tube shows
+
+
+#: positions along opening -> toe (fractions) of the heel up / down profile, and its parts: the
+#: leg just past the cuff, the middle where the heel pocket lies (its centre sits at 0.35-0.55
+#: of the length on world socks), the foot, and the toe
+HEEL_PROFILE_T = np.linspace(0.08, 0.94, 16)
+HEEL_PARTS_T = {"leg": (0.1, 0.22), "middle": (0.26, 0.66), "foot": (0.6, 0.86),
+                "toe": (0.86, 0.95)}
+#: patches across the tube at each position, as fractions of the opening -> toe distance
+HEEL_ACROSS = (-0.05, 0.0, 0.05)
+HEEL_SIDE_FEATURES = ("middle_to_toe", "middle_toe_minus_leg", "middle_darker", "middle_colour",
+                      "middle_to_leg", "foot_to_leg", "toe_darker", "toe_to_leg")
+
+
+def heel_side_features(crop: SockCrop, opening_px, toe_px, *, px_per_mm: float,
+                       patches: PatchSettings = DEFAULT_PATCHES) -> np.ndarray:
+    """Appearance cues that say whether a flat tube lies heel up, from its opening and toe.
+
+    Heel up shows the heel pocket's cup in the middle of the tube: reinforced yarn like the toe's
+    (denser stitches, darker, maybe the toe's colour) and, on an inside-out sock, the terry of the
+    whole sole. Heel down shows the plain instep there. Interior patches on a 16 x 3 grid along the
+    line opening -> toe (averaged across) are compared with the leg (past the cuff) and the toe;
+    the middle's cues are the mean of its 3 most heel-like positions (robust to where exactly the
+    heel lies and to a few millimetres of error in the landmarks).
+
+    Parameters
+    ----------
+    crop : the sock's :class:`SockCrop`; opening_px, toe_px : (2,) the opening and toe landmarks
+    px_per_mm : image scale
+
+    Returns
+    -------
+    (len(HEEL_SIDE_FEATURES),) float64: middle -> toe texture distance (chi-squared of LBP
+    histograms), middle (toe - leg) distance, how much darker and how much more off-colour the
+    middle is than the leg, middle -> leg and foot -> leg texture distances, how much darker the
+    toe is than the leg, toe -> leg texture distance
+    """
+    o = np.asarray(opening_px, dtype=np.float64).reshape(-1)
+    t = np.asarray(toe_px, dtype=np.float64).reshape(-1)
+    if o.shape != (2,) or t.shape != (2,) or not (np.all(np.isfinite(o)) and np.all(np.isfinite(t))):
+        raise ValueError(f"opening_px and toe_px must be finite (x, y) points, got {o} and {t}")
+    axis = t - o
+    if np.linalg.norm(axis) < 1.0:
+        raise ValueError("opening_px and toe_px must be at least a pixel apart")
+    normal = np.array([-axis[1], axis[0]])
+    ts = HEEL_PROFILE_T
+    across = np.array(HEEL_ACROSS)
+    pts = (o[None, None, :] + ts[:, None, None] * axis[None, None, :]
+           + across[None, :, None] * normal[None, None, :]).reshape(-1, 2)
+    hist, fill, grey, chi = _patch_means(crop, pts, radius_px=patches.interior_radius_mm * px_per_mm)
+    w = (fill > 0.2).reshape(len(ts), len(across)).astype(np.float64)   # patches on the sock
+    wsum = np.maximum(w.sum(axis=1), 1e-9)
+    hist = (hist.reshape(len(ts), len(across), -1) * w[..., None]).sum(axis=1) / wsum[:, None]
+    grey = (grey.reshape(len(ts), -1) * w).sum(axis=1) / wsum
+    chi = (chi.reshape(len(ts), -1) * w).sum(axis=1) / wsum
+    hist = hist + 1e-12                          # chi-squared needs no all-zero row issue
+
+    def part(name):
+        lo, hi = HEEL_PARTS_T[name]
+        return (ts >= lo) & (ts <= hi)
+
+    leg, mid, foot, toe = (part(n) for n in ("leg", "middle", "foot", "toe"))
+    h_leg = hist[leg].mean(axis=0, keepdims=True)
+    h_toe = hist[toe].mean(axis=0, keepdims=True)
+    to_toe = chi2_distances(hist, h_toe)[:, 0]
+    to_leg = chi2_distances(hist, h_leg)[:, 0]
+
+    def lowest3(v):
+        return float(np.sort(v)[:3].mean())
+
+    g_leg = float(grey[leg].mean())
+    return np.array([lowest3(to_toe[mid]), lowest3(to_toe[mid] - to_leg[mid]),
+                     g_leg - lowest3(grey[mid]), -lowest3(-(chi[mid] - chi[leg].mean())),
+                     -lowest3(-to_leg[mid]), float(to_leg[foot].mean()),
+                     g_leg - float(grey[toe].mean()), float(chi2_distances(h_toe, h_leg)[0, 0])])

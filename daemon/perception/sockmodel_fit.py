@@ -58,25 +58,78 @@ class Grid:
         return out
 
 
-def contour_distance_grid(contour_px: np.ndarray, *, margin_px: float) -> Grid:
-    """Distance (px) from every pixel of the padded bounding box to the observed closed contour.
+@dataclass(frozen=True)
+class GridStack:
+    """Several grids of one geometry read together: one bilinear gather for many reads.
+
+    Attributes
+    ----------
+    values : (C, GH, GW) float64, channel c is grid ``names[c]``
+    names : the channel names; origin_px, cell_px : as :class:`Grid` (``outside`` is "edge")
+    """
+
+    values: np.ndarray
+    names: tuple[str, ...]
+    origin_px: tuple[float, float]
+    cell_px: float
+
+    @classmethod
+    def from_grids(cls, grids: dict[str, Grid]) -> dict[tuple, "GridStack"]:
+        """Stack the "edge" grids that share origin, cell and shape: key -> GridStack."""
+        groups: dict[tuple, list[str]] = {}
+        for name, g in grids.items():
+            if g.outside == "edge":
+                groups.setdefault((g.origin_px, g.cell_px, g.values.shape), []).append(name)
+        return {key: cls(np.stack([grids[n].values for n in names]), tuple(names), key[0], key[1])
+                for key, names in groups.items()}
+
+    def sample(self, reads: list[tuple[str, np.ndarray]]) -> list[np.ndarray]:
+        """Bilinear reads of named channels at points ``(..., 2)``; same values as
+        ``Grid.sample`` (beyond the border the edge repeats)."""
+        _, gh, gw = self.values.shape
+        pts = np.concatenate([p.reshape(-1, 2) for _, p in reads])
+        chan = np.concatenate([np.full(p.size // 2, self.names.index(n), np.intp)
+                               for n, p in reads])
+        gx = np.clip((pts[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px), 0.0, gw - 1.0)
+        gy = np.clip((pts[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px), 0.0, gh - 1.0)
+        x0 = np.minimum(gx.astype(np.intp), gw - 2) if gw > 1 else np.zeros(len(gx), np.intp)
+        y0 = np.minimum(gy.astype(np.intp), gh - 2) if gh > 1 else np.zeros(len(gy), np.intp)
+        fx, fy = gx - x0, gy - y0
+        flat = self.values.reshape(-1)
+        i00 = (chan * gh + y0) * gw + x0
+        dx = 1 if gw > 1 else 0
+        dy = gw if gh > 1 else 0
+        top = flat[i00] * (1.0 - fx) + flat[i00 + dx] * fx
+        bottom = flat[i00 + dy] * (1.0 - fx) + flat[i00 + dy + dx] * fx
+        out = top * (1.0 - fy) + bottom * fy
+        split = np.cumsum([p.size // 2 for _, p in reads])[:-1]
+        return [v.reshape(p.shape[:-1]) for v, (_, p) in zip(np.split(out, split), reads)]
+
+
+def contour_distance_grid(contour_px: np.ndarray, *, margin_px: float,
+                          cell_px: float = 1.0) -> Grid:
+    """Distance (px) from every cell of the padded bounding box to the observed closed contour.
 
     Parameters
     ----------
     contour_px : (N, 2) float64, N >= 3
     margin_px : padding around the contour's bounding box
+    cell_px : grid spacing (the contour is drawn at this resolution; 0.5 mm cells are plenty for
+        a shape cost read by bilinear interpolation and 2-3x cheaper than pixel cells)
     """
     contour_px = np.asarray(contour_px, dtype=np.float64)
     if contour_px.ndim != 2 or contour_px.shape[1] != 2 or len(contour_px) < 3:
         raise ValueError(f"contour_px needs shape (N>=3, 2), got {contour_px.shape}")
+    if not cell_px > 0:
+        raise ValueError(f"cell_px must be positive, got {cell_px}")
     x0, y0 = np.floor(contour_px.min(axis=0) - margin_px)
     x1, y1 = np.ceil(contour_px.max(axis=0) + margin_px)
-    w, h = int(x1 - x0) + 1, int(y1 - y0) + 1
+    w, h = int((x1 - x0) / cell_px) + 2, int((y1 - y0) / cell_px) + 2
     canvas = np.full((h, w), 255, np.uint8)
-    pts = np.round(contour_px - (x0, y0)).astype(np.int32)
+    pts = np.round((contour_px - (x0, y0)) / cell_px).astype(np.int32)
     cv2.polylines(canvas, [pts], isClosed=True, color=0, thickness=1)
-    dist = cv2.distanceTransform(canvas, cv2.DIST_L2, 5).astype(np.float64)
-    return Grid(dist, (float(x0), float(y0)), 1.0, outside="distance")
+    dist = cv2.distanceTransform(canvas, cv2.DIST_L2, 5).astype(np.float64) * cell_px
+    return Grid(dist, (float(x0), float(y0)), float(cell_px), outside="distance")
 
 
 def resample_closed(contour_px: np.ndarray, *, n_points: int) -> np.ndarray:
@@ -108,35 +161,55 @@ def points_to_polygon_distance(points: np.ndarray, polygons: np.ndarray, *,
     -------
     (K, N) float64
     """
+    return np.sqrt(_squared_edge_distances(points, polygons, segments=segments).min(axis=2))
+
+
+def _squared_edge_distances(points: np.ndarray, polygons: np.ndarray, *,
+                            segments: np.ndarray | None = None) -> np.ndarray:
+    """Squared distance of each point to each edge: (K, N, M), or (K, N, J) with ``segments``."""
     px, py = points[:, 0], points[:, 1]
-    ax, ay = polygons[..., 0], polygons[..., 1]
-    ex = np.roll(ax, -1, axis=1) - ax
-    ey = np.roll(ay, -1, axis=1) - ay
+    edges = np.empty(polygons.shape[:2] + (4,))              # (K, M, [ax, ay, ex, ey])
+    edges[..., :2] = polygons
+    edges[:, :-1, 2:] = polygons[:, 1:] - polygons[:, :-1]
+    edges[:, -1, 2:] = polygons[:, 0] - polygons[:, -1]
     if segments is None:
-        ax, ay, ex, ey = (v[:, None, :] for v in (ax, ay, ex, ey))     # (K, 1, M)
+        ax, ay, ex, ey = (edges[:, None, :, i] for i in range(4))         # (K, 1, M)
     else:
-        k_idx = np.arange(len(polygons))[:, None, None]
-        ax, ay, ex, ey = (v[k_idx, segments] for v in (ax, ay, ex, ey))  # (K, N, J)
+        # one flat take: much faster than a broadcast (K, N, J) fancy index
+        flat = segments + (np.arange(len(polygons)) * polygons.shape[1])[:, None, None]
+        picked = np.take(edges.reshape(-1, 4), flat.ravel(), axis=0).reshape(flat.shape + (4,))
+        ax, ay, ex, ey = (picked[..., i] for i in range(4))                # (K, N, J)
     rx = px[None, :, None] - ax
     ry = py[None, :, None] - ay
     ee = np.maximum(ex * ex + ey * ey, 1e-12)
     t = np.clip((rx * ex + ry * ey) / ee, 0.0, 1.0)
     dx = rx - t * ex
     dy = ry - t * ey
-    return np.sqrt((dx * dx + dy * dy).min(axis=2))
+    return dx * dx + dy * dy
+
+
+def polygon_distances(points: np.ndarray, polygons: np.ndarray, *,
+                      n_nearest: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exact point -> polygon distances and each point's nearest edges, in one pass.
+
+    Parameters
+    ----------
+    points : (N, 2) float64; polygons : (K, M, 2) float64; n_nearest : edges to keep, 1 <= J <= M
+
+    Returns
+    -------
+    distance : (K, N) float64 (as :func:`points_to_polygon_distance`)
+    segments : (K, N, J) int, the J edges nearest each point (for ``segments=`` later)
+    """
+    if not 1 <= n_nearest <= polygons.shape[1]:
+        raise ValueError(f"n_nearest must be in [1, {polygons.shape[1]}], got {n_nearest}")
+    d2 = _squared_edge_distances(points, polygons)
+    return np.sqrt(d2.min(axis=2)), np.argpartition(d2, n_nearest - 1, axis=2)[..., :n_nearest]
 
 
 def nearest_segments(points: np.ndarray, polygons: np.ndarray, *, n_nearest: int) -> np.ndarray:
     """Indices (K, N, n_nearest) of the edges of each polygon nearest to each point."""
-    px, py = points[:, 0], points[:, 1]
-    ax, ay = polygons[..., 0][:, None, :], polygons[..., 1][:, None, :]
-    ex = np.roll(polygons[..., 0], -1, axis=1)[:, None, :] - ax
-    ey = np.roll(polygons[..., 1], -1, axis=1)[:, None, :] - ay
-    rx = px[None, :, None] - ax
-    ry = py[None, :, None] - ay
-    t = np.clip((rx * ex + ry * ey) / np.maximum(ex * ex + ey * ey, 1e-12), 0.0, 1.0)
-    d2 = (rx - t * ex) ** 2 + (ry - t * ey) ** 2
-    return np.argpartition(d2, n_nearest - 1, axis=2)[..., :n_nearest]
+    return polygon_distances(points, polygons, n_nearest=n_nearest)[1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -193,24 +266,51 @@ class SockObservation:
     responses: dict[str, Grid] = field(default_factory=dict)
     crop: object = None          # the detectors' LBP crop, reused after the fit
     patches: dict = field(default_factory=dict)   # raw responses: name -> (centres, values)
+    _stacks: tuple = field(default=(), repr=False, compare=False)
+
+    def read_responses(self, reads: list[tuple[str, np.ndarray]]) -> list[np.ndarray | None]:
+        """Bilinear reads of response grids, ``[(name, points (..., 2))] -> [values (...)]``
+        (None where the grid is missing); the grids of one geometry are read in one gather."""
+        names = tuple(sorted(self.responses))
+        if not self._stacks or self._stacks[0] != names:
+            self._stacks = (names, GridStack.from_grids(self.responses))
+        out: list[np.ndarray | None] = [None] * len(reads)
+        for stack in self._stacks[1].values():
+            idx = [i for i, (n, _) in enumerate(reads) if n in stack.names]
+            if idx:
+                for i, v in zip(idx, stack.sample([reads[i] for i in idx])):
+                    out[i] = v
+        for i, (n, pts) in enumerate(reads):
+            if out[i] is None and n in self.responses:
+                out[i] = self.responses[n].sample(pts)
+        return out
 
 
 def shape_cost_mm(obs: SockObservation, polygons: np.ndarray, weights: np.ndarray, *,
-                  alpha: float, segments: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  alpha: float, segments: np.ndarray | None = None,
+                  n_nearest: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Symmetric mean nearest-neighbour distance (mm) of candidate polygons to the contour.
 
     ``segments`` (K, N, J): restrict contour -> model to these edges (see
-    :func:`points_to_polygon_distance`).
+    :func:`points_to_polygon_distance`); ``n_nearest`` > 0 (exact distances only): also return
+    each contour point's ``n_nearest`` nearest model edges, for later restricted reads.
 
     Returns
     -------
     cost_mm : (K,) alpha * d(model -> contour) + (1 - alpha) * d(contour -> model)
     contour_to_model_mm : (K, N) the per-contour-point distances (for confidences)
+    nearest : (K, N, n_nearest) int edge indices, or None when ``n_nearest`` is 0
     """
     model_to_contour = np.sum(obs.distance.sample(polygons) * weights, axis=1)
-    c2m = points_to_polygon_distance(obs.contour_px, polygons, segments=segments)
+    nearest = None
+    if n_nearest > 0:
+        if segments is not None:
+            raise ValueError("n_nearest needs exact distances (segments=None)")
+        c2m, nearest = polygon_distances(obs.contour_px, polygons, n_nearest=n_nearest)
+    else:
+        c2m = points_to_polygon_distance(obs.contour_px, polygons, segments=segments)
     cost = alpha * model_to_contour + (1.0 - alpha) * c2m.mean(axis=1)
-    return cost / obs.px_per_mm, c2m / obs.px_per_mm
+    return cost / obs.px_per_mm, c2m / obs.px_per_mm, nearest
 
 
 def _weighted_appearance(terms: dict[str, np.ndarray], weights: dict[str, np.ndarray | float],
@@ -237,14 +337,15 @@ def tube_appearance_cost(obs: SockObservation, polygons: np.ndarray,
                                 ("heel", HEEL_APPEARANCE_WEIGHTS, ~is_side)):
         if not np.any(rows):
             continue
-        terms = {}
-        for name in ("opening", "heel", "toe"):
-            grid = obs.responses.get(f"{config}.{name}")
-            if grid is not None and table[name] > 0:
-                terms[name] = 1.0 - grid.sample(landmarks[name][rows])
-        grid = obs.responses.get(f"{config}.generic")
-        if grid is not None:
-            terms["generic"] = 1.0 - grid.sample(polygons[rows, ::3]).mean(axis=1)
+        names = [n for n in ("opening", "heel", "toe") if table[n] > 0]
+        all_rows = bool(np.all(rows))
+        reads = [(f"{config}.{n}", landmarks[n] if all_rows else landmarks[n][rows])
+                 for n in names]
+        reads.append((f"{config}.generic", polygons[:, ::3] if all_rows else polygons[rows, ::3]))
+        values = obs.read_responses(reads)
+        terms = {n: 1.0 - v for n, v in zip(names, values[:-1]) if v is not None}
+        if values[-1] is not None:
+            terms["generic"] = 1.0 - values[-1].mean(axis=1)
         out[rows] = _weighted_appearance(terms, table, int(rows.sum()))
     return out
 
@@ -279,20 +380,21 @@ def bunched_appearance_cost(obs: SockObservation, params: np.ndarray,
     """
     k = len(params)
     terms = {}
-    if "bunched.inside" in obs.responses:
-        pa, pb = bunched_region_points(params)
-        inside = obs.responses["bunched.inside"]
-        in_a, in_b = inside.sample(pa).mean(axis=1), inside.sample(pb).mean(axis=1)
+    pa, pb = bunched_region_points(params)
+    a, b = params[:, 0:2], params[:, 2:4]
+    u = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-9)
+    rim = landmarks["opening"] - 0.4 * np.minimum(params[:, 8], params[:, 6])[:, None] * u
+    line = np.stack([rim, 0.5 * (rim + landmarks["opening_a"]),
+                     0.5 * (rim + landmarks["opening_b"])], axis=1)
+    in_a, in_b, rim_response = obs.read_responses(
+        [("bunched.inside", pa), ("bunched.inside", pb), ("bunched.opening", line)])
+    if in_a is not None:
+        in_a, in_b = in_a.mean(axis=1), in_b.mean(axis=1)
         split = 0.5 * np.minimum((1.0 - in_a) + in_b, in_a + (1.0 - in_b))
         terms["inside"] = split
         terms["outside"] = split
-    if "bunched.opening" in obs.responses:
-        a, b = params[:, 0:2], params[:, 2:4]
-        u = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-9)
-        rim = landmarks["opening"] - 0.4 * np.minimum(params[:, 8], params[:, 6])[:, None] * u
-        line = np.stack([rim, 0.5 * (rim + landmarks["opening_a"] - 0.0),
-                         0.5 * (rim + landmarks["opening_b"])], axis=1)
-        terms["opening"] = 1.0 - obs.responses["bunched.opening"].sample(line).mean(axis=1)
+    if rim_response is not None:
+        terms["opening"] = 1.0 - rim_response.mean(axis=1)
     return _weighted_appearance(terms, BUNCHED_APPEARANCE_WEIGHTS, k)
 
 
@@ -302,31 +404,35 @@ class CandidateCost:
     shape_mm: np.ndarray       # (K,)
     appearance: np.ndarray     # (K,)
     legal: np.ndarray          # (K,) bool
+    nearest: np.ndarray | None = None   # (K, N, J) nearest model edges (with n_nearest)
 
 
 def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, *,
               weights: CostWeights, bounds: geo.ModelBounds = geo.DEFAULT_BOUNDS,
-              segments: np.ndarray | None = None) -> CandidateCost:
-    """Cost of side / heel candidates ``(K, 8)`` with per-candidate heel signs ``(K,)``."""
+              segments: np.ndarray | None = None, n_nearest: int = 0) -> CandidateCost:
+    """Cost of side / heel candidates ``(K, 8)`` with per-candidate heel signs ``(K,)``
+    (``segments`` / ``n_nearest``: see :func:`shape_cost_mm`)."""
     legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds)
     polys, pw, lms = geo.tube_polygon(params, heel_sign=heel_signs)
-    shape, _ = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments)
+    shape, _, nearest = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments,
+                                      n_nearest=n_nearest)
     app = tube_appearance_cost(obs, polys, lms, heel_signs)
     total = weights.beta * shape / weights.shape_scale_mm + (1.0 - weights.beta) * app
-    return CandidateCost(np.where(legal, total, np.inf), shape, app, legal)
+    return CandidateCost(np.where(legal, total, np.inf), shape, app, legal, nearest)
 
 
 def bunched_cost(obs: SockObservation, params: np.ndarray, kinds: np.ndarray, *,
                  weights: CostWeights, bounds: geo.ModelBounds = geo.DEFAULT_BOUNDS,
-                 segments: np.ndarray | None = None) -> CandidateCost:
+                 segments: np.ndarray | None = None, n_nearest: int = 0) -> CandidateCost:
     """Cost of bunched candidates ``(K, 9)`` (``kinds`` is unused, for a common signature)."""
     legal = geo.bunched_legal(params, px_per_mm=obs.px_per_mm, bounds=bounds)
     polys, pw, lms = geo.bunched_polygon(params)
-    shape, _ = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments)
+    shape, _, nearest = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments,
+                                      n_nearest=n_nearest)
     app = bunched_appearance_cost(obs, params, lms)
     beta = weights.bunched_beta
     total = beta * shape / weights.shape_scale_mm + (1.0 - beta) * app
-    return CandidateCost(np.where(legal, total, np.inf), shape, app, legal)
+    return CandidateCost(np.where(legal, total, np.inf), shape, app, legal, nearest)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -365,30 +471,42 @@ BUNCHED_LAYOUT = ModelLayout(((0, 1), (2, 3)), (4, 5, 6, 7, 8))
 def apply_move(x: np.ndarray, coord: Coordinate, delta: np.ndarray,
                layout: ModelLayout) -> np.ndarray:
     """Move candidates ``x`` (I, P) by ``delta`` (I,) along ``coord`` -> (I, P)."""
+    return apply_moves(x, [coord], np.asarray(delta, dtype=np.float64)[:, None], layout)
+
+
+_POSE_KINDS = ("tx", "ty", "rot", "scale")
+
+
+def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
+                layout: ModelLayout) -> np.ndarray:
+    """Move candidates ``x`` (I, P) by ``deltas`` (I, C) along each of ``coords`` -> (I, P).
+
+    The pose moves (translation, rotation and log scale about the points' centroid, which
+    commute) are applied first, then the single-parameter moves, as listed.
+    """
+    for c in coords:
+        if c.kind not in _POSE_KINDS and c.kind != "param":
+            raise ValueError(f"unknown coordinate kind {c.kind!r}")
     out = x.copy()
-    xs = [p[0] for p in layout.point_pairs]
-    ys = [p[1] for p in layout.point_pairs]
-    if coord.kind == "tx":
-        out[:, xs] += delta[:, None]
-    elif coord.kind == "ty":
-        out[:, ys] += delta[:, None]
-    elif coord.kind in ("rot", "scale"):
-        cx = x[:, xs].mean(axis=1, keepdims=True)
-        cy = x[:, ys].mean(axis=1, keepdims=True)
-        dx, dy = x[:, xs] - cx, x[:, ys] - cy
-        if coord.kind == "rot":
-            c, s = np.cos(delta)[:, None], np.sin(delta)[:, None]
-            out[:, xs] = cx + c * dx - s * dy
-            out[:, ys] = cy + s * dx + c * dy
-        else:
-            f = np.exp(delta)[:, None]
-            out[:, xs] = cx + f * dx
-            out[:, ys] = cy + f * dy
+    pose = {c.kind: deltas[:, i] for i, c in enumerate(coords) if c.kind in _POSE_KINDS}
+    if pose:
+        xs = [q[0] for q in layout.point_pairs]
+        ys = [q[1] for q in layout.point_pairs]
+        px, py = x[:, xs], x[:, ys]
+        cx = px.mean(axis=1, keepdims=True)
+        cy = py.mean(axis=1, keepdims=True)
+        dx, dy = px - cx, py - cy
+        zero = np.zeros(len(x))
+        rot = pose.get("rot", zero)[:, None]
+        f = np.exp(pose.get("scale", zero))[:, None]
+        c, s = f * np.cos(rot), f * np.sin(rot)
+        out[:, xs] = cx + pose.get("tx", zero)[:, None] + c * dx - s * dy
+        out[:, ys] = cy + pose.get("ty", zero)[:, None] + s * dx + c * dy
+        if "scale" in pose:
             out[:, list(layout.length_indices)] *= f
-    elif coord.kind == "param":
-        out[:, coord.index] += delta
-    else:
-        raise ValueError(f"unknown coordinate kind {coord.kind!r}")
+    for i, c in enumerate(coords):
+        if c.kind == "param":
+            out[:, c.index] += deltas[:, i]
     return out
 
 
@@ -416,17 +534,20 @@ class DescentResult:
     cost: np.ndarray                # (I,)
     history: list[np.ndarray]       # cost (I,) after each sweep (first entry: the start)
     n_evaluations: int
+    phase_ends: list[int] = field(default_factory=list)   # len(history) at the end of each phase
 
 
 CostFn = Callable[..., np.ndarray]            # (K, P), (K,), segments=(K, N, J) | None -> (K,)
-SegmentsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]   # (S, P), (S,) -> (S, N, J)
+#: (S, P), (S,) -> exact costs (S,) and nearest model edges (S, N, J) for the next sweep
+ExactFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
                        coords: list[Coordinate], layout: ModelLayout, *,
-                       segments_fn: SegmentsFn | None = None, n_phases: int = 3,
+                       exact_fn: ExactFn | None = None, n_phases: int = 3,
                        max_sweeps_per_phase: int = 30,
-                       prune_margin: float | None = None) -> DescentResult:
+                       prune_margin: float | None = None,
+                       min_improvement: float = 1e-12) -> DescentResult:
     """Minimise ``cost_fn`` from several starts at once by coordinate descent in phases.
 
     Each sweep tries every free coordinate of every start at +-step in one batched evaluation,
@@ -439,10 +560,13 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
 
     With ``prune_margin``, a start whose cost after a phase exceeds the best start's by more than
     the margin stops there (it keeps its result; only the hopeless starts are cut short).
+    A trial move counts as improving when it lowers the cost by more than ``min_improvement``
+    (gains far below the fit's resolution then halve the step instead of holding it).
 
-    With ``segments_fn`` the trial moves are scored with the contour -> model distance restricted
-    to the model edges nearest each contour point at the sweep's starting point (fast); the move
-    taken is always checked with the exact cost.
+    With ``exact_fn`` (exact costs plus each contour point's nearest model edges) the trial moves
+    are scored with the contour -> model distance restricted to the model edges nearest each
+    contour point at the sweep's starting point (fast, an upper bound); the move taken is always
+    checked with the exact cost, whose evaluation also gives the next sweep's nearest edges.
 
     Parameters
     ----------
@@ -453,13 +577,18 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
     x = np.array(x0, dtype=np.float64, copy=True)
     kinds = np.asarray(kinds)
     n_starts = len(x)
-    cost = cost_fn(x, kinds, segments=None)
+    if exact_fn is None:
+        cost, nearest = cost_fn(x, kinds, segments=None), None
+    else:
+        cost, nearest = exact_fn(x, kinds)
     history = [cost.copy()]
     n_eval = n_starts
     alive = np.isfinite(cost)
+    phase_ends: list[int] = []
     for phase in range(n_phases):
         active = [c for c in coords if c.phase <= phase]
         if not active:
+            phase_ends.append(len(history))
             continue
         if prune_margin is not None and phase > 0 and np.any(alive):
             alive &= cost <= np.min(cost[alive]) + prune_margin
@@ -467,10 +596,10 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
         steps = np.tile(np.array([c.step for c in active]) * shrink, (n_starts, 1))
         min_steps = np.array([c.min_step for c in active])
         n_c = len(active)
-        pose_ci = [i for i, c in enumerate(active) if c.kind != "param"]
-        param_ci = np.array([i for i, c in enumerate(active) if c.kind == "param"], dtype=np.intp)
-        onehot = np.zeros((len(param_ci), x.shape[1]))
-        onehot[np.arange(len(param_ci)), [active[i].index for i in param_ci]] = 1.0
+        # trial move (ci, sign) of every start as a row of deltas over the coordinates
+        trial_deltas = np.zeros((n_c, 2, n_c))
+        trial_deltas[np.arange(n_c), 0, np.arange(n_c)] = 1.0
+        trial_deltas[np.arange(n_c), 1, np.arange(n_c)] = -1.0
         for _ in range(max_sweeps_per_phase):
             running = np.any(steps >= min_steps[None, :], axis=1) & alive
             if not np.any(running):
@@ -479,52 +608,63 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
             n_s = len(starts)
             xs = x[starts]
             st = steps[starts]
-            cands = np.empty((n_s, n_c, 2, x.shape[1]))
-            for ci in pose_ci:
-                for k, sign in enumerate((1.0, -1.0)):
-                    cands[:, ci, k] = apply_move(xs, active[ci], sign * st[:, ci], layout)
-            if len(param_ci):
-                # single-parameter moves: x + (+-step) e_j, all at once
-                delta = st[:, param_ci, None] * onehot[None, :, :]            # (S, Cp, P)
-                cands[:, param_ci, 0] = xs[:, None, :] + delta
-                cands[:, param_ci, 1] = xs[:, None, :] - delta
-            batch = cands.reshape(-1, x.shape[1])                          # (S * 2C, P)
-            batch_kinds = np.repeat(kinds[starts], 2 * n_c)
-            segs = None
-            if segments_fn is not None:
-                segs = np.repeat(segments_fn(x[starts], kinds[starts]), 2 * n_c, axis=0)
-            c_batch = cost_fn(batch, batch_kinds, segments=segs).reshape(n_s, n_c, 2)
+            # every start's +-step along every coordinate, in one vectorised move
+            cands = apply_moves(np.repeat(xs, 2 * n_c, axis=0), active,
+                                (trial_deltas[None] * st[:, None, None, :]).reshape(-1, n_c),
+                                layout).reshape(n_s, n_c, 2, x.shape[1])
+            # coordinates already at their resolution are not tried again in this phase
+            live = st >= min_steps[None, :]                                 # (S, C)
+            which = np.repeat(np.nonzero(live)[0], 2)                       # start of each trial
+            batch = cands[live].reshape(-1, x.shape[1])                     # (2L, P)
+            segs = None if nearest is None else nearest[starts[which]]
+            c_batch = np.full((n_s, n_c, 2), np.inf)
+            c_batch[live] = cost_fn(batch, kinds[starts[which]], segments=segs).reshape(-1, 2)
             n_eval += len(batch)
             best_sign = np.argmin(c_batch, axis=2)                      # (S, C)
             best_c = np.take_along_axis(c_batch, best_sign[..., None], axis=2)[..., 0]
-            improving = best_c < cost[starts, None] - 1e-12
+            improving = best_c < cost[starts, None] - min_improvement
             signs = np.where(best_sign == 0, 1.0, -1.0)
-            combo = xs.copy()
-            single = xs.copy()
             best_single = np.argmin(best_c, axis=1)
-            combo_delta = np.where(improving, signs * st, 0.0)                  # (S, C)
+            combo_delta = np.where(improving, signs * st, 0.0)              # (S, C)
             take = (best_single[:, None] == np.arange(n_c)[None, :]) & improving
             single_delta = np.where(take, signs * st, 0.0)
-            for ci in pose_ci:       # pose moves first, in order, as the coordinates are listed
-                combo = apply_move(combo, active[ci], combo_delta[:, ci], layout)
-                single = apply_move(single, active[ci], single_delta[:, ci], layout)
-            if len(param_ci):
-                combo = combo + combo_delta[:, param_ci] @ onehot
-                single = single + single_delta[:, param_ci] @ onehot
-            exact = cost_fn(np.concatenate([single, combo]), np.concatenate([kinds[starts]] * 2),
-                            segments=None)
-            n_eval += 2 * n_s
-            c_single, c_combo = exact[:n_s], exact[n_s:]
+            moved = apply_moves(np.concatenate([xs, xs]), active,
+                                np.concatenate([single_delta, combo_delta]), layout)
+            single, combo = moved[:n_s], moved[n_s:]
+            # exact costs of the proposals that differ from the start (and from each other)
+            n_improving = improving.sum(axis=1)
+            has_single, has_combo = n_improving >= 1, n_improving >= 2
+            proposals = np.concatenate([single[has_single], combo[has_combo]])
+            owner = np.concatenate([np.flatnonzero(has_single), np.flatnonzero(has_combo)])
+            c_single = np.full(n_s, np.inf)
+            c_combo = np.full(n_s, np.inf)
+            prop_nearest = None
+            if len(proposals):
+                if exact_fn is None:
+                    exact = cost_fn(proposals, kinds[starts[owner]], segments=None)
+                else:
+                    exact, prop_nearest = exact_fn(proposals, kinds[starts[owner]])
+                n_single = int(has_single.sum())
+                c_single[has_single] = exact[:n_single]
+                c_combo[has_combo] = exact[n_single:]
+                n_eval += len(proposals)
             use_combo = c_combo < c_single
             new_x = np.where(use_combo[:, None], combo, single)
             new_c = np.minimum(c_combo, c_single)
             accept = new_c < cost[starts]
             x[starts[accept]] = new_x[accept]
             cost[starts[accept]] = new_c[accept]
+            if prop_nearest is not None:
+                row = np.full((2, n_s), -1)
+                row[0, has_single] = np.arange(n_single)
+                row[1, has_combo] = n_single + np.arange(int(has_combo.sum()))
+                pick = np.where(use_combo, row[1], row[0])
+                nearest[starts[accept]] = prop_nearest[pick[accept]]
             stalled = ~improving | ~accept[:, None]
             steps[starts] = np.where(stalled, steps[starts] * 0.5, steps[starts])
             history.append(cost.copy())
-    return DescentResult(x, cost, history, n_eval)
+        phase_ends.append(len(history))
+    return DescentResult(x, cost, history, n_eval, phase_ends)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -635,7 +775,7 @@ def tube_initialisations(frame: PrincipalFrame, *, heel_signs: tuple[float, ...]
                                                 opening + end_in * axis,
                                                 [0.8 * width / 2, width]]))
             # push the joint toward the heel side: a small legal bend (the heel corner convex)
-            joint = opening + 0.45 * (toe - opening) + s * 0.08 * length * left
+            joint = opening + 0.45 * (toe - opening) + s * 0.15 * length * left
             cand.append(np.concatenate([toe, joint, opening, [0.8 * width / 2, width]]))
             cand = np.array(cand)
             ok = geo.tube_legal(cand, heel_sign=s, px_per_mm=px_per_mm, bounds=bounds)

@@ -51,6 +51,7 @@ class ModelBounds:
     width_mm: tuple[float, float] = (25.0, 160.0)
     length_mm: tuple[float, float] = (50.0, 600.0)
     max_bend_rad: float = np.deg2rad(120.0)
+    min_side_bend_rad: float = 0.0
     heel_max_bend_rad: float = np.deg2rad(40.0)
     min_toe_fraction: float = 0.3
 
@@ -59,8 +60,8 @@ DEFAULT_BOUNDS = ModelBounds()
 
 
 def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(norm, 1e-9), norm[..., 0]
+    norm = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+    return v / np.maximum(norm, 1e-9)[..., None], norm
 
 
 def _perp(u: np.ndarray) -> np.ndarray:
@@ -68,18 +69,25 @@ def _perp(u: np.ndarray) -> np.ndarray:
     return np.stack([-u[..., 1], u[..., 0]], axis=-1)
 
 
+_LERP_T = {n: (np.arange(1, n + 1) / (n + 1))[None, :, None] for n in (_N_STRAIGHT, _N_EDGE)}
+_ARC_PHI = np.linspace(0.0, np.pi / 2, _N_ARC)
+_ARC_COS = np.cos(_ARC_PHI)[None, :, None]
+_ARC_SIN = np.sin(_ARC_PHI)[None, :, None]
+_ARC_T = np.linspace(0.0, 1.0, _N_ARC)[None, :]
+
+
 def _lerp_interior(p: np.ndarray, q: np.ndarray, n: int) -> np.ndarray:
     """n points strictly between p and q, (K, 2) each -> (K, n, 2)."""
-    t = (np.arange(1, n + 1) / (n + 1))[None, :, None]
-    return p[:, None, :] * (1 - t) + q[:, None, :] * t
+    t = _LERP_T[n] if n in _LERP_T else (np.arange(1, n + 1) / (n + 1))[None, :, None]
+    return p[:, None, :] + (q - p)[:, None, :] * t
 
 
 def _quarter_arc(centre: np.ndarray, start_dir: np.ndarray, end_dir: np.ndarray,
                  radius: np.ndarray) -> np.ndarray:
     """Quarter circle from centre + r*start_dir to centre + r*end_dir (orthonormal dirs)."""
-    phi = np.linspace(0.0, np.pi / 2, _N_ARC)[None, :, None]
-    return centre[:, None, :] + radius[:, None, None] * (
-        np.cos(phi) * start_dir[:, None, :] + np.sin(phi) * end_dir[:, None, :])
+    r = radius[:, None, None]
+    return centre[:, None, :] + (r * start_dir[:, None, :]) * _ARC_COS + \
+        (r * end_dir[:, None, :]) * _ARC_SIN
 
 
 def _rounded_end(tip: np.ndarray, axis: np.ndarray, side: np.ndarray, half_width: np.ndarray,
@@ -100,8 +108,13 @@ def _rounded_end(tip: np.ndarray, axis: np.ndarray, side: np.ndarray, half_width
 
 def _polygon_weights(poly: np.ndarray) -> np.ndarray:
     """Length each vertex stands for (half of each adjacent edge), normalised to sum 1."""
-    edge = np.linalg.norm(np.roll(poly, -1, axis=1) - poly, axis=-1)
-    w = 0.5 * (edge + np.roll(edge, 1, axis=1))
+    d = np.empty_like(poly)
+    d[:, :-1] = poly[:, 1:] - poly[:, :-1]
+    d[:, -1] = poly[:, 0] - poly[:, -1]
+    edge = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])    # edge m: vertex m -> m + 1
+    w = np.empty_like(edge)
+    w[:, 1:] = edge[:, 1:] + edge[:, :-1]
+    w[:, 0] = edge[:, 0] + edge[:, -1]
     return w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
 
 
@@ -184,7 +197,7 @@ def tube_polygon(params: np.ndarray, *, heel_sign,
     phi_leg = np.arctan2(s2[:, 0] * n_leg[:, 1], s2[:, 0] * n_leg[:, 0])
     turn = np.arctan2(n_leg[:, 0] * n_foot[:, 1] - n_leg[:, 1] * n_foot[:, 0],
                       np.sum(n_leg * n_foot, axis=1))
-    phi = phi_leg[:, None] + turn[:, None] * np.linspace(0.0, 1.0, _N_ARC)[None, :]
+    phi = phi_leg[:, None] + turn[:, None] * _ARC_T
     heel_arc = pivot[:, None, :] + w[:, None, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
     bis = heel_arc[:, _N_ARC // 2] - pivot
     bis = bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-9)
@@ -266,7 +279,7 @@ def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
     # turning toward +n puts the outer (convex) corner on -n: the heel side must be the outside
     turn_away = -s * bend
     bend_ok = np.where(s == 0.0, np.abs(bend) <= bounds.heel_max_bend_rad,
-                       (turn_away >= 0.0) & (turn_away <= bounds.max_bend_rad))
+                       (turn_away >= bounds.min_side_bend_rad) & (turn_away <= bounds.max_bend_rad))
     inner_reach = h * np.tan(np.minimum(np.abs(bend), 3.0) / 2)
     total = fr["leg_len"] + fr["foot_len"]
     return ((w >= wmin) & (w <= wmax) & (r >= bounds.min_toe_fraction * h) & (r <= h)

@@ -19,6 +19,10 @@ from daemon.perception.segmentation import region_from_mask
 from daemon.perception.svm import SvmModel
 
 OTHER, OPENING, HEEL, TOE = 1, 2, 3, 4
+#: pool of the heel up / down classifier: one row of ``heel_side_features`` per heel sample
+HEEL_SIDE_POOL = "sock:heel_side"
+HEEL_SIDE_JITTERS = 3
+HEEL_SIDE_JITTER_MM = 4.0
 SIDE_INSIDE = 2
 _CONTOUR_CLASS = {"opening": OPENING, "heel": HEEL, "toe": TOE, "generic": OTHER}
 
@@ -31,6 +35,8 @@ class LandmarkSample:
     ----------
     rgb : (H, W, 3) uint8; mask : (H, W) bool; labels, side : (H, W) uint8 (world label maps)
     mode : "sideways" | "heel_up" | "heel_down" | "bunched"; px_per_mm : float; sock_id : int
+    landmarks_px : the annotated landmarks, name -> (2,) float64 (None: unknown; the heel up /
+        down classifier then skips the sample)
     """
 
     rgb: np.ndarray
@@ -40,6 +46,7 @@ class LandmarkSample:
     mode: str
     px_per_mm: float
     sock_id: int
+    landmarks_px: dict[str, np.ndarray] | None = None
 
 
 def configuration_of(mode: str) -> str:
@@ -89,7 +96,25 @@ def sample_patches(sample: LandmarkSample, *, patches: det.PatchSettings = det.D
             else:
                 targets = {"heel_visible": lab == HEEL}
             out[f"interior:{config}"] = (feats, targets)
+    if config == "heel" and sample.landmarks_px is not None:
+        out[HEEL_SIDE_POOL] = (heel_side_rows(sample, crop, patches=patches),
+                               {"heel_up": np.full(1 + HEEL_SIDE_JITTERS, sample.mode == "heel_up")})
     return out
+
+
+def heel_side_rows(sample: LandmarkSample, crop: det.SockCrop, *,
+                   patches: det.PatchSettings = det.DEFAULT_PATCHES) -> np.ndarray:
+    """Heel up / down features of a heel sample at its annotated opening and toe, and at
+    ``HEEL_SIDE_JITTERS`` copies moved by ``HEEL_SIDE_JITTER_MM`` (a fitted model's landmarks
+    are a few millimetres off; fixed seed per sock, so the rows are reproducible)."""
+    rng = np.random.default_rng([sample.sock_id, len(sample.mode)])
+    o, t = sample.landmarks_px["opening"], sample.landmarks_px["toe"]
+    sd = HEEL_SIDE_JITTER_MM * sample.px_per_mm
+    rows = [det.heel_side_features(crop, o, t, px_per_mm=sample.px_per_mm, patches=patches)]
+    for _ in range(HEEL_SIDE_JITTERS):
+        rows.append(det.heel_side_features(crop, o + rng.normal(0, sd, 2), t + rng.normal(0, sd, 2),
+                                           px_per_mm=sample.px_per_mm, patches=patches))
+    return np.array(rows)
 
 
 def fit_probability_svm(features: np.ndarray, targets: np.ndarray, groups: np.ndarray, *,
@@ -173,7 +198,11 @@ def train_from_patches(pools: PatchPools, *, rng: np.random.Generator | int,
     if not pools:
         raise ValueError("no training patches: need at least one sample")
     svms, meta = {}, {"detectors": {}}
+    heel_side = None
     for key, parts in sorted(pools.items()):
+        if key == HEEL_SIDE_POOL:
+            heel_side, meta["heel_side"] = train_heel_side(parts, rng=rng)
+            continue
         _, config = key.split(":")
         feats = np.vstack([p[0] for p in parts])
         groups = np.concatenate([p[2] for p in parts])
@@ -193,7 +222,30 @@ def train_from_patches(pools: PatchPools, *, rng: np.random.Generator | int,
                                                      "n_support": int(len(svm.dual_coef))}
     meta["n_socks"] = int(len(np.unique(np.concatenate(
         [p[2] for parts in pools.values() for p in parts]))))
-    return det.LandmarkDetectors(svms, patches=patches, meta=meta)
+    return det.LandmarkDetectors(svms, patches=patches, meta=meta, heel_side=heel_side)
+
+
+def train_heel_side(parts: list, *, rng: np.random.Generator):
+    """The heel up / down classifier: a linear SVM (grouped CV for C, Platt probabilities) on
+    :func:`sockmodel_detect.heel_side_features` of the training heel samples, True = heel up.
+
+    Returns (SvmModel or None when a class is missing or too few socks, training info).
+    """
+    from daemon.perception.svm import train_svm
+
+    X = np.vstack([p[0] for p in parts])
+    y = np.concatenate([p[1]["heel_up"] for p in parts]).astype(bool)
+    groups = np.concatenate([p[2] for p in parts])
+    n_socks = len(np.unique(groups))
+    info = {"n_samples": int(len(y)), "n_heel_up": int(y.sum()), "n_socks": int(n_socks),
+            "features": list(det.HEEL_SIDE_FEATURES)}
+    if y.all() or not y.any() or n_socks < 6:
+        info["skipped"] = "needs heel up and heel down samples of at least 6 socks"
+        return None, info
+    model, cv = train_svm(X, y, groups, kernel="linear", C_grid=(0.1, 1.0, 10.0),
+                          n_folds=3, seed=int(rng.integers(1 << 31)), balanced=True)
+    info.update(cv_accuracy=round(float(cv["cv_accuracy"]), 4), C=float(cv["best"]["C"]))
+    return model, info
 
 
 def train_landmark_detectors(samples: Iterable[LandmarkSample], *, rng: np.random.Generator | int,
@@ -232,6 +284,9 @@ def samples_from_ground_truth(rgb: np.ndarray, truth: dict) -> list[LandmarkSamp
         mask = truth["instances"] == sock["instance"]
         if not mask.any():
             continue
+        marks = {name: np.asarray(lm["px"], dtype=np.float64)
+                 for name, lm in sock.get("landmarks", {}).items()}
         out.append(LandmarkSample(rgb, mask, truth["labels"], truth["side"], sock["mode"],
-                                  float(truth["px_per_mm"]), int(sock["sock_id"])))
+                                  float(truth["px_per_mm"]), int(sock["sock_id"]),
+                                  marks if {"opening", "toe"} <= set(marks) else None))
     return out
