@@ -123,6 +123,53 @@ def _timing(params, clf, sample_rgb, sample_gt) -> dict:
             "note": "median of 5 on the shared 2-core machine while other work ran"}
 
 
+def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = "auto") -> dict:
+    """The classifiers on the simulator's own camera frames (``daemon.classify_sim``): seeded
+    pybullet scenes of ``sim.world`` socks, segmented by the daemon's segmentation, each matched
+    sock classified as the daemon does (bunched at p >= 0.5; inside-out decision with reject).
+
+    Returns accuracies of bunched vs flat, of the inside-out decision on flat socks (accepted
+    decisions, reject rate, and on every flat sock with p > 0.5) and segmentation coverage."""
+    from daemon.classify_sim import sim_render_items
+    from daemon.perception.segmentation import region_from_mask
+
+    stats: dict = {}
+    rows = []
+    t0 = time.perf_counter()
+    for rgb, gt in sim_render_items(n_renders=n_renders, seed=seed, background=background, stats=stats):
+        for s in gt["socks"]:
+            region = region_from_mask(gt["instances"] == s["instance"])
+            p_b = clf.bunched(rgb, region, px_per_mm=gt["px_per_mm"])
+            io = clf.inside_out(rgb, region, px_per_mm=gt["px_per_mm"])
+            rows.append({"bunched": s["mode"] == "bunched", "inside_out": s["inside_out"],
+                         "p_bunched": p_b, "p_inside_out": io.p_inside_out, "decision": io.decision})
+    bunched = [r for r in rows if r["bunched"]]
+    flat = [r for r in rows if not r["bunched"]]
+    accepted = [r for r in flat if r["decision"] is not None]
+
+    def frac(xs, pred):
+        return float(np.mean([pred(x) for x in xs])) if xs else float("nan")
+
+    return {
+        "data": {"kind": "synthetic (simulator renders)", "n_renders": n_renders, "seed": seed,
+                 "renderer": "sim.bullet.BulletScene TinyRenderer, sim.looks.world_looks, 2 px/mm",
+                 "segmentation": f"daemon segment_socks(background={background!r})",
+                 "n_true_socks": stats["n_true"], "n_segmented_matched": stats["n_matched"],
+                 "median_iou": float(np.median(stats["iou"])) if stats["iou"] else float("nan")},
+        "bunched_accuracy": frac(bunched, lambda r: r["p_bunched"] >= 0.5),
+        "flat_accuracy": frac(flat, lambda r: r["p_bunched"] < 0.5),
+        "n_bunched": len(bunched), "n_flat": len(flat),
+        "inside_out_accuracy_flat": frac(flat, lambda r: (r["p_inside_out"] > 0.5) == r["inside_out"]),
+        "inside_out_reject_rate_flat": 1 - len(accepted) / max(len(flat), 1),
+        "inside_out_accepted_accuracy_flat": frac(accepted, lambda r: r["decision"] == r["inside_out"]),
+        "inside_out_flat_inside": frac([r for r in flat if r["inside_out"]],
+                                       lambda r: r["decision"] is True),
+        "inside_out_flat_rightside": frac([r for r in flat if not r["inside_out"]],
+                                          lambda r: r["decision"] is False),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 def _plot_resolution(points, out_png: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -202,6 +249,29 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                                params=params, seed=0)
     rgb, gt = next(iter(load_dataset(root, subset="paper")))
     timing = _timing(params, clf, rgb, gt)
+    lbp_speedup = timing["lbp_speedup_vs_skimage"]
+    lbp_speed = None
+    try:
+        from bench.lbp_speed import measure as lbp_speed_measure
+    except ImportError:     # the daemon engineer's side-by-side measure is not there yet
+        lbp_speed_measure = None
+    if lbp_speed_measure is not None:
+        lbp_speed = lbp_speed_measure(repeats=5 if quick else 21)
+        lbp_speedup = lbp_speed["speedup_median"]
+
+    # the simulator's frames (the closed loop's domain): the data-set-only classifiers of split 0
+    # and the shipped models (trained with simulator frames added, `sockd train`)
+    from daemon.perception.classifiers import SockClassifiers
+
+    n_sim = 3 if quick else 8
+    sim = {"dataset_only_split0": sim_renders(clf, n_renders=n_sim)}
+    try:
+        shipped = SockClassifiers.load()
+    except (FileNotFoundError, ValueError) as err:
+        sim["shipped"] = {"skipped": f"shipped models do not load: {err}"}
+    else:
+        sim["shipped"] = sim_renders(shipped, n_renders=n_sim)
+        sim["shipped"]["models"] = {k: shipped.info.get(k, {}).get("data") for k in ("inside_out", "bunched")}
 
     result = {
         "data": {"kind": "synthetic", "root": str(root), "n_socks": n_socks,
@@ -228,7 +298,9 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "paper_table3": PAPER_TABLE3,
         "resolution": resolution,
         "timing": timing,
-        "lbp_speedup_vs_skimage": timing["lbp_speedup_vs_skimage"],
+        "lbp_speed": lbp_speed,
+        "lbp_speedup_vs_skimage": lbp_speedup,
+        "sim_renders": sim,
         "wall_s": time.perf_counter() - t_start,
     }
     (out_dir / "classify.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -284,13 +356,22 @@ def calibration_probe(knobs: dict, *, out_dir: Path, n_socks: int = 30, seed: in
                      n_piles=0, workers=2)
     params = FeatureParams()
     textons = dataset_textons(root, params=params, n_images=40)
-    samples = load_samples(root, params=params, textons=textons,
-                           modes=("sideways", "heel_up", "heel_down"))
-    res = baselines(samples, n_splits=n_splits, kernels=("linear", "chi2"))
+    samples = load_samples(root, params=params, textons=textons)
+    flat = [s for s in samples if s.flat]
+    res = baselines(flat, n_splits=n_splits, kernels=("linear", "chi2"))
     entry = {"knobs_changed": {k: list(v) if isinstance(v, tuple) else v for k, v in knobs.items()},
              "data": {"kind": "synthetic", "root": str(root), "n_socks": n_socks, "seed": seed,
-                      "generator": GENERATOR_VERSION, "flat_images": len(samples), "splits": n_splits},
+                      "generator": GENERATOR_VERSION, "flat_images": len(flat), "splits": n_splits},
              "baselines": {f"{f}.{k}": v["mean"] for f, d in res.items() for k, v in d.items()}}
+    if len(samples) > len(flat):   # Table III with the shipped pipeline on the same splits
+        from daemon.classify_training import evaluate_bunched, split_by_sock, train_classifiers
+
+        rows = []
+        for split in range(n_splits):
+            train, test = split_by_sock(samples, rng=np.random.default_rng([0, split]))
+            clf, _ = train_classifiers(train, params=params, seed=split)
+            rows.append(evaluate_bunched(clf, test))
+        entry["bunched"] = {k: float(np.mean([r[k] for r in rows])) for k in ("bunched", "non_bunched")}
     record_calibration(out_dir, entry)
     return entry
 
