@@ -34,6 +34,8 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
+#: a sock gone from one place and seen at another this near (m) is taken to have moved there
+TRACK_RADIUS_M = 0.30
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
 STALE_REPLY_WAIT_S = 5.0
 #: a sock the daemon is unsure about is turned this far in place for a second look (half round:
@@ -274,12 +276,16 @@ class Executive:
         self.max_attempts_per_sock = max_attempts_per_sock
         self.perception_timeout_s = perception_timeout_s
         self.request_timeout_s = request_timeout_s
+        #: (primitive, where the sock was) of every try; tries carried to where a moved sock went
         self._attempts: list[tuple[str, np.ndarray]] = []
+        self._carried: list[tuple[str, np.ndarray]] = []
         self.report = LoopReport(n_socks=len(table.socks))
         self._stamp_ns = 0
         self._look_ids: dict = {}
         #: (place, inside-out probability) of flat socks, per look; cleared where a sock changes
         self._io_seen: list[tuple[np.ndarray, float]] = []
+        #: where the socks of the last look were (for :meth:`_track`)
+        self._places: list[np.ndarray] | None = None
         self._relays = 0
         self.stop_event = threading.Event()
 
@@ -310,6 +316,7 @@ class Executive:
         record = diagnosis.look_record(msg, self.table, k=cam.k, height_m=cam.height_m)
         self.report.perception_looks.append(record)
         self._look_ids = record["ids"]
+        self._track(msg)
         for sock in msg.get("socks", []):
             xy, p = _sock_xy(sock), sock.get("inside_out_p")
             if _flat(sock) and xy is not None and isinstance(p, (int, float)):
@@ -319,11 +326,37 @@ class Executive:
                 self.report.daemon_ms[stage] = self.report.daemon_ms.get(stage, 0.0) + float(ms)
         return msg
 
+    def _track(self, msg: dict) -> None:
+        """Carry the tries made at socks that moved to where they now lie.
+
+        A sock the executive moved (dragged by a failed flatten, drawn out, turned, laid aside)
+        is gone from its old place and appears at a new one; each such new sock is matched to the
+        nearest such old place (within ``TRACK_RADIUS_M``), and the tries made there count at its
+        new place too. So a sock that keeps being dragged aside is still tried at most
+        ``max_attempts_per_sock`` times.
+        """
+        now = [xy for xy in (_sock_xy(s) for s in msg.get("socks", [])) if xy is not None]
+        before, self._places = self._places, now
+        if before is None:
+            return
+        gone = [b for b in before if not any(np.linalg.norm(b - n) < STUCK_RADIUS_M for n in now)]
+        new = [n for n in now if not any(np.linalg.norm(b - n) < STUCK_RADIUS_M for b in before)]
+        pairs = sorted(((float(np.linalg.norm(g - n)), i, j) for i, g in enumerate(gone)
+                        for j, n in enumerate(new)), key=lambda t: t[0])
+        used_g, used_n = set(), set()
+        for d, i, j in pairs:
+            if d > TRACK_RADIUS_M or i in used_g or j in used_n:
+                continue
+            used_g.add(i)
+            used_n.add(j)
+            self._carried += [(p, new[j]) for p, at in self._attempts + self._carried
+                              if np.linalg.norm(at - gone[i]) < STUCK_RADIUS_M and p != "relay"]
+
     # ---- choosing -------------------------------------------------------------------------
     def _tries_near(self, primitive: str, xy) -> int:
         if xy is None:
             return 0
-        return sum(1 for p, at in self._attempts
+        return sum(1 for p, at in self._attempts + self._carried
                    if p == primitive and np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M)
 
     def _allowed(self, primitive: str, sock: dict) -> bool:

@@ -234,3 +234,19 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_one_dragged_aside_is_
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
         assert [primitive for primitive, _, _ in batch] == [expected]
+
+
+def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
+    def msg(*xys):
+        return {"seq": 1, "socks": [{"id": str(i), "centroid_table_m": [x, y, 0.0]}
+                                    for i, (x, y) in enumerate(xys)]}
+
+    exe = Executive(None, scene=None, table=type("T", (), {"socks": [0]})())
+    exe._track(msg((0.0, 0.0), (0.4, 0.2)))
+    exe._attempts += [("flatten", np.array([0.0, 0.0])), ("flatten", np.array([0.4, 0.2]))]
+    exe._track(msg((0.08, 0.0), (0.4, 0.2)))          # the first sock was dragged 8 cm
+    assert exe._tries_near("flatten", np.array([0.08, 0.0])) == 1   # its try came along
+    exe._track(msg((0.08, 0.0), (0.4, 0.2)))          # nothing moved: nothing carried again
+    assert exe._tries_near("flatten", np.array([0.08, 0.0])) == 1
+    # it moved, so it is not stuck; the other sock still lies where it was tried
+    assert exe._stuck(np.array([0.08, 0.0])) == 0 and exe._stuck(np.array([0.4, 0.2])) == 1
