@@ -154,6 +154,89 @@ def uniform_background_score(rgb: np.ndarray, *, iterations: int = 4, texture_we
                              texture_weight=texture_weight, use_lightness=use_lightness)
 
 
+def _disk(diameter_px: float) -> np.ndarray:
+    k = max(3, int(round(diameter_px)) | 1)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
+def edge_strength(lab: np.ndarray) -> np.ndarray:
+    """Colour gradient magnitude of a Lab image in units of its median: (H, W) float32.
+
+    Chroma counts twice (a sock's outline is often a change of hue more than of lightness).
+    """
+    total = None
+    for c, weight in ((0, 1.0), (1, 2.0), (2, 2.0)):
+        channel = np.ascontiguousarray(lab[..., c])
+        gx = cv2.Sobel(channel, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(channel, cv2.CV_32F, 0, 1)
+        sq = cv2.multiply(cv2.add(cv2.multiply(gx, gx), cv2.multiply(gy, gy)), weight * weight)
+        total = sq if total is None else cv2.add(total, sq)
+    magnitude = cv2.sqrt(total)
+    return magnitude / (float(np.median(magnitude)) + 1e-3)
+
+
+def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
+                      background_disk_mm: float = 120.0, min_sigma: float = 2.5,
+                      edge_sigma: float = 4.0, min_area_mm2: float = 5000.0,
+                      max_area_mm2: float = 40000.0, min_solidity: float = 0.7,
+                      min_outline_share: float = 0.12,
+                      min_spread: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    """White socks on a light sheet: bodies brighter than the sheet around them, cut at edges.
+
+    The sheet's own lightness is estimated by a morphological opening with a disk of
+    ``background_disk_mm`` (wider than a sock, so socks vanish from it; the sheet's folds and
+    light fall-off stay), smoothed. A pixel is bright when it is ``min_sigma`` robust sigmas
+    above that; strong edges (``edge_sigma`` times the median gradient, see
+    :func:`edge_strength`: the socks' outlines and the shadow lines between neighbours) and the
+    pixels of ``exclude`` (socks the colour model already found) are removed, and an opening of
+    10 mm drops the sheet's own bright speckle, so each remaining piece is the body of one sock;
+    pieces outside ``min_area_mm2``..``max_area_mm2`` or less solid than ``min_solidity`` (area
+    over convex hull area: a lit stretch of sheet winding between socks) are dropped, and so are
+    pieces whose surrounding ring is less than ``min_outline_share`` strong edges (a lit patch of
+    sheet fades out; a sock's body ends at its outline, where the piece was cut).
+
+    Returns
+    -------
+    cores : (H, W) bool, bodies of bright socks (areas of at least ``min_area_mm2``)
+    bright_sigma : (H, W) float32, the lightness above the sheet in robust sigmas
+    """
+    light = cv2.GaussianBlur(np.ascontiguousarray(lab[..., 0]), (0, 0), max(1.0, 0.9 * px_per_mm))
+    # socks already found (dark or coloured) must not pull the sheet's estimate down around
+    # them (a bright halo): they take the sheet's upper level, then the estimate is capped there
+    free = light[~exclude] if np.count_nonzero(~exclude) > 16 else light.ravel()
+    upper = float(np.percentile(free, 90))
+    sheet = cv2.morphologyEx(np.where(exclude, np.float32(upper), light).astype(np.float32),
+                             cv2.MORPH_OPEN, _disk(background_disk_mm * px_per_mm))
+    sheet = np.minimum(sheet, np.float32(upper))
+    sheet = cv2.GaussianBlur(sheet, (0, 0), background_disk_mm * px_per_mm / 4)
+    above = light - sheet
+    # at least ``min_spread`` Lab units: on a very smooth sheet, a few units of light fall-off
+    # are not a sock
+    spread = max(1.4826 * float(np.median(np.abs(above - np.median(above)))), min_spread)
+    bright_sigma = (above / spread).astype(np.float32)
+    edges = cv2.dilate((edge_strength(lab) > edge_sigma).view(np.uint8), np.ones((3, 3), np.uint8))
+    cores = ((bright_sigma > min_sigma) & (edges == 0) & ~exclude).view(np.uint8)
+    cores = cv2.morphologyEx(cores, cv2.MORPH_OPEN, _disk(10.0 * px_per_mm))
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(cores, connectivity=8)
+    area = stats[:, cv2.CC_STAT_AREA]
+    keep = (area >= min_area_mm2 * px_per_mm ** 2) & (area <= max_area_mm2 * px_per_mm ** 2)
+    keep[0] = False
+    # a sock's body ends at its outline (the cores were cut there); a lit patch of sheet fades out
+    ring_labels = cv2.dilate(comp.astype(np.float32), np.ones((5, 5), np.uint8)).astype(np.int32)
+    ring = (comp == 0) & (ring_labels > 0)
+    ring_total = np.bincount(ring_labels[ring], minlength=n)
+    ring_edges = np.bincount(ring_labels[ring & (edges > 0)], minlength=n)
+    keep &= ring_edges >= min_outline_share * np.maximum(ring_total, 1)
+    for c in np.nonzero(keep)[0]:
+        # a sock's body is compact; a lit stretch of sheet between socks is not
+        x, y, w, h = stats[c, :4]
+        piece = (comp[y:y + h, x:x + w] == c).view(np.uint8)
+        points = cv2.findNonZero(piece)
+        hull_area = cv2.contourArea(cv2.convexHull(points))
+        keep[c] = hull_area > 0 and area[c] / hull_area >= min_solidity
+    return keep[comp], bright_sigma
+
+
 def _auto_background(rgb: np.ndarray) -> str:
     green = green_cloth_mask(rgb)
     return "green" if _border_values(green).mean() > 0.5 else "uniform"
@@ -321,6 +404,54 @@ def split_touching(mask: np.ndarray, *, min_width_px: float, split_h: float = 0.
     return labels, next_label - 1, split
 
 
+def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *, px_per_mm: float,
+                   max_area_mm2: float, max_radius_px: float, edge_sigma: float = 4.0,
+                   min_core_mm2: float = 3000.0, min_piece_mm2: float = 9000.0) -> tuple[np.ndarray, int, set]:
+    """Cut regions too large or too wide for one sock along their strong edges.
+
+    Socks lying side by side touch along their length, with no neck for the distance transform;
+    what separates them is the line where one sock's outline meets the other's (an edge, often a
+    shadow). In each oversized region, the pixels away from strong edges (``edge_sigma`` times
+    the median gradient) form cores; an opening of 10 mm and a minimum area of ``min_core_mm2``
+    keep the sock bodies (stripes and logos make only thin pieces), and a watershed on the edge
+    strength from those cores gives every pixel of the region to one of them. A region with
+    fewer than two cores, or whose cut leaves a piece under ``min_piece_mm2`` (a toe or heel of
+    another colour cut off at its edge), stays whole. Returns (labels, n, split) like :func:`split_touching`.
+    """
+    area_px = np.bincount(labels.ravel(), minlength=n + 1)
+    max_area_px = max_area_mm2 * px_per_mm ** 2
+    boxes = ndi.find_objects(labels)
+    out = labels.copy()
+    next_label = n + 1
+    split = set(split)
+    strong = (edges > edge_sigma).view(np.uint8)
+    for lab_id, box in enumerate(boxes, start=1):
+        if box is None:
+            continue
+        part = labels[box] == lab_id
+        if area_px[lab_id] <= max_area_px and _inscribed_radius(part) <= max_radius_px:
+            continue
+        cores = (part & (cv2.dilate(strong[box], np.ones((3, 3), np.uint8)) == 0)).view(np.uint8)
+        cores = cv2.morphologyEx(cores, cv2.MORPH_OPEN, _disk(10.0 * px_per_mm))
+        n_cores, markers, stats, _ = cv2.connectedComponentsWithStats(cores, connectivity=8)
+        big = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_core_mm2 * px_per_mm ** 2)[0] + 1
+        if big.size < 2:
+            continue
+        relabel = np.zeros(n_cores, np.int32)
+        relabel[big] = np.arange(1, big.size + 1)
+        pieces = watershed(edges[box], relabel[markers], mask=part)
+        # every piece must be a sock, not a contrasting toe or heel cut off at its colour edge
+        if np.bincount(pieces.ravel(), minlength=big.size + 1)[1:].min() < min_piece_mm2 * px_per_mm ** 2:
+            continue
+        view = out[box]
+        ids = [lab_id] + list(range(next_label, next_label + big.size - 1))
+        for k, new_id in enumerate(ids, start=1):
+            view[pieces == k] = new_id
+        split.update(ids)
+        next_label += big.size - 1
+    return out, next_label - 1, split
+
+
 # --------------------------------------------------------------------------------------------
 # From the working resolution back to the input
 # --------------------------------------------------------------------------------------------
@@ -383,6 +514,7 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
                   min_area_mm2: float = 2000.0, min_sock_width_mm: float = 40.0,
                   max_sock_width_mm: float = 130.0, split_h: float = 0.35,
                   max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
+                  bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
                   work_px_per_mm: float = 1.0,
                   work_max_px: int = 640) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
@@ -398,6 +530,12 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     max_sock_width_mm : float, pieces are not merged into something wider than this
     split_h : float in (0, 1), relative depth of a distance-transform saddle that splits socks
     max_border_contact_mm : float, drop objects lying along the image border for longer than this
+    edge_level : float in (0, 1), where between background and sock the refined outline sits
+    max_sock_area_mm2 : float, on a uniform background, a region larger than this (or wider
+        than ``max_sock_width_mm``) is several socks lying side by side: it is cut along its
+        strong edges (:func:`split_at_edges`)
+    bright_socks : bool, on a uniform background also look for socks lighter than the sheet
+        around them (:func:`bright_sock_cores`; white socks on a light sheet)
     work_px_per_mm : float, scale of the working copy (never above the input's)
     work_max_px : int, most pixels on the long side of the working copy
 
@@ -428,6 +566,17 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
     score = _background_score(lab, iterations=4, texture_weight=1.0, use_lightness=kind != "green")
     fg = (score > threshold).view(np.uint8)
+    if kind == "uniform" and bright_socks:
+        # white socks on a light sheet: their colour is the sheet's, their lightness above the
+        # sheet around them and their outlines are not; their bodies join the colour model's
+        # socks, grown back over the edge band the cores were cut at
+        found = cv2.dilate(fg, _disk(6.0 * ppm)).view(bool)
+        cores, bright_sigma = bright_sock_cores(lab, px_per_mm=ppm, exclude=found)
+        if cores.any():
+            grown = cv2.dilate(cores.view(np.uint8), _disk(7.0 * ppm)).view(bool)
+            fg = (fg.view(bool) | (grown & (bright_sigma > 0.5 * 2.5))).view(np.uint8)
+            # the outline refinement sees these socks through their lightness
+            score = np.maximum(score, np.where(grown, bright_sigma * (threshold / 2.5), 0)).astype(np.float32)
     # clean-up: close small gaps in the knit, remove thin background texture (veins, wrinkles)
     k = max(3, int(round(2.0 * ppm)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -448,6 +597,10 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     fg = keep[comp]
     labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
                                       max_radius_px=max_sock_width_mm * ppm / 2)
+    if kind == "uniform" and n:
+        labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
+                                          max_area_mm2=max_sock_area_mm2,
+                                          max_radius_px=max_sock_width_mm * ppm / 2)
     if n == 0:
         return []
     # one crop (working and input resolution) around all socks, a working pixel of margin
