@@ -122,7 +122,7 @@ class DaemonUnderTest:
         import zenoh
 
         from daemon import net
-        from daemon.zenoh_io import image_publisher
+        from daemon.zenoh_io import image_publisher, shm_image_publisher
 
         self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
         args = [sys.executable, "-m", "daemon.cli", "--log-level", "WARNING", "daemon", "--listen", self.endpoint,
@@ -146,6 +146,7 @@ class DaemonUnderTest:
         self.sub = self.session.declare_subscriber(net.perception_key(CAMERA), on_result)
         self.pub = image_publisher(self.session, net.camera_image_key(CAMERA))
         self.pub_compressed = image_publisher(self.session, net.camera_compressed_key(CAMERA))
+        self.pub_shm = shm_image_publisher(self.session, net.camera_image_key(CAMERA))
         self._wait_ready()
         self.session.put(net.camera_info_key(CAMERA), camera_info_bytes())
         time.sleep(0.2)
@@ -170,10 +171,15 @@ class DaemonUnderTest:
             return json.loads(reply.ok.payload.to_bytes())
         raise RuntimeError("no status reply")
 
-    def publish(self, frame: bytearray, stamp_ns: int, *, compressed: bool = False) -> None:
-        """Publish a CDR Image (or CompressedImage) with its header stamp set to ``stamp_ns``."""
+    def publish(self, frame: bytearray, stamp_ns: int, *, compressed: bool = False,
+                shm: bool = False) -> None:
+        """Publish a CDR Image (or CompressedImage) with its header stamp set to ``stamp_ns``;
+        ``shm``: through a Zenoh shared-memory buffer (one copy) instead of bytes."""
         _set_stamp(frame, stamp_ns)  # both messages start with std_msgs/Header
-        (self.pub_compressed if compressed else self.pub).put(bytes(frame))
+        if shm:
+            self.pub_shm.put(frame)
+        else:
+            (self.pub_compressed if compressed else self.pub).put(bytes(frame))
 
     def wait_for(self, stamp_ns: int, timeout_s: float) -> tuple[dict, int] | None:
         deadline = time.monotonic() + timeout_s
@@ -197,6 +203,7 @@ class DaemonUnderTest:
         self.sub.undeclare()
         self.pub.undeclare()
         self.pub_compressed.undeclare()
+        self.pub_shm.undeclare()
         self.session.close()
         return {"exit_code": rc, "stop_s": round(stop_s, 3)}
 
@@ -212,10 +219,11 @@ def _summary(values) -> dict:
 
 
 def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout_s: float = 120.0,
-                compressed: bool = False) -> dict:
+                compressed: bool = False, shm: bool = False) -> dict:
     """One frame in flight at a time: publish, wait for its perception message.
 
-    ``compressed``: send a JPEG CompressedImage (quality 90) instead of the raw rgb8 Image."""
+    ``compressed``: send a JPEG CompressedImage (quality 90) instead of the raw rgb8 Image;
+    ``shm``: publish through Zenoh shared memory (``daemon.zenoh_io.shm_image_publisher``)."""
     from daemon import rosmsg
 
     load_before = os.getloadavg()[0]
@@ -224,7 +232,7 @@ def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout
     e2e, t_in, t_out, stages, n_socks = [], [], [], {}, []
     for i in range(n_frames + 1):  # the first frame warms up (lazy imports, caches): not counted
         stamp = time.time_ns()
-        dut.publish(frame, stamp, compressed=compressed)
+        dut.publish(frame, stamp, compressed=compressed, shm=shm)
         got = dut.wait_for(stamp, timeout_s)
         if got is None:
             raise RuntimeError(f"no perception message within {timeout_s} s")
@@ -241,6 +249,7 @@ def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout
         n_socks.append(len(msg["socks"]))
     transport = np.asarray(t_in) + np.asarray(t_out)
     return {"input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
+            "publisher": "zenoh shared memory" if shm else "bytes put",
             "loadavg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
             "end_to_end_ms": _summary(e2e), "transport_in_ms": _summary(t_in),
             "transport_out_ms": _summary(t_out), "transport_total_ms": _summary(transport),
@@ -382,6 +391,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "quick": quick, "goals": GOALS,
         "generator_version": GENERATOR_VERSION,
         "machine": {"cpus": os.cpu_count(), "loadavg_at_start": [round(v, 2) for v in os.getloadavg()],
+                    "niceness": os.nice(0),
                     "note": "shared 2-core machine; other work ran at the same time (load averages "
                             "per run below)"},
         "decode": decode_cost(one, repeats=10 if quick else 50),
@@ -392,6 +402,9 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         result["degraded_stages"] = dut.status()["degraded"]
         log.info("latency, one sock ...")
         result["latency"]["one_sock"] = latency_run(dut, one, n_frames=n_one)
+        log.info("latency, one sock, published through shared memory ...")
+        result["latency"]["one_sock_shm_publisher"] = latency_run(dut, one, n_frames=n_one, shm=True)
+        result["shm_publisher_fallbacks"] = getattr(dut.pub_shm, "fallbacks", None)
         log.info("latency, one sock, JPEG CompressedImage input ...")
         result["latency"]["one_sock_jpeg"] = latency_run(dut, one, n_frames=n_one, compressed=True)
         log.info("latency, ten socks ...")
@@ -417,6 +430,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "p99_goal_met": lat1["end_to_end_ms"]["p99"] < GOALS["p99_ms_one_sock"],
         "transport_p50_ms": lat1["transport_total_ms"]["p50"],
         "transport_goal_met": lat1["transport_total_ms"]["p50"] < GOALS["transport_ms"],
+        "transport_p50_ms_shm_publisher":
+            result["latency"]["one_sock_shm_publisher"]["transport_total_ms"]["p50"],
         "memory_growth_mb": result["soak"]["memory"].get("growth_max_mb"),
         "memory_goal_met": (result["soak"]["memory"].get("growth_max_mb") is not None
                             and result["soak"]["memory"]["growth_max_mb"] < GOALS["memory_growth_mb"]),

@@ -8,7 +8,11 @@
 - Requests: queryables whose callbacks put the query on a queue; a request thread answers them
   (replies with ``reply``; error replies ``{"code", "message"}`` with ``reply_err``).
 - Results (perception and grasp JSON): publishers with congestion control BLOCK, priority
-  DATA_HIGH, express. Images that sockd publishes itself (none yet) would use DROP, DATA_LOW.
+  DATA_HIGH, express. Image publishers (the simulator's camera, the benchmark) use DROP,
+  DATA_LOW; :func:`shm_image_publisher` writes each frame into Zenoh shared memory.
+- Received frames: Zenoh 1.10's implicit shared-memory transport already carries large
+  payloads on loopback, but its Python ``ZBytes`` / ``ZShm`` expose no buffer, so the worker
+  copies the frame once (``to_bytes``, ~0.5 ms for 3.7 MB, in the ``decode`` timing).
 - A liveliness token ``sockd/daemon/<id>/alive``.
 """
 
@@ -40,6 +44,61 @@ def image_publisher(session, key: str):
 
     return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP,
                                      priority=zenoh.Priority.DATA_LOW)
+
+
+class ShmImagePublisher:
+    """An image publisher that writes each frame into a Zenoh shared-memory buffer.
+
+    On loopback the subscriber then maps that buffer: one copy in the publisher and none in
+    transit (a plain ``put`` of bytes copies the frame into Zenoh and again into its implicit
+    shared memory). Measured on the shared 2-core machine at load ~18, 3.7 MB frames: publish ->
+    subscriber callback p50 0.95 ms against 1.9-4.5 ms, p95 1-3 ms against 9-14 ms. Remote
+    links receive the bytes as usual. When the pool is exhausted (subscribers still hold old
+    frames) the frame goes as a plain put (counted in ``fallbacks``). Same DROP / DATA_LOW
+    settings as :func:`image_publisher`.
+    """
+
+    def __init__(self, session, key: str, *, pool_bytes: int = 64 * 1024 * 1024):
+        from zenoh import shm
+
+        if pool_bytes < 1:
+            raise ValueError(f"pool_bytes must be >= 1, got {pool_bytes}")
+        self.publisher = image_publisher(session, key)
+        self._provider = shm.ShmProvider.default_backend(pool_bytes)
+        self.fallbacks = 0
+
+    @property
+    def matching_status(self):
+        return self.publisher.matching_status
+
+    def put(self, payload) -> None:
+        """Publish ``payload`` (bytes-like) through a shared-memory buffer."""
+        import zenoh
+
+        try:
+            self._provider.garbage_collect()  # buffers every subscriber has dropped
+            buffer = self._provider.alloc(len(payload))
+        except zenoh.ZError:
+            self.fallbacks += 1
+            self.publisher.put(bytes(payload))
+            return
+        buffer[:] = payload
+        self.publisher.put(buffer)
+
+    def undeclare(self) -> None:
+        self.publisher.undeclare()
+
+
+def shm_image_publisher(session, key: str, *, pool_bytes: int = 64 * 1024 * 1024):
+    """:class:`ShmImagePublisher`, or the plain :func:`image_publisher` where this Zenoh build or
+    system offers no shared memory (logged once)."""
+    import zenoh
+
+    try:
+        return ShmImagePublisher(session, key, pool_bytes=pool_bytes)
+    except (ImportError, AttributeError, zenoh.ZError) as exc:
+        log.warning("no Zenoh shared memory here (%s); images go as plain puts", exc)
+        return image_publisher(session, key)
 
 
 class ZenohTransport:
