@@ -17,7 +17,8 @@ import numpy as np
 from daemon.perception.checks import check_mask, check_positive, check_rgb
 from daemon.perception.hog import hog_descriptor
 from daemon.perception.lbp import N_BINS, local_binary_pattern
-from daemon.perception.patches import PatchSpec, extract_patches, principal_angle_rad, sock_patches
+from daemon.perception.patches import (PatchSpec, extract_patches, mask_moments, principal_angle_rad,
+                                       sock_patches)
 
 #: version of the feature code: bump when a change alters feature values (models are refused)
 FEATURE_VERSION = 1
@@ -196,13 +197,15 @@ def view_mr8_samples(view: SockView, *, n: int, rng: np.random.Generator) -> np.
     return resp[rng.choice(len(resp), size=min(n, len(resp)), replace=False)]
 
 
-def upright_mask(mask: np.ndarray, *, size_px: tuple[int, int]) -> np.ndarray:
-    """The mask turned so its long axis is horizontal, cropped and resized to ``size_px`` (w, h)."""
-    theta = principal_angle_rad(mask)
+def upright_mask(mask: np.ndarray, *, size_px: tuple[int, int], moments: dict | None = None) -> np.ndarray:
+    """The mask turned so its long axis is horizontal, cropped and resized to ``size_px`` (w, h).
+
+    ``moments``: the mask's ``patches.mask_moments`` when already computed."""
     # centroid from the moments: exact integer sums over the pixels, as a mean of their indices
-    m = cv2.moments(np.ascontiguousarray(mask).view(np.uint8), binaryImage=True)
+    m = mask_moments(mask) if moments is None else moments
     if m["m00"] == 0:
         raise ValueError("upright_mask needs a non-empty mask")
+    theta = principal_angle_rad(mask, moments=m)
     cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
     half = int(np.ceil(np.hypot(mask.shape[0], mask.shape[1]) / 2)) + 2
     big = extract_patches(mask.view(np.uint8), np.array([[cx, cy]]), np.array([theta]),
@@ -220,12 +223,13 @@ def shape_features(view: SockView, params: FeatureParams = FeatureParams()) -> n
     about [0, 1].
     """
     mask = view.mask
-    up = upright_mask(mask, size_px=params.shape_size_px)
+    moments = mask_moments(mask)  # one pass for the upright mask and the size
+    up = upright_mask(mask, size_px=params.shape_size_px, moments=moments)
     hog = hog_descriptor(up, n_cells=2, n_bins=9)
     thickness = (up > 127).sum(0).astype(np.float64)
     prof = np.array([seg.mean() for seg in np.array_split(thickness, 8)])
     prof = prof / max(prof.max(), 1e-9)
-    w_mm, h_mm = size_mm(mask, px_per_mm=view.px_per_mm)
+    w_mm, h_mm = size_mm(mask, px_per_mm=view.px_per_mm, moments=moments)
     area = float(mask.sum())
     fill = area / max(w_mm * h_mm * view.px_per_mm ** 2, 1.0)
     hull = cv2.convexHull(view.contour_px.astype(np.float32))
@@ -235,9 +239,11 @@ def shape_features(view: SockView, params: FeatureParams = FeatureParams()) -> n
     return np.concatenate([hog, prof / 8.0, extras / 5.0])
 
 
-def size_mm(mask: np.ndarray, *, px_per_mm: float) -> tuple[float, float]:
-    """Length and width of the mask along its principal axes, mm (length >= width)."""
-    theta = principal_angle_rad(mask)
+def size_mm(mask: np.ndarray, *, px_per_mm: float, moments: dict | None = None) -> tuple[float, float]:
+    """Length and width of the mask along its principal axes, mm (length >= width).
+
+    ``moments``: the mask's ``patches.mask_moments`` when already computed."""
+    theta = principal_angle_rad(mask, moments=moments)
     u = np.array([np.cos(theta), -np.sin(theta)])
     v = np.array([-u[1], u[0]])
     # a linear function's extremes over the mask's pixels lie on its outer borders (past the

@@ -35,9 +35,18 @@ class PatchSpec:
             raise ValueError(f"min_coverage must be in (0, 1], got {self.min_coverage}")
 
 
-def principal_angle_rad(mask: np.ndarray) -> float:
-    """Angle of the mask's long axis, ``atan2(-dy, dx)`` convention, in (-pi/2, pi/2]."""
-    m = cv2.moments(np.asarray(mask).view(np.uint8) if mask.dtype == np.bool_ else mask, binaryImage=True)
+def mask_moments(mask: np.ndarray) -> dict:
+    """``cv2.moments`` of a binary mask (bool or uint8), for reuse by the functions below."""
+    mask = np.asarray(mask)
+    return cv2.moments(np.ascontiguousarray(mask).view(np.uint8) if mask.dtype == np.bool_ else mask,
+                       binaryImage=True)
+
+
+def principal_angle_rad(mask: np.ndarray, *, moments: dict | None = None) -> float:
+    """Angle of the mask's long axis, ``atan2(-dy, dx)`` convention, in (-pi/2, pi/2].
+
+    ``moments``: the mask's :func:`mask_moments` when already computed."""
+    m = mask_moments(mask) if moments is None else moments
     if m["m00"] < 2:
         return 0.0
     # orientation of the second central moments (image y down), turned to the y-up convention
@@ -103,10 +112,10 @@ def grid_patch_centres(mask: np.ndarray, *, px_per_mm: float,
                        spec: PatchSpec = PatchSpec()) -> tuple[np.ndarray, np.ndarray]:
     """Centres (N, 2) and angles (N,) of interior patches on a grid along the principal axis."""
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
-    m = cv2.moments(mask.view(np.uint8), binaryImage=True)
+    m = mask_moments(mask)
     if m["m00"] == 0:
         return np.zeros((0, 2)), np.zeros(0)
-    theta = principal_angle_rad(mask)
+    theta = principal_angle_rad(mask, moments=m)
     cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
     u = np.array([np.cos(theta), -np.sin(theta)])  # axis direction in image (x, y)
     v = np.array([-u[1], u[0]])
