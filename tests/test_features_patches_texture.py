@@ -173,3 +173,30 @@ def test_upright_mask_equals_the_all_pixel_reference():
         if mask.any():
             np.testing.assert_array_equal(upright_mask(mask, size_px=(128, 64)),
                                           reference(mask, (128, 64)))
+
+
+@pytest.mark.parametrize("interpolation", [cv2.INTER_LINEAR, cv2.INTER_NEAREST])
+@pytest.mark.parametrize("kind", ["uint8", "float32", "rgb"])
+def test_batched_patches_equal_one_warp_per_patch(interpolation, kind):
+    from daemon.perception.patches import _warp_patches
+
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (90, 120, 3) if kind == "rgb" else (90, 120)).astype(np.uint8)
+    image = cv2.GaussianBlur(image, (0, 0), 1.5)
+    if kind == "float32":
+        image = image.astype(np.float32) / 7.0
+    for trial in range(8):
+        n = int(rng.integers(2, 40))
+        centres = rng.uniform(-15, 135, (n, 2))  # some patches leave the image
+        angles = rng.uniform(-np.pi, np.pi, n)
+        if trial % 3 == 0:
+            angles = np.round(angles / (np.pi / 2)) * (np.pi / 2)  # exact right angles
+        size = int(rng.integers(3, 30))
+        got = extract_patches(image, centres, angles, size_px=size, interpolation=interpolation)
+        c0 = (size - 1) / 2.0
+        cos, sin = np.cos(angles), np.sin(angles)
+        mats = np.stack([np.stack([cos, sin, centres[:, 0] - (cos + sin) * c0], 1),
+                         np.stack([-sin, cos, centres[:, 1] - (cos - sin) * c0], 1)], 1)
+        expected = _warp_patches(image, mats, size_px=size, interpolation=interpolation)
+        assert got.dtype == image.dtype and got.shape == expected.shape
+        np.testing.assert_array_equal(got, expected)

@@ -158,9 +158,7 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, angles: np.ndarray, 
     size_px = int(size_px)
     if size_px < 2:
         raise ValueError(f"size_px must be >= 2, got {size_px}")
-    out = np.zeros((len(centres), size_px, size_px) + image.shape[2:], dtype=image.dtype)
     c0 = (size_px - 1) / 2.0
-    flags = interpolation | cv2.WARP_INVERSE_MAP
     cos, sin = np.cos(angles), np.sin(angles)
     # patch x axis in the image (y down): (cos th, -sin th); patch y (down) axis: (sin th, cos th)
     mats = np.empty((len(centres), 2, 3))
@@ -168,10 +166,68 @@ def extract_patches(image: np.ndarray, centres: np.ndarray, angles: np.ndarray, 
     mats[:, 1, 0], mats[:, 1, 1] = -sin, cos
     mats[:, 0, 2] = centres[:, 0] - (cos + sin) * c0
     mats[:, 1, 2] = centres[:, 1] - (cos - sin) * c0
-    for i in range(len(centres)):
+    if len(centres) >= 2 and interpolation in (cv2.INTER_LINEAR, cv2.INTER_NEAREST):
+        return _remap_patches(image, mats, size_px=size_px, interpolation=interpolation)
+    return _warp_patches(image, mats, size_px=size_px, interpolation=interpolation)
+
+
+def _warp_patches(image: np.ndarray, mats: np.ndarray, *, size_px: int,
+                  interpolation: int) -> np.ndarray:
+    """One ``cv2.warpAffine`` per patch (``mats``: (N, 2, 3) inverse maps, patch -> image)."""
+    out = np.zeros((len(mats), size_px, size_px) + image.shape[2:], dtype=image.dtype)
+    flags = interpolation | cv2.WARP_INVERSE_MAP
+    for i in range(len(mats)):
         cv2.warpAffine(image, mats[i], (size_px, size_px), dst=out[i], flags=flags,
                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return out
+
+
+#: OpenCV's fixed-point warp: coordinates in 1/1024 px, interpolation table of 32 x 32 steps
+_AB_BITS, _INTER_BITS = 10, 5
+_INTER_TAB = 1 << _INTER_BITS
+
+
+def _remap_patches(image: np.ndarray, mats: np.ndarray, *, size_px: int,
+                   interpolation: int) -> np.ndarray:
+    """All patches in one ``cv2.remap``, bit for bit what :func:`_warp_patches` gives.
+
+    ``cv2.warpAffine`` computes each destination pixel's source position in fixed point
+    (``round(M * AB_SCALE)`` per row and per column, summed, shifted) and then remaps with
+    those integer positions and interpolation indices; this builds the same maps for every
+    patch at once (tests check equality), saving the per-call overhead of ~150 small warps.
+    """
+    n = len(mats)
+    scale = 1 << _AB_BITS
+    nearest = interpolation == cv2.INTER_NEAREST
+    round_delta = scale // 2 if nearest else scale // _INTER_TAB // 2
+    s = np.arange(size_px, dtype=np.float64)
+    m = mats.reshape(n, 6)
+    # per column x: M0 x, M3 x; per row y: M1 y + M2, M4 y + M5 (OpenCV's order, rounded to
+    # nearest even as its saturate_cast<int>)
+    col_x = np.rint(np.outer(m[:, 0], s) * scale).astype(np.int32)
+    col_y = np.rint(np.outer(m[:, 3], s) * scale).astype(np.int32)
+    row_x = np.rint((np.outer(m[:, 1], s) + m[:, 2:3]) * scale).astype(np.int32) + round_delta
+    row_y = np.rint((np.outer(m[:, 4], s) + m[:, 5:6]) * scale).astype(np.int32) + round_delta
+    x = row_x[:, :, None] + col_x[:, None, :]  # (n, rows, cols)
+    y = row_y[:, :, None] + col_y[:, None, :]
+    shift = _AB_BITS if nearest else _AB_BITS - _INTER_BITS
+    np.right_shift(x, shift, out=x)
+    np.right_shift(y, shift, out=y)
+    xy = np.empty((n, size_px, size_px, 2), np.int16)
+    limits = np.iinfo(np.int16)
+    if nearest:
+        xy[..., 0], xy[..., 1] = (np.clip(v, limits.min, limits.max) for v in (x, y))
+        alpha = None
+    else:
+        xy[..., 0], xy[..., 1] = (np.clip(v >> _INTER_BITS, limits.min, limits.max) for v in (x, y))
+        y &= _INTER_TAB - 1
+        y <<= _INTER_BITS
+        x &= _INTER_TAB - 1
+        y |= x
+        alpha = y.astype(np.uint16).reshape(n * size_px, size_px)
+    out = cv2.remap(image, xy.reshape(n * size_px, size_px, 2), alpha, interpolation,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.reshape((n, size_px, size_px) + image.shape[2:])
 
 
 def sock_patches(gray: np.ndarray, mask: np.ndarray, contour_px: np.ndarray, *, px_per_mm: float,
