@@ -34,6 +34,11 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
+#: a failed flatten is retried this far (m) further into the bunch than the perceived opening
+FLATTEN_REGRASP_SHIFT_M = 0.04
+#: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
+#: undone; on the loop benchmark's seeds 0-7 true mates had >= 0.18, non-mates 0.0)
+MIN_PAIR_CONFIDENCE = 0.1
 #: a sock gone from one place and seen at another this near (m) is taken to have moved there
 TRACK_RADIUS_M = 0.30
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
@@ -247,6 +252,29 @@ def swapped_ends(sock: dict) -> dict | None:
     return {**sock, "landmarks": lms}
 
 
+def opening_further_in(sock: dict, *, shift_m: float) -> dict | None:
+    """The sock with its opening landmark moved ``shift_m`` into the sock (towards its centroid),
+    or None without an opening and a centroid on the table.
+
+    A bunched sock's opening rim lies inside the end of the bunch when the cuff is rolled back;
+    when a grasp at the perceived opening did not hold, the robot regrasps a little further in.
+    """
+    lms = dict(sock.get("landmarks") or {})
+    opening = lms.get("opening")
+    centre = sock.get("centroid_table_m")
+    if not opening or opening.get("table_m") is None or centre is None:
+        return None
+    at = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)
+    inward = np.asarray(centre, dtype=np.float64).reshape(-1)[:2] - at[:2]
+    length = float(np.linalg.norm(inward))
+    if not length > shift_m:
+        return None
+    moved = at.copy()
+    moved[:2] = at[:2] + inward / length * shift_m
+    lms["opening"] = {**opening, "table_m": moved.tolist()}
+    return {**sock, "landmarks": lms}
+
+
 def _flat(sock: dict) -> bool:
     return sock.get("mode") not in ("bunched", None)
 
@@ -395,7 +423,11 @@ class Executive:
                 if primitive == "flatten" and self._stuck(xy) >= 2 and self._tries_near("relay", xy):
                     # drawn at twice from two poses and never moved: not a bunch we can open
                     continue
-                other_end = swapped_ends(sock) if tries % 2 == 1 else None
+                other_end = None
+                if tries % 2 == 1:
+                    other_end = (swapped_ends(sock) if primitive == "flip" else
+                                 opening_further_in(sock, shift_m=FLATTEN_REGRASP_SHIFT_M)
+                                 or swapped_ends(sock))
                 if primitive == "flip" and sock.get("inside_out") is not True:
                     # unsure twice, from two poses: decided on the mean probability of the looks
                     plan = self._plan_here(primitive, {**(other_end or sock), "inside_out": True})
@@ -558,6 +590,10 @@ class Executive:
             if not (_flat(a) and _flat(b)) or self._believed_inside_out(a) or self._believed_inside_out(b):
                 skipped.append(f"{ids}: modes {a.get('mode')}/{b.get('mode')}, inside_out "
                                f"{a.get('inside_out')}/{b.get('inside_out')}")
+                continue
+            confidence = pair.get("confidence")
+            if isinstance(confidence, (int, float)) and confidence < MIN_PAIR_CONFIDENCE:
+                skipped.append(f"{ids}: confidence {confidence:.2f} < {MIN_PAIR_CONFIDENCE}")
                 continue
             if _sock_xy(a) is None or _sock_xy(b) is None:
                 skipped.append(f"{ids}: no table point (landmarks {a.get('landmarks')})")

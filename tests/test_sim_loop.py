@@ -250,3 +250,37 @@ def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
     assert exe._tries_near("flatten", np.array([0.08, 0.0])) == 1
     # it moved, so it is not stuck; the other sock still lies where it was tried
     assert exe._stuck(np.array([0.08, 0.0])) == 0 and exe._stuck(np.array([0.4, 0.2])) == 1
+
+
+def test_a_failed_flatten_is_retried_further_into_the_bunch():
+    from sim.executive import opening_further_in
+    from tests.test_primitives_plans import make_sock
+
+    sock = make_sock("k", opening=(-0.2, 0.1), toe=None, mode="bunched")
+    sock["centroid_table_m"] = [-0.1, 0.1, 0.0]
+    moved = opening_further_in(sock, shift_m=0.04)
+    np.testing.assert_allclose(moved["landmarks"]["opening"]["table_m"], [-0.16, 0.1, 0.0])
+    assert sock["landmarks"]["opening"]["table_m"] == [-0.2, 0.1, 0.0]   # input unchanged
+    assert opening_further_in({**sock, "centroid_table_m": [-0.19, 0.1, 0.0]}, shift_m=0.04) is None
+    exe = Executive(None, scene=None, table=type("T", (), {"socks": [0]})())
+    exe._attempts.append(("flatten", np.array([-0.1, 0.05])))     # tried once, dragged 5 cm
+    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+    assert primitive == "flatten"
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.16, 0.1))
+
+
+def test_pairs_the_daemon_rates_near_zero_are_not_binned():
+    from tests.test_primitives_plans import make_sock
+
+    socks = [make_sock(f"s{i}", opening=(x, y), toe=(x + 0.2, y)) for i, (x, y) in
+             enumerate(((-0.4, 0.2), (-0.4, -0.2), (0.1, 0.2), (0.1, -0.2)))]
+    for s in socks:
+        s["centroid_table_m"] = [s["landmarks"]["opening"]["table_m"][0] + 0.1,
+                                 s["landmarks"]["opening"]["table_m"][1], 0.0]
+    msg = {"seq": 2, "socks": socks}
+    session = _ScriptedSession([{"frame_seq": 2, "pairs": [
+        {"sock_ids": ["s0", "s1"], "cost": 0.5, "confidence": 0.8},
+        {"sock_ids": ["s2", "s3"], "cost": 4.9, "confidence": 0.0}]}])
+    exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
+    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
+    assert [plan.sock_ids for _, plan, _ in exe._pairs(msg)] == [("s1", "s0")]
