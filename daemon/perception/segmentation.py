@@ -404,19 +404,53 @@ def split_touching(mask: np.ndarray, *, min_width_px: float, split_h: float = 0.
     return labels, next_label - 1, split
 
 
+def _shared_boundary(pieces: np.ndarray, n: int) -> np.ndarray:
+    """(n + 1, n + 1) int: how many 4-neighbour pixel pairs two labels share."""
+    shared = np.zeros((n + 1, n + 1), np.int64)
+    for a, b in ((pieces[:, :-1], pieces[:, 1:]), (pieces[:-1], pieces[1:])):
+        t = (a != b) & (a > 0) & (b > 0)
+        np.add.at(shared, (a[t], b[t]), 1)
+        np.add.at(shared, (b[t], a[t]), 1)
+    return shared
+
+
+def _absorb_small_pieces(pieces: np.ndarray, n: int, min_area_px: float) -> np.ndarray:
+    """Merge each piece under ``min_area_px`` into the neighbour it shares most boundary with."""
+    pieces = pieces.copy()
+    while True:
+        area = np.bincount(pieces.ravel(), minlength=n + 1)
+        area[0] = 0
+        alive = np.nonzero(area)[0]
+        if alive.size <= 1:
+            return pieces
+        small = alive[area[alive] < min_area_px]
+        if small.size == 0:
+            return pieces
+        k = int(small[np.argmin(area[small])])
+        shared = _shared_boundary(pieces, n)[k]
+        if shared.max() == 0:
+            return pieces  # an isolated piece: nothing to merge into
+        pieces[pieces == k] = int(np.argmax(shared))
+
+
 def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *, px_per_mm: float,
                    max_area_mm2: float, max_radius_px: float, edge_sigma: float = 4.0,
-                   min_core_mm2: float = 3000.0, min_piece_mm2: float = 9000.0) -> tuple[np.ndarray, int, set]:
-    """Cut regions too large or too wide for one sock along their strong edges.
+                   min_core_mm2: float = 3000.0, min_piece_mm2: float = 9000.0,
+                   side_by_side_ratio: float = 1.25) -> tuple[np.ndarray, int, set]:
+    """Cut regions that are several socks lying side by side along their strong edges.
 
     Socks lying side by side touch along their length, with no neck for the distance transform;
     what separates them is the line where one sock's outline meets the other's (an edge, often a
-    shadow). In each oversized region, the pixels away from strong edges (``edge_sigma`` times
-    the median gradient) form cores; an opening of 10 mm and a minimum area of ``min_core_mm2``
-    keep the sock bodies (stripes and logos make only thin pieces), and a watershed on the edge
-    strength from those cores gives every pixel of the region to one of them. A region with
-    fewer than two cores, or whose cut leaves a piece under ``min_piece_mm2`` (a toe or heel of
-    another colour cut off at its edge), stays whole. Returns (labels, n, split) like :func:`split_touching`.
+    shadow). In each region, the pixels away from strong edges (``edge_sigma`` times the median
+    gradient) form cores; an opening of 10 mm and a minimum area of ``min_core_mm2`` keep the
+    sock bodies (stripes and logos make only thin pieces), and a watershed on the edge strength
+    from those cores gives every pixel of the region to one of them. Pieces under
+    ``min_piece_mm2`` (a toe or heel of another colour cut off at its edge) are merged into the
+    neighbour they share most boundary with. The cut is kept when at least two pieces remain
+    and either the region is too big or too wide for one sock (``max_area_mm2``,
+    ``max_radius_px``) or it is side by side: its inscribed radius is more than
+    ``side_by_side_ratio`` times every piece's (a sock cut across, leg from foot, is not: both
+    parts are as thick as the whole). Returns (labels, n, split) like :func:`split_touching`.
     """
     area_px = np.bincount(labels.ravel(), minlength=n + 1)
     max_area_px = max_area_mm2 * px_per_mm ** 2
@@ -426,11 +460,9 @@ def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *,
     split = set(split)
     strong = (edges > edge_sigma).view(np.uint8)
     for lab_id, box in enumerate(boxes, start=1):
-        if box is None:
+        if box is None or area_px[lab_id] < 2 * min_piece_mm2 * px_per_mm ** 2:
             continue
         part = labels[box] == lab_id
-        if area_px[lab_id] <= max_area_px and _inscribed_radius(part) <= max_radius_px:
-            continue
         cores = (part & (cv2.dilate(strong[box], np.ones((3, 3), np.uint8)) == 0)).view(np.uint8)
         cores = cv2.morphologyEx(cores, cv2.MORPH_OPEN, _disk(10.0 * px_per_mm))
         n_cores, markers, stats, _ = cv2.connectedComponentsWithStats(cores, connectivity=8)
@@ -440,15 +472,121 @@ def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *,
         relabel = np.zeros(n_cores, np.int32)
         relabel[big] = np.arange(1, big.size + 1)
         pieces = watershed(edges[box], relabel[markers], mask=part)
-        # every piece must be a sock, not a contrasting toe or heel cut off at its colour edge
-        if np.bincount(pieces.ravel(), minlength=big.size + 1)[1:].min() < min_piece_mm2 * px_per_mm ** 2:
+        pieces = _absorb_small_pieces(pieces, big.size, min_piece_mm2 * px_per_mm ** 2)
+        kept = np.unique(pieces[pieces > 0])
+        if kept.size < 2:
+            continue
+        radius = _inscribed_radius(part)
+        oversized = area_px[lab_id] > max_area_px or radius > max_radius_px
+        side_by_side = radius > side_by_side_ratio * max(_inscribed_radius(pieces == k) for k in kept)
+        if not (oversized or side_by_side):
             continue
         view = out[box]
-        ids = [lab_id] + list(range(next_label, next_label + big.size - 1))
-        for k, new_id in enumerate(ids, start=1):
+        ids = [lab_id] + list(range(next_label, next_label + kept.size - 1))
+        for k, new_id in zip(kept, ids):
             view[pieces == k] = new_id
         split.update(ids)
-        next_label += big.size - 1
+        next_label += kept.size - 1
+    return out, next_label - 1, split
+
+
+def _best_concavity_cut(part: np.ndarray, *, min_depth_px: float, min_piece_px: float,
+                        max_radius_px: float):
+    """The straight cut between two concavities of a region that best splits it into two
+    thinner pieces: (piece_a, piece_b) bool masks, or None when no cut qualifies.
+
+    Candidates join two convexity defects deeper than ``min_depth_px``; a cut must lie inside
+    the region (it runs along the seam of two socks), leave exactly two pieces of at least
+    ``min_piece_px``, and the thicker piece's inscribed radius must be at most
+    ``max_radius_px``. Among those, the one with the thinnest thicker piece wins (then the
+    shorter cut).
+    """
+    padded = np.pad(part, 1).view(np.uint8)
+    contours, _ = cv2.findContours(padded, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=cv2.contourArea)
+    if len(contour) < 8:
+        return None
+    hull = cv2.convexHull(contour, returnPoints=False)
+    try:
+        defects = cv2.convexityDefects(contour, np.sort(hull.ravel()).reshape(-1, 1))
+    except cv2.error:  # a self-intersecting contour: no defects to use
+        return None
+    if defects is None:
+        return None
+    deep = defects[defects[:, 0, 3] / 256.0 >= min_depth_px, 0, 2]
+    points = contour[deep, 0]
+    if len(points) > 12:  # the deepest dozen is plenty
+        order = np.argsort(-defects[defects[:, 0, 3] / 256.0 >= min_depth_px, 0, 3])[:12]
+        points = points[order]
+    best, best_key = None, None
+    for a in range(len(points)):
+        for b in range(a + 1, len(points)):
+            line = np.zeros_like(padded)
+            cv2.line(line, tuple(map(int, points[a])), tuple(map(int, points[b])), 1, 2)
+            on_line = line.view(bool)
+            if np.count_nonzero(padded.view(bool) & on_line) < 0.9 * np.count_nonzero(on_line):
+                continue  # the cut leaves the region: not a seam
+            rest = (padded.view(bool) & ~on_line).view(np.uint8)
+            n, comp, stats, _ = cv2.connectedComponentsWithStats(rest, connectivity=4)
+            big = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_piece_px)[0] + 1
+            if n - 1 < 2 or big.size != 2:
+                continue
+            radii = [_inscribed_radius(comp == k) for k in big]
+            if max(radii) > max_radius_px:
+                continue
+            key = (max(radii), float(np.hypot(*(points[a] - points[b]))))
+            if best_key is None or key < best_key:
+                best_key = key
+                # the cut's own pixels go to the nearer piece
+                first, second = comp == big[0], comp == big[1]
+                d1 = cv2.distanceTransform((~first).view(np.uint8), cv2.DIST_L2, 3)
+                d2 = cv2.distanceTransform((~second).view(np.uint8), cv2.DIST_L2, 3)
+                leftover = padded.view(bool) & ~first & ~second
+                first = first | (leftover & (d1 <= d2))
+                second = second | (leftover & (d1 > d2))
+                best = (first[1:-1, 1:-1], second[1:-1, 1:-1])
+    return best
+
+
+def split_side_by_side(labels: np.ndarray, n: int, split: set, *, px_per_mm: float,
+                       max_area_mm2: float, max_radius_px: float, min_piece_mm2: float = 9000.0,
+                       min_depth_mm: float = 8.0, max_rounds: int = 3) -> tuple[np.ndarray, int, set]:
+    """Split regions too big or too wide for one sock by straight concavity cuts.
+
+    Two socks lying side by side along their length meet in a seam that ends in a notch of the
+    outline at each end; the cut between two such notches (see :func:`_best_concavity_cut`)
+    separates them. Regions still too big or too wide are cut again, up to ``max_rounds``
+    times. Returns (labels, n, split) like :func:`split_touching`.
+    """
+    out = labels.copy()
+    split = set(split)
+    next_label = n + 1
+    min_piece_px = min_piece_mm2 * px_per_mm ** 2
+    max_area_px = max_area_mm2 * px_per_mm ** 2
+    pending = list(range(1, n + 1))
+    for _ in range(max_rounds):
+        boxes = ndi.find_objects(out)
+        again = []
+        for lab_id in pending:
+            if lab_id > len(boxes) or boxes[lab_id - 1] is None:
+                continue
+            box = boxes[lab_id - 1]
+            part = out[box] == lab_id
+            area = np.count_nonzero(part)
+            if area <= max_area_px and _inscribed_radius(part) <= max_radius_px:
+                continue
+            cut = _best_concavity_cut(part, min_depth_px=min_depth_mm * px_per_mm,
+                                      min_piece_px=min_piece_px, max_radius_px=max_radius_px * 1.5)
+            if cut is None:
+                continue
+            view = out[box]
+            view[cut[1]] = next_label
+            split.update((lab_id, next_label))
+            again += [lab_id, next_label]
+            next_label += 1
+        pending = again
+        if not pending:
+            break
     return out, next_label - 1, split
 
 
@@ -597,6 +735,10 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     fg = keep[comp]
     labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
                                       max_radius_px=max_sock_width_mm * ppm / 2)
+    if n:
+        labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
+                                              max_area_mm2=max_sock_area_mm2,
+                                              max_radius_px=max_sock_width_mm * ppm / 2)
     if kind == "uniform" and n:
         labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
                                           max_area_mm2=max_sock_area_mm2,
@@ -637,12 +779,17 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
 
 
 def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOCK_LENGTH_MM,
-                       rough_px_per_mm: float | None = None) -> float:
+                       rough_px_per_mm: float | None = None,
+                       min_sock_area_mm2: float = 9000.0, rounds: int = 1,
+                       length_percentile: float = 75.0) -> float:
     """Estimate the scale of a photograph of flat socks from the socks' own lengths.
 
     The image is segmented at a rough scale (``rough_px_per_mm``; default: the long side is taken
-    to span 1.6 m, a bed or a stretch of floor), and the median long side of the socks'
-    minimum-area rectangles is taken to be ``sock_length_mm``. For photographs without a ruler
+    to span 1.6 m, a bed or a stretch of floor), and the ``length_percentile`` percentile (75:
+    fragments are shorter than a sock, and more common than merged socks) of the long sides of
+    the socks' minimum-area rectangles (of the regions of at least ``min_sock_area_mm2`` at the rough scale,
+    when there are any) is taken to be ``sock_length_mm``; this is repeated ``rounds`` times, each
+    segmenting at the previous estimate. For photographs without a ruler
     (the real piles); a camera with calibration knows its scale instead.
 
     Returns
@@ -654,8 +801,14 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
     rough = (max(rgb.shape[:2]) / 1600.0 if rough_px_per_mm is None
              else check_positive(rough_px_per_mm, "rough_px_per_mm"))
     segment = segment_socks if segment is None else segment
-    regions = segment(rgb, px_per_mm=rough)
-    if not regions:
-        return rough
-    longs = [max(cv2.minAreaRect(r.contour_px.astype(np.float32))[1]) for r in regions]
-    return float(np.median(longs)) / sock_length_mm
+    scale = rough
+    # the segmentation's size limits depend on the scale: estimate again at the first estimate
+    for _ in range(rounds):
+        regions = segment(rgb, px_per_mm=scale)
+        if not regions:
+            return scale
+        # fragments (a heel, a shadow) would pull the median down: prefer sock-sized regions
+        sized = [r for r in regions if r.area_px >= min_sock_area_mm2 * scale ** 2] or regions
+        longs = [max(cv2.minAreaRect(r.contour_px.astype(np.float32))[1]) for r in sized]
+        scale = float(np.percentile(longs, length_percentile)) / sock_length_mm
+    return scale
