@@ -5,9 +5,11 @@ from the simulator's ground truth (:mod:`sim.rules`). Order, as in the Berkeley 
 bunched socks, flip inside-out ones, then pair (the daemon matches the socks in view; the
 executive plans each pair with :func:`primitives.plan_pair` from that frame's perception). Each
 look yields a batch of one primitive for every sock it applies to; then the executive looks again. Retries
-are bounded: at most ``max_attempts_per_sock`` tries of one primitive at one place on the table,
-and ``max_actions`` in all; a retry grasps the sock's other end (the perception's most common
-confusion is the opening for the toe).
+are bounded: at most ``max_attempts_per_sock`` tries of one primitive at one place on the table
+(tries follow a sock the executive moved), and ``max_actions`` in all; a retry grasps the sock's
+other end (the perception's most common confusion is the opening for the toe). Unsure decisions
+get a second look from another pose first (relay). Every look is judged against the ground truth
+(:mod:`sim.diagnosis`) for the report.
 """
 
 from __future__ import annotations
@@ -399,8 +401,11 @@ class Executive:
         inside-out one flipped, else every usable pair binned. The socks a batch does not touch
         stay where the frame saw them (a laid-down sock goes to free space), so their perception
         holds until the next look. The first try of a sock asks the daemon for the plan; a retry
-        at the same place (the sock is still there, so the try failed) grasps the other end,
-        planned here from the same perception, when the perception has a toe point.
+        at the same place (or where the sock was tracked to: the try failed) grasps the other end
+        of a flat sock, or 4 cm further into a bunch, planned here from the same perception. A
+        flat sock the daemon is unsure about, or a bunched one a flatten did not move, is first
+        turned in place for a second look (relay); still unsure, the mean inside-out probability
+        of its looks decides.
         """
         socks = msg.get("socks", [])
         for primitive in ("flatten", "flip"):
