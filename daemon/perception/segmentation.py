@@ -98,6 +98,13 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
     # pull the first fit towards itself; later rounds keep every pixel that agrees with the fit
     bw = max(1.0, 0.06 * min(h, w))
     weights = ((ys < bw) | (ys > h - 1 - bw) | (xs < bw) | (xs > w - 1 - bw)).astype(np.float64)
+    # of the border, only the majority colour: a floor strip or a blanket along one edge is not
+    # the sheet
+    border = samples[weights > 0.5]
+    if border.shape[0] >= 12:
+        centre = np.median(border, axis=0)
+        mad = 1.4826 * np.median(np.abs(border - centre), axis=0) + 0.5
+        weights *= np.sqrt(np.sum(((samples - centre) / mad) ** 2, axis=1)) < 6.0
     for _ in range(iterations):
         # weighted least squares by the normal equations: a 6x6 solve, no threaded LAPACK call
         wd = design * (weights + 1e-6)[:, None]
