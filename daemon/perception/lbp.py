@@ -145,7 +145,8 @@ def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: i
     if len(index) == 0:
         return
     h, w = codes.shape
-    rows, cols = np.divmod(index, w)
+    rows = index // w  # a scalar divisor: faster than divmod
+    cols = index - rows * w
     near_r, far_r, first_r = _axis_weights(h, _ROW_OFFSETS[bit])
     near_c, far_c, first_c = _axis_weights(w, _COL_OFFSETS[bit])
     stride = padded.shape[1]
@@ -183,8 +184,6 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
         return codes
 
     image64 = None if fast_uint8 else np.ascontiguousarray(gray, dtype=np.float64)
-    # bit b of ``unsure`` is set where diagonal b's fast sign is a tie or a near-tie
-    unsure = np.zeros((h, w), np.uint8)
     for bit in _DIAGONALS:
         if fast_uint8:
             # differences scaled by 128 and rounded to int16 (|diff| <= 255 fits); a non-zero
@@ -192,19 +191,14 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
             scaled = cv2.filter2D(gray, cv2.CV_16S, _KERNELS[bit] * _UINT8_SCALE,
                                   borderType=cv2.BORDER_CONSTANT)
             bits = cv2.compare(scaled, 0, cv2.CMP_GT)
-            tie = cv2.compare(scaled, 0, cv2.CMP_EQ)
+            unsure = scaled == 0
         else:
             diff = cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], borderType=cv2.BORDER_CONSTANT)
             bits = cv2.compare(diff, _TIE_TOLERANCE, cv2.CMP_GT)
-            tie = cv2.inRange(diff, -_TIE_TOLERANCE, _TIE_TOLERANCE)
+            unsure = np.abs(diff) <= _TIE_TOLERANCE
         _set_bit(codes, bits, bit)
-        _set_bit(unsure, tie, bit)
-    # one scan for the pixels any diagonal is unsure of (a few % of a photo: flat areas and
-    # ramps), then each diagonal's own share of them, recomputed exactly
-    candidates = np.flatnonzero(unsure.ravel() != 0)
-    which = unsure.ravel().take(candidates)
-    for bit in _DIAGONALS:
-        _fix_unsure(codes, candidates[(which & np.uint8(1 << bit)) != 0], padded, bit)
+        # the unsure pixels (a few % of a photo: flat areas and ramps), recomputed exactly
+        _fix_unsure(codes, np.flatnonzero(unsure), padded, bit)
     return codes
 
 
