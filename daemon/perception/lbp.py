@@ -15,7 +15,7 @@ difference that is not an exact tie is at least ``0.70711e-5 * 71 ~= 5e-4`` away
 the smallest non-zero ``|70711 a + 29289 b|`` for ``|a| <= 255, |b| <= 510``), so a non-zero
 rounded value has the true sign (the float error is far below 0.5). Pixels that round to zero
 (exact ties of flat areas and ramps, where scikit-image's result depends on float rounding, and
-the rare near-ties; a few per cent of a photograph) are found in one scan and recomputed with
+the rare near-ties; a few per cent of a photograph) are listed per diagonal and recomputed with
 scikit-image's float64 formula, operation for operation, on those pixels only.
 Wider integer types use a float64 pass and recompute within ``_TIE_TOLERANCE`` of zero.
 Float images take that exact formula everywhere (slower, same codes).
