@@ -150,15 +150,17 @@ def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: i
     near_r, far_r, first_r = _axis_weights(h, _ROW_OFFSETS[bit])
     near_c, far_c, first_c = _axis_weights(w, _COL_OFFSETS[bit])
     stride = padded.shape[1]
-    # the padded image's flat index of each pixel ((r + 1) * stride + c + 1), then the four
-    # corners of its sample (top-left, top-right, bottom-left, bottom-right) in one take
+    flat = padded.ravel()
+    # the padded image's flat index of each pixel ((r + 1) * stride + c + 1) and of its sample's
+    # top-left corner; the other corners are the same takes from the flat image shifted by 1,
+    # stride, stride + 1 (views: no index arrays). uint8 times float64 is exact.
     centre = index + 2 * rows + (stride + 1)
     top_left = centre + (first_r * stride + first_c)
-    corner_offsets = np.array([[0], [1], [stride], [stride + 1]], np.intp)
-    corners = padded.ravel().take(top_left + corner_offsets).astype(np.float64)
-    rows_pair = near_c.take(cols) * corners[0::2] + far_c.take(cols) * corners[1::2]  # top, bottom
-    sample = near_r.take(rows) * rows_pair[0] + far_r.take(rows) * rows_pair[1]
-    sample -= padded.ravel().take(centre)
+    one_minus_dc, dc = near_c.take(cols), far_c.take(cols)
+    top = one_minus_dc * flat.take(top_left) + dc * flat[1:].take(top_left)
+    bottom = one_minus_dc * flat[stride:].take(top_left) + dc * flat[stride + 1:].take(top_left)
+    sample = near_r.take(rows) * top + far_r.take(rows) * bottom
+    sample -= flat.take(centre)
     codes.ravel()[index] |= (sample >= 0).view(np.uint8) << bit
 
 
