@@ -41,7 +41,7 @@ class FitSettings:
     n_contour_points : contour points for the contour -> model distance
     min_area_mm2 / max_area_mm2 : a region outside these is refused (speck / merged socks)
     max_shape_residual_mm : a best fit whose mean contour distance exceeds this is refused
-    max_sweeps_per_phase : coordinate-descent sweeps per phase at most
+    max_sweeps_per_phase : coordinate-descent sweeps per phase at most (one number or per phase)
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
@@ -55,8 +55,8 @@ class FitSettings:
     max_shape_residual_mm: float = 6.0
     border_margin_px: int = 1
     landmark_inset_mm: float = LANDMARK_INSET_MM
-    max_sweeps_per_phase: int = 12
-    prune_margin: float | None = 0.35
+    max_sweeps_per_phase: int | tuple[int, ...] = 12
+    prune_margin: float | None = 0.2
     distance_cell_mm: float = 0.5
     min_improvement: float = 1e-12
 

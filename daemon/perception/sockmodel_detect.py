@@ -222,17 +222,26 @@ def box_fill(mask: np.ndarray, centres_px: np.ndarray, *, radius_px: float,
              origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
     """Share of the sock in the square of a disc's area about each centre (P,), via an integral
     image (pixels beyond the crop count as background)."""
-    half = max(1, int(round(radius_px * np.sqrt(np.pi) / 2)))
-    padded = np.pad(mask.astype(np.uint8), half + 1)
-    integral = cv2.integral(padded)
-    c = np.round(centres_px - np.array(origin_px)).astype(np.intp) + half + 1
-    h, w = padded.shape
-    x0 = np.clip(c[:, 0] - half, 0, w)
-    x1 = np.clip(c[:, 0] + half + 1, 0, w)
-    y0 = np.clip(c[:, 1] - half, 0, h)
-    y1 = np.clip(c[:, 1] + half + 1, 0, h)
-    total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
-    return total / float((2 * half + 1) ** 2)
+    return box_fills(mask, centres_px, radii_px=(radius_px,), origin_px=origin_px)[:, 0]
+
+
+def box_fills(mask: np.ndarray, centres_px: np.ndarray, *, radii_px,
+              origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """:func:`box_fill` at several radii from one integral image: (P, len(radii_px))."""
+    halves = [max(1, int(round(r * np.sqrt(np.pi) / 2))) for r in radii_px]
+    pad = max(halves) + 1
+    integral = cv2.integral(np.pad(mask.astype(np.uint8), pad))
+    c = np.round(centres_px - np.array(origin_px)).astype(np.intp) + pad
+    h, w = integral.shape[0] - 1, integral.shape[1] - 1
+    out = np.empty((len(c), len(halves)))
+    for i, half in enumerate(halves):
+        x0 = np.clip(c[:, 0] - half, 0, w)
+        x1 = np.clip(c[:, 0] + half + 1, 0, w)
+        y0 = np.clip(c[:, 1] - half, 0, h)
+        y1 = np.clip(c[:, 1] + half + 1, 0, h)
+        total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+        out[:, i] = total / float((2 * half + 1) ** 2)
+    return out
 
 
 def contour_features(crop: SockCrop, centres_px: np.ndarray, *, px_per_mm: float,
@@ -241,9 +250,9 @@ def contour_features(crop: SockCrop, centres_px: np.ndarray, *, px_per_mm: float
     sock at several radii (the outline's shape there), relative grey level and colour."""
     radius = patches.contour_radius_mm * px_per_mm
     hist, _, rel = _patch_stats(crop, centres_px, radius_px=radius)
-    fills = [box_fill(crop.mask, centres_px, radius_px=f * radius, origin_px=crop.origin_px)
-             for f in patches.shape_radii]
-    return np.hstack([hist, np.stack(fills, axis=1), rel])
+    fills = box_fills(crop.mask, centres_px, radii_px=[f * radius for f in patches.shape_radii],
+                      origin_px=crop.origin_px)
+    return np.hstack([hist, fills, rel])
 
 
 def interior_features(crop: SockCrop, centres_px: np.ndarray, *, px_per_mm: float,

@@ -17,7 +17,6 @@ from typing import Callable
 
 import cv2
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 from daemon.perception import sockmodel_geometry as geo
 
@@ -47,15 +46,33 @@ class Grid:
     def sample(self, points_px: np.ndarray) -> np.ndarray:
         """Bilinear read at points ``(..., 2)`` (x, y) -> ``(...)`` float64."""
         gh, gw = self.values.shape
-        gx = (points_px[..., 0] - self.origin_px[0]) * (1.0 / self.cell_px)
-        gy = (points_px[..., 1] - self.origin_px[1]) * (1.0 / self.cell_px)
-        out = map_coordinates(self.values, [gy.ravel(), gx.ravel()], order=1, mode="nearest",
-                              prefilter=False).reshape(gx.shape)
+        pts = np.asarray(points_px, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        gx = (flat[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px)
+        gy = (flat[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px)
+        out = _bilinear(self.values.reshape(-1), gh, gw, gx, gy, None)
         if self.outside == "distance":
             ex = gx - np.clip(gx, 0.0, gw - 1.0)
             ey = gy - np.clip(gy, 0.0, gh - 1.0)
             out = out + self.cell_px * np.sqrt(ex * ex + ey * ey)
-        return out
+        return out.reshape(pts.shape[:-1])
+
+
+def _bilinear(flat: np.ndarray, gh: int, gw: int, gx: np.ndarray, gy: np.ndarray,
+              channel: np.ndarray | None) -> np.ndarray:
+    """Bilinear reads of grids stacked as ``flat`` ((C,) GH, GW raveled) at grid coordinates
+    (gx, gy) (N,), clamped to the border (scipy's ``mode="nearest"``); ``channel`` (N,) or None."""
+    gx = np.clip(gx, 0.0, gw - 1.0)
+    gy = np.clip(gy, 0.0, gh - 1.0)
+    x0 = np.minimum(gx.astype(np.intp), max(gw - 2, 0))
+    y0 = np.minimum(gy.astype(np.intp), max(gh - 2, 0))
+    fx, fy = gx - x0, gy - y0
+    i00 = y0 * gw + x0 if channel is None else (channel * gh + y0) * gw + x0
+    dx = 1 if gw > 1 else 0
+    dy = gw if gh > 1 else 0
+    top = flat[i00] * (1.0 - fx) + flat[i00 + dx] * fx
+    bottom = flat[i00 + dy] * (1.0 - fx) + flat[i00 + dy + dx] * fx
+    return top * (1.0 - fy) + bottom * fy
 
 
 @dataclass(frozen=True)
@@ -86,24 +103,19 @@ class GridStack:
     def sample(self, reads: list[tuple[str, np.ndarray]]) -> list[np.ndarray]:
         """Bilinear reads of named channels at points ``(..., 2)``; same values as
         ``Grid.sample`` (beyond the border the edge repeats)."""
-        _, gh, gw = self.values.shape
         pts = np.concatenate([p.reshape(-1, 2) for _, p in reads])
         chan = np.concatenate([np.full(p.size // 2, self.names.index(n), np.intp)
                                for n, p in reads])
-        gx = np.clip((pts[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px), 0.0, gw - 1.0)
-        gy = np.clip((pts[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px), 0.0, gh - 1.0)
-        x0 = np.minimum(gx.astype(np.intp), gw - 2) if gw > 1 else np.zeros(len(gx), np.intp)
-        y0 = np.minimum(gy.astype(np.intp), gh - 2) if gh > 1 else np.zeros(len(gy), np.intp)
-        fx, fy = gx - x0, gy - y0
-        flat = self.values.reshape(-1)
-        i00 = (chan * gh + y0) * gw + x0
-        dx = 1 if gw > 1 else 0
-        dy = gw if gh > 1 else 0
-        top = flat[i00] * (1.0 - fx) + flat[i00 + dx] * fx
-        bottom = flat[i00 + dy] * (1.0 - fx) + flat[i00 + dy + dx] * fx
-        out = top * (1.0 - fy) + bottom * fy
+        out = self.sample_channels(pts, chan)
         split = np.cumsum([p.size // 2 for _, p in reads])[:-1]
         return [v.reshape(p.shape[:-1]) for v, (_, p) in zip(np.split(out, split), reads)]
+
+    def sample_channels(self, points_px: np.ndarray, channels: np.ndarray) -> np.ndarray:
+        """Bilinear reads at points (N, 2), each of its own channel (N,) int -> (N,)."""
+        _, gh, gw = self.values.shape
+        gx = (points_px[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px)
+        gy = (points_px[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px)
+        return _bilinear(self.values.reshape(-1), gh, gw, gx, gy, channels)
 
 
 def contour_distance_grid(contour_px: np.ndarray, *, margin_px: float,
@@ -268,14 +280,18 @@ class SockObservation:
     patches: dict = field(default_factory=dict)   # raw responses: name -> (centres, values)
     _stacks: tuple = field(default=(), repr=False, compare=False)
 
+    def stacks(self) -> dict[tuple, GridStack]:
+        """The response grids stacked by geometry (rebuilt when the set of grids changes)."""
+        names = tuple(self.responses)
+        if not self._stacks or self._stacks[0] != names:
+            self._stacks = (names, GridStack.from_grids(self.responses))
+        return self._stacks[1]
+
     def read_responses(self, reads: list[tuple[str, np.ndarray]]) -> list[np.ndarray | None]:
         """Bilinear reads of response grids, ``[(name, points (..., 2))] -> [values (...)]``
         (None where the grid is missing); the grids of one geometry are read in one gather."""
-        names = tuple(sorted(self.responses))
-        if not self._stacks or self._stacks[0] != names:
-            self._stacks = (names, GridStack.from_grids(self.responses))
         out: list[np.ndarray | None] = [None] * len(reads)
-        for stack in self._stacks[1].values():
+        for stack in self.stacks().values():
             idx = [i for i, (n, _) in enumerate(reads) if n in stack.names]
             if idx:
                 for i, v in zip(idx, stack.sample([reads[i] for i in idx])):
@@ -330,24 +346,63 @@ def tube_appearance_cost(obs: SockObservation, polygons: np.ndarray,
 
     Side candidates read the ``sideways.*`` detector grids, heel candidates the ``heel.*`` ones.
     """
+    fast = _tube_appearance_one_stack(obs, polygons, landmarks, heel_signs)
+    if fast is not None:
+        return fast
     k = len(polygons)
     is_side = heel_signs != 0.0
     out = np.zeros(k)
+    groups, reads = [], []
     for config, table, rows in (("sideways", SIDE_APPEARANCE_WEIGHTS, is_side),
                                 ("heel", HEEL_APPEARANCE_WEIGHTS, ~is_side)):
         if not np.any(rows):
             continue
         names = [n for n in ("opening", "heel", "toe") if table[n] > 0]
         all_rows = bool(np.all(rows))
-        reads = [(f"{config}.{n}", landmarks[n] if all_rows else landmarks[n][rows])
-                 for n in names]
+        groups.append((table, rows, names, len(reads)))
+        reads += [(f"{config}.{n}", landmarks[n] if all_rows else landmarks[n][rows])
+                  for n in names]
         reads.append((f"{config}.generic", polygons[:, ::3] if all_rows else polygons[rows, ::3]))
-        values = obs.read_responses(reads)
-        terms = {n: 1.0 - v for n, v in zip(names, values[:-1]) if v is not None}
-        if values[-1] is not None:
-            terms["generic"] = 1.0 - values[-1].mean(axis=1)
+    values = obs.read_responses(reads)          # both configurations in one gather
+    for table, rows, names, first in groups:
+        v = values[first:first + len(names) + 1]
+        terms = {n: 1.0 - x for n, x in zip(names, v[:-1]) if x is not None}
+        if v[-1] is not None:
+            terms["generic"] = 1.0 - v[-1].mean(axis=1)
         out[rows] = _weighted_appearance(terms, table, int(rows.sum()))
     return out
+
+
+_TUBE_CONFIGS = (("heel", HEEL_APPEARANCE_WEIGHTS), ("sideways", SIDE_APPEARANCE_WEIGHTS))
+_TUBE_TERMS = ("opening", "heel", "toe", "generic")
+
+
+def _tube_appearance_one_stack(obs: SockObservation, polygons: np.ndarray,
+                               landmarks: dict[str, np.ndarray],
+                               heel_signs: np.ndarray) -> np.ndarray | None:
+    """:func:`tube_appearance_cost` when every grid it reads sits in one stack: one gather and
+    one weighted sum for all candidates (None otherwise: the general path handles it)."""
+    needed = [f"{c}.{n}" for c, table in _TUBE_CONFIGS for n in _TUBE_TERMS if table[n] > 0]
+    stack = next((st for st in obs.stacks().values() if all(n in st.names for n in needed)), None)
+    if stack is None:
+        return None
+    k = len(polygons)
+    cfg = (heel_signs != 0.0).astype(np.intp)            # 0 heel, 1 side (row of _TUBE_CONFIGS)
+    # a term of weight 0 (the heel model's heel) reads any channel and counts nothing
+    chan = np.array([[stack.names.index(f"{c}.{n}") if table[n] > 0 else 0 for n in _TUBE_TERMS]
+                     for c, table in _TUBE_CONFIGS])
+    weight = np.array([[table[n] for n in _TUBE_TERMS] for _, table in _TUBE_CONFIGS])
+    generic = polygons[:, ::3]
+    n_gen = generic.shape[1]
+    pts = np.concatenate([landmarks["opening"], landmarks["heel"], landmarks["toe"],
+                          generic.reshape(-1, 2)])
+    chans = np.concatenate([chan[cfg, 0], chan[cfg, 1], chan[cfg, 2], np.repeat(chan[cfg, 3], n_gen)])
+    w = np.concatenate([weight[cfg, 0], weight[cfg, 1], weight[cfg, 2],
+                        np.repeat(weight[cfg, 3] / n_gen, n_gen)])
+    rows = np.concatenate([np.arange(k)] * 3 + [np.repeat(np.arange(k), n_gen)])
+    values = stack.sample_channels(pts, chans)
+    # the weights of each configuration sum to 1: cost = sum of w * (1 - response)
+    return np.bincount(rows, weights=w * (1.0 - values), minlength=k)
 
 
 def bunched_region_points(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -545,7 +600,7 @@ ExactFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
                        coords: list[Coordinate], layout: ModelLayout, *,
                        exact_fn: ExactFn | None = None, n_phases: int = 3,
-                       max_sweeps_per_phase: int = 30,
+                       max_sweeps_per_phase: int | tuple[int, ...] = 30,
                        prune_margin: float | None = None,
                        min_improvement: float = 1e-12) -> DescentResult:
     """Minimise ``cost_fn`` from several starts at once by coordinate descent in phases.
@@ -573,6 +628,7 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
     cost_fn : (K, P) params, (K,) kinds, segments=None | (K, N, J) -> (K,) costs (inf illegal)
     x0 : (I, P) starting parameters; kinds : (I,) per-start model kind passed to ``cost_fn``
     coords : the coordinates (their ``phase`` says when each is freed)
+    max_sweeps_per_phase : sweeps per phase at most, one number or one per phase
     """
     x = np.array(x0, dtype=np.float64, copy=True)
     kinds = np.asarray(kinds)
@@ -600,7 +656,9 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
         trial_deltas = np.zeros((n_c, 2, n_c))
         trial_deltas[np.arange(n_c), 0, np.arange(n_c)] = 1.0
         trial_deltas[np.arange(n_c), 1, np.arange(n_c)] = -1.0
-        for _ in range(max_sweeps_per_phase):
+        sweeps = (max_sweeps_per_phase if np.isscalar(max_sweeps_per_phase)
+                  else max_sweeps_per_phase[min(phase, len(max_sweeps_per_phase) - 1)])
+        for _ in range(int(sweeps)):
             running = np.any(steps >= min_steps[None, :], axis=1) & alive
             if not np.any(running):
                 break

@@ -149,7 +149,7 @@ def tube_frames(params: np.ndarray) -> dict[str, np.ndarray]:
 
 def _heel_signs(heel_sign, k: int) -> np.ndarray:
     s = np.broadcast_to(np.asarray(heel_sign, dtype=np.float64), (k,))
-    if not np.all(np.isin(s, (-1.0, 0.0, 1.0))):
+    if not np.all((s == -1.0) | (s == 0.0) | (s == 1.0)):
         raise ValueError(f"heel_sign must be +1 / -1 (side model) or 0 (heel model), got {heel_sign}")
     return s
 
@@ -203,17 +203,46 @@ def tube_polygon(params: np.ndarray, *, heel_sign,
     bis = bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-9)
     heel = pivot + (w - inset_px)[:, None] * bis
     side = s2 * n_foot
-    cap = _rounded_end(toe, fr["u_foot"], side, h, r)
-    cap_start, cap_end = cap[:, 0], cap[:, -1]
-    parts = [outer_open[:, None], _lerp_interior(outer_open, heel_arc[:, 0], _N_STRAIGHT), heel_arc,
-             _lerp_interior(heel_arc[:, -1], cap_start, _N_STRAIGHT), cap,
-             _lerp_interior(cap_end, pivot, _N_STRAIGHT), pivot[:, None],
-             _lerp_interior(pivot, inner_open, _N_STRAIGHT), inner_open[:, None],
-             _lerp_interior(inner_open, outer_open, _N_EDGE)]
-    poly = np.concatenate(parts, axis=1)
+    # toe cap (as _rounded_end): quarter arcs about two centres set back from the tip
+    u_foot = fr["u_foot"]
+    inset_c = toe - r[:, None] * u_foot
+    c_plus = inset_c + (h - r)[:, None] * side
+    c_minus = inset_c - (h - r)[:, None] * side
+    rs, ru = r[:, None, None] * side[:, None, :], r[:, None, None] * u_foot[:, None, :]
+    anchors = np.concatenate([outer_open[:, None], heel_arc,
+                              c_plus[:, None] + rs * _ARC_COS + ru * _ARC_SIN,
+                              c_minus[:, None] + ru * _ARC_COS - rs * _ARC_SIN,
+                              pivot[:, None], inner_open[:, None]], axis=1)
+    poly = np.matmul(_TUBE_OUTLINE, anchors)    # the straight runs between the anchors at once
     return poly, _polygon_weights(poly), {
         "opening": opening + inset_px * fr["u_leg"], "heel": heel,
         "toe": toe - inset_px * fr["u_foot"]}
+
+
+def _outline_matrix(sequence: list[tuple], n_anchors: int) -> np.ndarray:
+    """Constant (M, n_anchors) matrix whose rows place each outline vertex: ("p", i) anchor i,
+    ("l", i, j, n) n points strictly between anchors i and j (as ``_lerp_interior``)."""
+    rows = []
+    for item in sequence:
+        if item[0] == "p":
+            rows.append(np.eye(n_anchors)[item[1]])
+        else:
+            _, i, j, n = item
+            for t in np.arange(1, n + 1) / (n + 1):
+                row = np.zeros(n_anchors)
+                row[i], row[j] = 1.0 - t, t
+                rows.append(row)
+    return np.array(rows)
+
+
+# side / heel outline from 18 anchors: outer opening corner, heel arc (5), toe arc on the heel
+# side (5), toe arc on the other side (5), pivot, inner opening corner
+_TUBE_OUTLINE = _outline_matrix(
+    [("p", 0), ("l", 0, 1, _N_STRAIGHT)] + [("p", i) for i in range(1, 6)]
+    + [("l", 5, 6, _N_STRAIGHT)] + [("p", i) for i in range(6, 11)] + [("l", 10, 11, _N_EDGE)]
+    + [("p", i) for i in range(11, 16)] + [("l", 15, 16, _N_STRAIGHT), ("p", 16),
+                                           ("l", 16, 17, _N_STRAIGHT), ("p", 17),
+                                           ("l", 17, 0, _N_EDGE)], 18)
 
 
 def bunched_polygon(params: np.ndarray, *,
