@@ -36,8 +36,9 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
-#: a failed flatten is retried this far (m) further into the bunch than the perceived opening
-FLATTEN_REGRASP_SHIFT_M = 0.04
+#: a failed flatten is regrasped this far (m) to either side of the perceived opening, along the
+#: bunch (world-1.4 bunched openings were perceived near the bunch's middle, 40-70 mm off the rim)
+FLATTEN_REGRASP_SHIFT_M = 0.05
 #: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
 #: undone; on the loop benchmark's seeds 0-7 true mates had >= 0.18, non-mates 0.0)
 MIN_PAIR_CONFIDENCE = 0.1
@@ -254,27 +255,35 @@ def swapped_ends(sock: dict) -> dict | None:
     return {**sock, "landmarks": lms}
 
 
-def opening_further_in(sock: dict, *, shift_m: float) -> dict | None:
-    """The sock with its opening landmark moved ``shift_m`` into the sock (towards its centroid),
-    or None without an opening and a centroid on the table.
+def opening_shifted(sock: dict, *, shift_m: float, axis) -> dict | None:
+    """The sock with its opening landmark moved ``shift_m`` along ``axis`` (a table-frame
+    direction), or None without an opening table point or an axis.
 
-    A bunched sock's opening rim lies inside the end of the bunch when the cuff is rolled back;
-    when a grasp at the perceived opening did not hold, the robot regrasps a little further in.
+    A regrasp search: when a grasp at the perceived opening of a bunched sock did not hold, the
+    robot tries a few centimetres to either side along the bunch (the rim of a rolled-back cuff
+    lies somewhere between the bunch's ends, and the perception does not tell which end).
     """
     lms = dict(sock.get("landmarks") or {})
     opening = lms.get("opening")
-    centre = sock.get("centroid_table_m")
-    if not opening or opening.get("table_m") is None or centre is None:
+    if not opening or opening.get("table_m") is None or axis is None:
         return None
-    at = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)
-    inward = np.asarray(centre, dtype=np.float64).reshape(-1)[:2] - at[:2]
-    length = float(np.linalg.norm(inward))
-    if not length > shift_m:
+    direction = np.asarray(axis, dtype=np.float64).reshape(2)
+    norm = float(np.linalg.norm(direction))
+    if not norm > 0:
         return None
-    moved = at.copy()
-    moved[:2] = at[:2] + inward / length * shift_m
+    moved = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1).copy()
+    moved[:2] += direction / norm * shift_m
     lms["opening"] = {**opening, "table_m": moved.tolist()}
     return {**sock, "landmarks": lms}
+
+
+def principal_axis(points) -> np.ndarray | None:
+    """Unit direction ``(2,)`` of the longest extent of ``(N, 2)`` points, or None (< 3 points)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 3:
+        return None
+    _, _, vt = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)
+    return vt[0]
 
 
 def _flat(sock: dict) -> bool:
@@ -402,7 +411,7 @@ class Executive:
         stay where the frame saw them (a laid-down sock goes to free space), so their perception
         holds until the next look. The first try of a sock asks the daemon for the plan; a retry
         at the same place (or where the sock was tracked to: the try failed) grasps the other end
-        of a flat sock, or 4 cm further into a bunch, planned here from the same perception. A
+        of a flat sock, or 5 cm to one side and then the other along a bunch, planned here from the same perception. A
         flat sock the daemon is unsure about, or a bunched one a flatten did not move, is first
         turned in place for a second look (relay); still unsure, the mean inside-out probability
         of its looks decides.
@@ -429,10 +438,13 @@ class Executive:
                     # drawn at twice from two poses and never moved: not a bunch we can open
                     continue
                 other_end = None
-                if tries % 2 == 1:
-                    other_end = (swapped_ends(sock) if primitive == "flip" else
-                                 opening_further_in(sock, shift_m=FLATTEN_REGRASP_SHIFT_M)
-                                 or swapped_ends(sock))
+                if primitive == "flip" and tries % 2 == 1:
+                    other_end = swapped_ends(sock)
+                elif primitive == "flatten" and tries % 3 > 0:
+                    # regrasp search along the bunch: perceived, one side, the other side
+                    sign = 1.0 if tries % 3 == 1 else -1.0
+                    other_end = opening_shifted(sock, shift_m=sign * FLATTEN_REGRASP_SHIFT_M,
+                                                axis=self._axis_m(sock)) or swapped_ends(sock)
                 if primitive == "flip" and sock.get("inside_out") is not True:
                     # unsure twice, from two poses: decided on the mean probability of the looks
                     plan = self._plan_here(primitive, {**(other_end or sock), "inside_out": True})
@@ -489,6 +501,18 @@ class Executive:
         return sum(1 for p, at in self._attempts
                    if p == "flatten" and np.linalg.norm(at - xy) < STUCK_RADIUS_M)
 
+    def _region_m(self, sock: dict) -> np.ndarray | None:
+        """The perceived region's outline on the table ``(N, 2)`` (m), or None without a contour."""
+        contour = np.asarray(sock.get("contour_px") or [], dtype=np.float64).reshape(-1, 2)
+        if len(contour) < 3 or self.scene is None:
+            return None
+        cam = self.scene.camera
+        return diagnosis.pixel_to_table(contour, k=cam.k, height_m=cam.height_m)
+
+    def _axis_m(self, sock: dict) -> np.ndarray | None:
+        region = self._region_m(sock)
+        return None if region is None else principal_axis(region)
+
     def _plan_relay(self, sock: dict) -> tuple[primitives.Plan, list] | None:
         """Turn the sock half round in place: ``(plan, places)``, places being where the sock is
         and where it will be (its centroid turned about the grasp point), for tracking it.
@@ -498,10 +522,8 @@ class Executive:
         """
         xy = _sock_xy(sock)
         grasp = xy
-        contour = np.asarray(sock.get("contour_px") or [], dtype=np.float64).reshape(-1, 2)
-        if len(contour) >= 3:
-            cam = self.scene.camera
-            region = diagnosis.pixel_to_table(contour, k=cam.k, height_m=cam.height_m)
+        region = self._region_m(sock)
+        if region is not None:
             inside = cv2.pointPolygonTest(region.astype(np.float32).reshape(-1, 1, 2),
                                           (float(xy[0]), float(xy[1])), True)
             if inside < RELAY_GRASP_DEPTH_M:

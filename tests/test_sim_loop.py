@@ -252,21 +252,31 @@ def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
     assert exe._stuck(np.array([0.08, 0.0])) == 0 and exe._stuck(np.array([0.4, 0.2])) == 1
 
 
-def test_a_failed_flatten_is_retried_further_into_the_bunch():
-    from sim.executive import opening_further_in
+def test_a_failed_flatten_is_regrasped_to_either_side_along_the_bunch():
+    from sim.executive import opening_shifted, principal_axis
     from tests.test_primitives_plans import make_sock
+    from tests.test_sim_diagnosis import K, to_px
 
+    # a bunch lying along x from -0.3 to -0.1 m; the perceived opening in its middle
+    outline = np.array([[-0.3, 0.08], [-0.1, 0.08], [-0.1, 0.12], [-0.3, 0.12]])
+    np.testing.assert_allclose(np.abs(principal_axis(outline)), (1.0, 0.0), atol=1e-9)
     sock = make_sock("k", opening=(-0.2, 0.1), toe=None, mode="bunched")
-    sock["centroid_table_m"] = [-0.1, 0.1, 0.0]
-    moved = opening_further_in(sock, shift_m=0.04)
-    np.testing.assert_allclose(moved["landmarks"]["opening"]["table_m"], [-0.16, 0.1, 0.0])
+    sock.update(centroid_table_m=[-0.2, 0.1, 0.0], contour_px=to_px(outline).tolist())
+    moved = opening_shifted(sock, shift_m=-0.05, axis=(2.0, 0.0))
+    np.testing.assert_allclose(moved["landmarks"]["opening"]["table_m"], [-0.25, 0.1, 0.0])
     assert sock["landmarks"]["opening"]["table_m"] == [-0.2, 0.1, 0.0]   # input unchanged
-    assert opening_further_in({**sock, "centroid_table_m": [-0.19, 0.1, 0.0]}, shift_m=0.04) is None
-    exe = Executive(None, scene=None, table=type("T", (), {"socks": [0]})())
-    exe._attempts.append(("flatten", np.array([-0.1, 0.05])))     # tried once, dragged 5 cm
-    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
-    assert primitive == "flatten"
-    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.16, 0.1))
+    scene = type("Scene", (), {"camera": type("Cam", (), {"k": K, "height_m": 1.0})()})()
+    grasps = []
+    for n_tries in range(4):
+        exe = Executive(None, scene=scene, table=type("T", (), {"socks": [0]})())
+        # earlier tries, each dragged the sock aside (so it is not stuck), carried to its place
+        exe._carried += [("flatten", np.array([-0.2, 0.1]))] * n_tries
+        if n_tries % 3 == 0:
+            continue        # the first try of a cycle asks the daemon (not scripted here)
+        (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+        assert primitive == "flatten"
+        grasps.append(plan.find("grasp").xyz_m[0])
+    np.testing.assert_allclose(sorted(grasps), [-0.25, -0.15])   # one side, then the other
 
 
 def test_pairs_the_daemon_rates_near_zero_are_not_binned():
