@@ -102,9 +102,14 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
                looks: list[dict] | None = None) -> dict:
     from sim.diagnosis import summarize
 
+    from sim.world.dataset import GENERATOR_VERSION
+
     walls = [r["wall_s"] for r in rows] or [float("nan")]
     return {
         "benchmark": "loop",
+        "world": GENERATOR_VERSION,
+        "models": _model_record(),
+        "commit": _commit(),
         "data": "synthetic: default scenario (6 pairs + 1 stray, sim.world socks), seeds 0.."
                 f"{n_planned - 1}; outcomes from the simulator's ground truth; real daemon over Zenoh",
         "quick": quick,
@@ -127,6 +132,27 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
         "machine": "2 cores shared with other work (see wall_s)",
         "scenarios": rows,
     }
+
+
+def _commit() -> str | None:
+    """The checkout's HEAD (the daemon and simulator ran from its working tree)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parents[1], timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def _model_record() -> dict:
+    """The shipped model files the daemon loaded (name -> first 12 hex of their sha256)."""
+    import hashlib
+
+    models = Path(__file__).resolve().parents[1] / "daemon" / "models"
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:12]
+            for p in sorted(models.glob("*")) if p.is_file()}
 
 
 ORACLE_KEYS = ("n_scenarios", "perception_errors", "completion_rate", "wrong_flips", "wrong_flattens", "wrong_pairs",
