@@ -72,7 +72,7 @@ class WorldDifficulty:
     stitch_irregularity : relative brightness spread from stitch to stitch (uneven yarn tension).
     """
 
-    stitch_wale_mm: float = 1.6
+    stitch_wale_mm: float = 1.9
     stitch_scale_spread: float = 0.15
     course_to_wale: float = 0.75
     texture_contrast: float = 1.0
@@ -80,7 +80,7 @@ class WorldDifficulty:
     inside_dullness: float = 0.5
     inside_fuzz_mm: float = 1.2
     fuzz_strength: float = 0.05
-    inside_fuzz_factor: float = 3.0
+    inside_fuzz_factor: float = 4.5
     float_share: float = 0.6
     terry_strength: float = 1.0
     edge_shading: float = 0.3
