@@ -161,3 +161,45 @@ def test_heel_side_features_see_a_darker_middle_and_are_rotation_invariant():
     assert np.allclose(f, f_turned, atol=1e-9)
     with pytest.raises(ValueError, match="apart"):
         det.heel_side_features(crop, o, o, px_per_mm=3.0)
+
+
+def test_heel_side_classifier_trains_saves_and_loads(tmp_path):
+    from daemon.perception.sockmodel_train import train_heel_side
+    from daemon.perception.svm import SvmModel
+
+    rng = np.random.default_rng(4)
+    n_f = len(det.HEEL_SIDE_FEATURES)
+    parts = []
+    for sock in range(12):
+        for up in (True, False):
+            x = rng.normal(0, 1, (4, n_f))
+            x[:, 2] += 1.5 if up else -1.5           # heel up: a darker middle
+            parts.append((x, {"heel_up": np.full(4, up)}, np.full(4, sock)))
+    model, info = train_heel_side(parts, rng=np.random.default_rng(0))
+    assert info["cv_accuracy"] > 0.85 and info["n_socks"] == 12
+    x_up, x_down = np.zeros((1, n_f)), np.zeros((1, n_f))
+    x_up[0, 2], x_down[0, 2] = 2.0, -2.0
+    assert model.predict_proba(x_up)[0] > 0.8 > 0.2 > model.predict_proba(x_down)[0]
+    # too few socks: no classifier (the fitter then falls back to the heel detector)
+    none, why = train_heel_side(parts[:6], rng=np.random.default_rng(0))
+    assert none is None and "skipped" in why
+    # stored beside the detectors, loaded back, and refused with the wrong feature count
+    svm = SvmModel(kernel="chi2", support_vectors=np.ones((2, 3)), dual_coef=np.array([1.0, -1.0]),
+                   intercept=0.0, gamma=1.0, C=1.0, platt_a=1.0, platt_b=0.0)
+    detectors = det.LandmarkDetectors({"heel.opening": svm}, heel_side=model)
+    detectors.save(tmp_path)
+    back = det.LandmarkDetectors.load(tmp_path)
+    assert np.allclose(back.heel_side.predict_proba(x_up), model.predict_proba(x_up))
+    with pytest.raises(ValueError, match="heel_side"):
+        det.LandmarkDetectors({}, heel_side=svm)
+
+
+def test_bunched_starts_put_the_opening_at_each_fraction_from_either_end():
+    square = np.array([[0.0, 0.0], [300.0, 0.0], [300.0, 90.0], [0.0, 90.0]])
+    frame = sf.principal_frame(square)
+    x0 = sf.bunched_initialisations(frame, px_per_mm=1.0, opening_fractions=(0.25, 0.5))
+    assert x0.shape == (4, 9)
+    length = np.linalg.norm(x0[:, 2:4] - x0[:, 0:2], axis=1)
+    assert np.allclose(x0[:, 8] / length, [0.25, 0.5, 0.25, 0.5])
+    assert np.allclose(x0[0, 0:2], x0[2, 2:4])                 # end A of one is end B of the other
+    assert geo.bunched_legal(x0, px_per_mm=1.0).all()

@@ -8,8 +8,10 @@ interior (bunched: inside-out vs rightside-out, and the opening seam); their res
 a grid once per sock and read by bilinear interpolation. A parametrized model per configuration
 (``sockmodel_geometry``) is fitted to contour and responses by coordinate descent in phases from the
 paper's initialisations (``sockmodel_fit``): side 4 (toe at either end x heel on either side),
-heel up/down 2, bunched 2. Model unknown fits the side and heel up/down models together and keeps
-the lower cost.
+heel up/down 2, bunched 2 (here 10: the opening at five places from either end, as world socks
+are rolled by their own share). Model unknown fits the side and heel up/down models together and
+keeps the lower cost; a heel up/down fit is told heel up from heel down by a small classifier on
+the appearance along its axis (``sockmodel_detect.heel_side_features``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,10 @@ class FitSettings:
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
+    min_improvement : a trial move must lower the cost by more than this to count
+    bunched_opening_fractions : where the bunched starts put the opening (fractions of the
+        length from end A; world socks are rolled by 0.2-0.8 of their length: the paper's
+        one start per end at the middle found 72 of 100 bunched openings, five per end 85)
     """
 
     weights: sf.CostWeights = sf.CostWeights()
@@ -59,6 +65,7 @@ class FitSettings:
     prune_margin: float | None = 0.2
     distance_cell_mm: float = 0.5
     min_improvement: float = 1e-12
+    bunched_opening_fractions: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
 
 
 @dataclass(frozen=True)
@@ -212,7 +219,8 @@ class SockModelFitter:
                      weights: sf.CostWeights) -> list[ModelFit]:
         st = self.settings
         inset = st.landmark_inset_mm * obs.px_per_mm
-        x0 = sf.bunched_initialisations(frame, px_per_mm=obs.px_per_mm, bounds=st.bounds)
+        x0 = sf.bunched_initialisations(frame, px_per_mm=obs.px_per_mm, bounds=st.bounds,
+                                        opening_fractions=st.bunched_opening_fractions)
         kinds = np.zeros(len(x0))
 
         def cost_fn(p, k, segments=None):

@@ -244,8 +244,10 @@ class CostWeights:
     shape_scale_mm: float = 4.0
     #: the bunched model's beta: its outline says little (a lumpy straight tube), the inside /
     #: outside split and the rim detector say where the opening is (0.5 was best of 0.5 / 0.8 /
-    #: 0.9 on the same development socks)
-    bunched_beta: float = 0.5
+    #: 0.9 on the same development socks in world 1.3; world 1.4 rolls each sock by its own
+    #: share, and 0.3 beat 0.5 / 0.7 there: bunched opening 89 vs 85 of 100 images of socks
+    #: 50-99 with detectors trained on socks 0-49)
+    bunched_beta: float = 0.3
 
 
 # paper weights (opening, heel, toe, generic)
@@ -843,8 +845,10 @@ def tube_initialisations(frame: PrincipalFrame, *, heel_signs: tuple[float, ...]
 
 
 def bunched_initialisations(frame: PrincipalFrame, *, px_per_mm: float,
-                            bounds: geo.ModelBounds = geo.DEFAULT_BOUNDS) -> np.ndarray:
-    """Two straight bunched models along the major axis (end A at either end): (2, 9) float64."""
+                            bounds: geo.ModelBounds = geo.DEFAULT_BOUNDS,
+                            opening_fractions: tuple[float, ...] = (0.5,)) -> np.ndarray:
+    """Straight bunched models along the major axis, end A at either end, the opening at each of
+    ``opening_fractions`` of the length from A: (2 * len(opening_fractions), 9) float64."""
     lo, hi = frame.major_extent
     length = hi - lo
     half = float(np.clip(0.5 * frame.tube_width_px, bounds.width_mm[0] * px_per_mm * 0.55,
@@ -853,5 +857,6 @@ def bunched_initialisations(frame: PrincipalFrame, *, px_per_mm: float,
     e1 = frame.centre + hi * frame.major
     out = []
     for a, b in ((e0, e1), (e1, e0)):
-        out.append(np.concatenate([a, b, [0.8 * half, 0.8 * half, half, half, 0.5 * length]]))
+        for f in opening_fractions:
+            out.append(np.concatenate([a, b, [0.8 * half, 0.8 * half, half, half, f * length]]))
     return np.array(out)
