@@ -47,10 +47,15 @@ class FitSettings:
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
-    min_improvement : a trial move must lower the cost by more than this to count
+    min_improvement : a trial move must lower the cost by more than this to count (3e-3: about
+        0.01 mm of mean contour distance; with (12, 12, 6) sweeps 30 -> 25 per fit, same
+        Table II on development socks 50-64 and 80-89)
     bunched_opening_fractions : where the bunched starts put the opening (fractions of the
         length from end A; world socks are rolled by 0.2-0.8 of their length: the paper's
         one start per end at the middle found 72 of 100 bunched openings, five per end 85)
+    bunched_max_sweeps_per_phase / bunched_min_improvement : the same for the bunched model, whose
+        flatter, appearance-led cost needs the finer descent (world 1.4, socks 50-79: 49 vs 53 of
+        60 bunched openings)
     """
 
     weights: sf.CostWeights = sf.CostWeights()
@@ -61,11 +66,13 @@ class FitSettings:
     max_shape_residual_mm: float = 6.0
     border_margin_px: int = 1
     landmark_inset_mm: float = LANDMARK_INSET_MM
-    max_sweeps_per_phase: int | tuple[int, ...] = 12
+    max_sweeps_per_phase: int | tuple[int, ...] = (12, 12, 6)
     prune_margin: float | None = 0.2
     distance_cell_mm: float = 0.5
-    min_improvement: float = 1e-12
+    min_improvement: float = 3e-3
     bunched_opening_fractions: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
+    bunched_max_sweeps_per_phase: int | tuple[int, ...] = 12
+    bunched_min_improvement: float = 1e-12
 
 
 @dataclass(frozen=True)
@@ -236,9 +243,9 @@ class SockModelFitter:
                                     free_lengths=(6, 7, 8), late_lengths=(4, 5))
         res = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.BUNCHED_LAYOUT,
                                     exact_fn=exact_fn,
-                                    max_sweeps_per_phase=st.max_sweeps_per_phase,
+                                    max_sweeps_per_phase=st.bunched_max_sweeps_per_phase,
                                     prune_margin=st.prune_margin,
-                                    min_improvement=st.min_improvement)
+                                    min_improvement=st.bunched_min_improvement)
         detail = sf.bunched_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.bunched_polygon(res.params, inset_px=inset)
         return [ModelFit("bunched", res.params[i], 0.0, float(res.cost[i]),
