@@ -301,27 +301,34 @@ def summarize(looks: list[dict], pairs: list[dict], refusals: list[dict]) -> dic
 
 
 def wrong_decisions(looks: list[dict]) -> list[dict]:
-    """The perceived socks of ``looks`` with a wrong or unsure output (compact, for reports):
-    ``look`` (index), ``id``, ``true``, ``truth``, ``said`` and what was wrong (``bunched`` fp/fn,
-    ``inside_out`` fp/fn/unsure, an opening more than 35 mm off or nearer the toe)."""
-    out = []
+    """The wrong or unsure outputs over ``looks``, one entry per true sock and kind of error
+    (compact, for reports): ``looks`` (the look indices it happened in), ``id`` (perceived, at the
+    first of them), ``true``, ``truth``, ``said`` (at the first) and ``wrong``: ``bunched`` fp/fn,
+    ``inside_out`` fp/fn/unsure, ``no opening``, ``opening > 35 mm off`` (``at the toe`` when it
+    lay nearer the true toe), or ``phantom``; ``opening_err_mm``: the opening errors per look."""
+    groups: dict = {}
     for n, look in enumerate(looks):
         for rec in look.get("socks", []):
             if rec.get("true") is None:
-                out.append({"look": n, "id": rec["id"], "true": None, "wrong": ["phantom"],
-                            "said": rec["said"]})
+                wrong, truth = ["phantom"], None
+            else:
+                truth = rec["truth"]
+                wrong = []
+                if rec["bunched"] in ("fp", "fn"):
+                    wrong.append(f"bunched {rec['bunched']}")
+                if rec.get("inside_out") in ("fp", "fn", "unsure"):
+                    wrong.append(f"inside_out {rec['inside_out']}")
+                e = (rec.get("lm_err_mm") or {}).get("opening")
+                if e is None:
+                    wrong.append("no opening")
+                elif e > 35.0:
+                    wrong.append("opening > 35 mm off" + (" (at the toe)" if rec.get("opening_near_toe") else ""))
+            if not wrong:
                 continue
-            wrong = []
-            if rec["bunched"] in ("fp", "fn"):
-                wrong.append(f"bunched {rec['bunched']}")
-            if rec.get("inside_out") in ("fp", "fn", "unsure"):
-                wrong.append(f"inside_out {rec['inside_out']}")
-            e = (rec.get("lm_err_mm") or {}).get("opening")
-            if e is None:
-                wrong.append("no opening")
-            elif e > 35.0:
-                wrong.append(f"opening {e:.0f} mm off" + (" (at the toe)" if rec.get("opening_near_toe") else ""))
-            if wrong:
-                out.append({"look": n, "id": rec["id"], "true": rec["true"], "wrong": wrong,
-                            "truth": rec["truth"], "said": rec["said"]})
-    return out
+            key = (rec.get("true"), rec["id"] if rec.get("true") is None else None, tuple(wrong))
+            entry = groups.setdefault(key, {"looks": [], "id": rec["id"], "true": rec.get("true"),
+                                            "wrong": wrong, "truth": truth, "said": rec["said"],
+                                            "opening_err_mm": []})
+            entry["looks"].append(n)
+            entry["opening_err_mm"].append((rec.get("lm_err_mm") or {}).get("opening"))
+    return list(groups.values())

@@ -71,9 +71,11 @@ def test_look_record_judges_each_output_against_the_truth(table):
     assert summary["landmarks_mm"]["opening"]["within_35mm"] == pytest.approx(0.75)
     assert summary["segmentation"]["missed"] == 1
     assert summary["refusals"] == {"flip: E_NO_LANDMARK": 1}
-    wrong = diagnosis.wrong_decisions([rec])
+    wrong = diagnosis.wrong_decisions([rec, rec])
     assert {w["id"] for w in wrong} == {"a", "b", "c", "d"}
-    assert any("opening 50 mm off" in x for w in wrong if w["id"] == "c" for x in w["wrong"])
+    c = next(w for w in wrong if w["id"] == "c")
+    assert c["wrong"] == ["opening > 35 mm off"] and c["looks"] == [0, 1]
+    assert c["opening_err_mm"] == pytest.approx([50.0, 50.0], abs=0.1)
 
 
 def test_swapped_ends_merges_and_phantoms_are_found(table):
