@@ -173,7 +173,9 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
         stem = path.stem.replace("piles-straight_line-", "pile_")
         png = out_dir / f"segmentation_{stem}.png"
         if write_png:
-            cv2.imwrite(str(png), overlay(rgb, regions), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            # posterised to 5 bits a channel: a photograph's noise otherwise makes the PNG large
+            picture = overlay(rgb, regions, long_side_px=800) & np.uint8(0xF8)
+            cv2.imwrite(str(png), picture, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         result[path.name] = {"regions": len(regions), "expected": REAL_PILE_SOCKS,
                              "px_per_mm_estimated": round(ppm, 3),
                              "image_wh": [rgb.shape[1], rgb.shape[0]],

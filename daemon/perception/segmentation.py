@@ -40,9 +40,21 @@ transform (:func:`split_touching`): markers are the "cores" where the distance i
 Two socks touching through a neck narrower than their bodies give two cores; then pieces whose
 shared boundary is wider than ``neck_ratio`` of the smaller piece's own radius are merged back (one
 sock whose width varies along its length is not cut), unless the merged piece would be wider than
-a sock can be (``max_sock_width_mm``). Regions that come from such a split are flagged
-``touching_others=True``. Socks lying on top of one another with no neck are not separated
-(documented limitation).
+a sock can be (``max_sock_width_mm``) and much fatter than either piece.
+
+Socks lying side by side along their length have no neck. A region bigger (``max_sock_area_mm2``)
+or wider (``max_sock_width_mm``) than one sock is cut by the straight line between two notches of
+its outline that leaves two thinner, sock-sized pieces (:func:`split_side_by_side`); on uniform
+backgrounds a region is also cut along its strong edges when the pieces are side by side
+(:func:`split_at_edges`). Regions that come from any split are flagged ``touching_others=True``.
+Socks lying on top of one another are not separated (documented limitation).
+
+White socks on a light sheet
+----------------------------
+Their colour is the sheet's; on uniform backgrounds they are found by their lightness above the
+sheet around them (a morphological opening wider than a sock estimates the sheet), cut at strong
+edges into bodies that must be compact and outlined (:func:`bright_sock_cores`). This finds many
+but not all of them on the real photographs (see ``bench/out/segmentation.json``).
 """
 
 from __future__ import annotations
@@ -597,6 +609,59 @@ def split_side_by_side(labels: np.ndarray, n: int, split: set, *, px_per_mm: flo
     return out, next_label - 1, split
 
 
+def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm2: float,
+                    max_radius_px: float, max_fragment_mm2: float = 12000.0,
+                    max_gap_mm: float = 40.0) -> tuple[np.ndarray, int]:
+    """Join the fragments of one sock that the colour model broke apart.
+
+    A sock striped in the background's own colour (a green sock on the green cloth) is seen as
+    its stripes, heel and toe only (:func:`segment_socks` joins fragments on the green cloth
+    only). A region under ``max_fragment_mm2`` (smaller than any whole
+    sock) is joined to a region less than ``max_gap_mm`` away when the two, with the gap between
+    them closed, are still no bigger (``max_area_mm2``) or wider (``max_radius_px``) than one sock;
+    nearest pairs first. The joined region is the two with the gap closed (a closing of
+    ``max_gap_mm``), minus other regions' pixels. Returns (labels, n) with labels renumbered.
+    """
+    out = labels.copy()
+    area = np.bincount(out.ravel(), minlength=n + 1).astype(np.int64)
+    small = max_fragment_mm2 * px_per_mm ** 2
+    gap_px = max_gap_mm * px_per_mm
+    kernel = _disk(gap_px)
+    changed = True
+    while changed:
+        changed = False
+        boxes = ndi.find_objects(out)
+        for k in sorted((k for k in range(1, len(boxes) + 1) if boxes[k - 1] is not None
+                         and area[k] < small), key=lambda k: area[k]):
+            by, bx = boxes[k - 1]
+            m = int(np.ceil(gap_px)) + 1
+            sl = (slice(max(by.start - m, 0), by.stop + m), slice(max(bx.start - m, 0), bx.stop + m))
+            crop = out[sl]
+            dist = cv2.distanceTransform((crop != k).view(np.uint8), cv2.DIST_L2, 3)
+            near = (crop > 0) & (crop != k) & (dist <= gap_px)
+            if not near.any():
+                continue
+            candidates = np.unique(crop[near])
+            order = sorted(candidates, key=lambda j: float(dist[crop == j].min()))
+            for j in order:
+                union = cv2.morphologyEx(((out == k) | (out == j)).view(np.uint8), cv2.MORPH_CLOSE, kernel)
+                union = union.view(bool) & ((out == 0) | (out == k) | (out == j))
+                if (np.count_nonzero(union) > max_area_mm2 * px_per_mm ** 2
+                        or _inscribed_radius(union) > max_radius_px):
+                    continue
+                out[union] = j
+                area[j] = np.count_nonzero(union)
+                area[k] = 0
+                changed = True
+                break
+            if changed:
+                break
+    present = np.unique(out[out > 0])
+    relabel = np.zeros(n + 1, np.int32)
+    relabel[present] = np.arange(1, present.size + 1)
+    return relabel[out], int(present.size)
+
+
 # --------------------------------------------------------------------------------------------
 # From the working resolution back to the input
 # --------------------------------------------------------------------------------------------
@@ -634,21 +699,23 @@ def _refine_labels(labels: np.ndarray, score: np.ndarray, threshold: float, *, c
     # inner: the whole neighbourhood carries the same label; grown: background next to a label
     lo = cv2.erode(labf, kernel)
     hi = cv2.dilate(labf, np.ones((3, 3), np.uint8))
-    inner = np.where((lo == cv2.dilate(labf, kernel)) & (lab > 0), labf, 0)
-    grown = np.where(lab > 0, labf, hi)
+    inner = np.where((lo == cv2.dilate(labf, kernel)) & (lab > 0), labf, 0).astype(np.uint16)
+    grown = np.where(lab > 0, labf, hi).astype(np.uint16)
     n = int(lab.max())
     crop_score = np.ascontiguousarray(score[wy, wx])
     level = _label_medians(crop_score[::2, ::2], inner[::2, ::2].astype(np.int32), n)
     per_label = np.maximum(threshold, edge_level * level)
     per_label[0] = np.inf
-    normalised = crop_score / per_label[grown.astype(np.int32)]
+    normalised = (crop_score / per_label[grown]).astype(np.float32)
     fy, fx = crop_full
     size = (fx.stop - fx.start, fy.stop - fy.start)
     inner_up = cv2.resize(inner, size, interpolation=cv2.INTER_NEAREST_EXACT)
     grown_up = cv2.resize(grown, size, interpolation=cv2.INTER_NEAREST_EXACT)
-    score_up = cv2.resize(normalised.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
-    out = np.where(inner_up > 0, inner_up, np.where(score_up > 1.0, grown_up, 0))
-    return out.astype(np.int32)
+    score_up = cv2.resize(normalised, size, interpolation=cv2.INTER_LINEAR)
+    # inside: the inner label; in the band: the label where the score passes its threshold
+    # (grown equals inner wherever inner is set, so a maximum combines the two)
+    passed = cv2.compare(score_up, 1.0, cv2.CMP_GT)
+    return cv2.max(inner_up, cv2.bitwise_and(grown_up, grown_up, mask=passed))
 
 
 def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int) -> float:
@@ -656,7 +723,7 @@ def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int
 
 
 def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold: float = 4.0,
-                  min_area_mm2: float = 2000.0, min_sock_width_mm: float = 40.0,
+                  min_area_mm2: float = 5000.0, min_sock_width_mm: float = 40.0,
                   max_sock_width_mm: float = 130.0, split_h: float = 0.35,
                   max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
                   bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
@@ -670,7 +737,8 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     px_per_mm : float > 0, image scale (decides the speck and width limits)
     background : {"auto", "green", "uniform"}
     threshold : float, background-distance score above which a pixel is sock
-    min_area_mm2 : float, drop components smaller than this
+    min_area_mm2 : float, drop components smaller than this (a sock in full view, even bunched,
+        covers 14,000 mm² or more in the sock world; real heels and shadows cut off are smaller)
     min_sock_width_mm : float, a split piece must be at least this wide
     max_sock_width_mm : float, pieces are not merged into something wider than this
     split_h : float in (0, 1), relative depth of a distance-transform saddle that splits socks
@@ -750,8 +818,18 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
         labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
                                           max_area_mm2=max_sock_area_mm2,
                                           max_radius_px=max_sock_width_mm * ppm / 2)
+    if kind == "green" and n:
+        # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
+        # on a sheet, fragments are more often parts of different white socks, left apart
+        # merging renumbers; split flags follow the pixels of the regions they were set on
+        flagged = np.isin(labels, list(split)) if split else np.zeros(labels.shape, bool)
+        labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=max_sock_area_mm2,
+                                    max_radius_px=max_sock_width_mm * ppm / 2)
+        split = set(np.unique(labels[flagged & (labels > 0)]).tolist()) if split else set()
     if n == 0:
         return []
+    if n >= np.iinfo(np.uint16).max:
+        raise ValueError(f"segment_socks found {n} regions; at most {np.iinfo(np.uint16).max - 1} are supported")
     # one crop (working and input resolution) around all socks, a working pixel of margin
     ys, xs = np.nonzero(labels.any(axis=1))[0], np.nonzero(labels.any(axis=0))[0]
     y0, y1 = max(int(ys[0]) - 2, 0), min(int(ys[-1]) + 3, sh)
