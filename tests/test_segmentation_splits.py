@@ -232,3 +232,27 @@ def test_real_piles_give_about_ten_socks(real_piles):
                                        "or fragment on some photos (see bench/out/segmentation.json)")
 def test_real_piles_give_exactly_ten_socks(real_piles):
     assert [len(regions) for _, regions, _ in real_piles] == [10] * len(real_piles)
+
+
+def test_green_striped_sock_on_the_green_cloth_is_one_region():
+    # the sock world's scene that the daemon benchmark used to skip: a sock whose body is the
+    # cloth's green shows as stripes, heel and toe; the fragments are joined by size priors
+    from bench.daemon_bench import synthetic_frame
+
+    rgb, _ = synthetic_frame(1, seed=1)
+    regions = segment_socks(rgb, px_per_mm=1.0)
+    assert len(regions) == 1, [r.area_px for r in regions]
+
+
+def test_fragments_far_apart_or_too_big_together_stay_apart():
+    from daemon.perception.segmentation import merge_fragments
+
+    labels = np.zeros((200, 600), np.int32)
+    labels[50:110, 20:110] = 1     # 5400 px: a fragment
+    labels[50:110, 125:215] = 2    # 15 px away: joined with 1
+    labels[50:110, 400:490] = 3    # 185 px away from 2: left alone
+    out, n = merge_fragments(labels, 3, px_per_mm=1.0, max_area_mm2=40000.0, max_radius_px=65.0)
+    assert n == 2
+    assert out[80, 60] == out[80, 170] == out[80, 117] and out[80, 450] != out[80, 60]
+    out, n = merge_fragments(labels, 3, px_per_mm=1.0, max_area_mm2=9000.0, max_radius_px=65.0)
+    assert n == 3  # together they would be bigger than a sock
