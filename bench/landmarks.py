@@ -192,6 +192,27 @@ def mode_report(pairs: list[tuple[str, str | None]]) -> dict:
             "per_true_mode": per_mode, "confusion": confusion}
 
 
+def repeated_fit_cpu_ms(fitter, root: Path, *, keep, n_images: int, repeats: int) -> list[float]:
+    """Least process CPU time (ms) of ``repeats`` model-unknown fits of each of the first
+    ``n_images`` non-bunched socks ``keep`` accepts."""
+    from daemon.perception.sockmodel import region_from_mask
+
+    out = []
+    for rgb, sample, _ in iter_socks(root, keep=keep):
+        if sample.mode == "bunched":
+            continue
+        region = region_from_mask(sample.mask)
+        best = np.inf
+        for _ in range(repeats):
+            c0 = time.process_time()
+            fitter.fit(rgb, region, px_per_mm=sample.px_per_mm, mode=None)
+            best = min(best, (time.process_time() - c0) * 1e3)
+        out.append(best)
+        if len(out) >= n_images:
+            break
+    return out
+
+
 def iter_socks(root: Path, *, keep):
     """Stream ``(rgb, sample, truth_sock)`` of the paper set's socks whose id ``keep`` accepts
     (read from disk on each pass, so 800 full images never sit in memory together)."""
@@ -276,6 +297,10 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                 scores.setdefault(k, []).append(val)
         per_split.append(scores)
         log.info("split %d done", split)
+    # the load of the shared machine swings the per-fit times: the best of a few repeats of the
+    # same fits (last split's detectors, its first test socks) is the steadier speed figure
+    repeat_ms = repeated_fit_cpu_ms(fitter, root, keep=lambda i: i in test_ids,
+                                    n_images=6 if quick else 12, repeats=3)
     table = {}
     for config, names in TABLE_LANDMARKS.items():
         table[config] = {}
@@ -316,10 +341,15 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                    "n": len(fit_ms),
                    "cpu_p50": round(float(np.percentile(fit_cpu_ms, 50)), 1),
                    "cpu_p95": round(float(np.percentile(fit_cpu_ms, 95)), 1),
+                   "min_of_3_cpu_p50": round(float(np.percentile(repeat_ms, 50)), 1),
+                   "min_of_3_cpu_p95": round(float(np.percentile(repeat_ms, 95)), 1),
+                   "min_of_3_n": len(repeat_ms),
                    "what": "per non-bunched sock, model unknown (side 4 + heel up/down 2 "
                            "initialisations), detector responses included; p50/p95 wall clock "
                            "and cpu_* process CPU time, on this shared 2-core machine (loaded by "
-                           "other work while it ran: the CPU time is the fairer figure)"},
+                           "other work while it ran: the CPU time is the fairer figure); "
+                           "min_of_3_cpu_*: the least CPU time of 3 repeats of each of "
+                           "min_of_3_n fits of the last split's test socks"},
         "mode_unknown_accuracy": (round(float(np.mean([t == p for t, p in mode_pairs])), 4)
                                   if mode_pairs else None),
         "mode_unknown": mode_report(mode_pairs),

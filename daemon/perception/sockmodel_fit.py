@@ -52,8 +52,8 @@ class Grid:
         gy = (flat[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px)
         out = _bilinear(self.values.reshape(-1), gh, gw, gx, gy, None)
         if self.outside == "distance":
-            ex = gx - np.clip(gx, 0.0, gw - 1.0)
-            ey = gy - np.clip(gy, 0.0, gh - 1.0)
+            ex = gx - np.minimum(np.maximum(gx, 0.0), gw - 1.0)
+            ey = gy - np.minimum(np.maximum(gy, 0.0), gh - 1.0)
             out = out + self.cell_px * np.sqrt(ex * ex + ey * ey)
         return out.reshape(pts.shape[:-1])
 
@@ -62,8 +62,8 @@ def _bilinear(flat: np.ndarray, gh: int, gw: int, gx: np.ndarray, gy: np.ndarray
               channel: np.ndarray | None) -> np.ndarray:
     """Bilinear reads of grids stacked as ``flat`` ((C,) GH, GW raveled) at grid coordinates
     (gx, gy) (N,), clamped to the border (scipy's ``mode="nearest"``); ``channel`` (N,) or None."""
-    gx = np.clip(gx, 0.0, gw - 1.0)
-    gy = np.clip(gy, 0.0, gh - 1.0)
+    gx = np.minimum(np.maximum(gx, 0.0), gw - 1.0)      # np.clip, without its wrapper's cost
+    gy = np.minimum(np.maximum(gy, 0.0), gh - 1.0)
     x0 = np.minimum(gx.astype(np.intp), max(gw - 2, 0))
     y0 = np.minimum(gy.astype(np.intp), max(gh - 2, 0))
     fx, fy = gx - x0, gy - y0
@@ -194,7 +194,7 @@ def _squared_edge_distances(points: np.ndarray, polygons: np.ndarray, *,
     rx = px[None, :, None] - ax
     ry = py[None, :, None] - ay
     ee = np.maximum(ex * ex + ey * ey, 1e-12)
-    t = np.clip((rx * ex + ry * ey) / ee, 0.0, 1.0)
+    t = np.minimum(np.maximum((rx * ex + ry * ey) / ee, 0.0), 1.0)
     dx = rx - t * ex
     dy = ry - t * ey
     return dx * dx + dy * dy
@@ -469,8 +469,10 @@ def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, 
               segments: np.ndarray | None = None, n_nearest: int = 0) -> CandidateCost:
     """Cost of side / heel candidates ``(K, 8)`` with per-candidate heel signs ``(K,)``
     (``segments`` / ``n_nearest``: see :func:`shape_cost_mm`)."""
-    legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds)
-    polys, pw, lms = geo.tube_polygon(params, heel_sign=heel_signs)
+    frames = geo.tube_frames(params)
+    legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds,
+                           frames=frames)
+    polys, pw, lms = geo.tube_polygon(params, heel_sign=heel_signs, frames=frames)
     shape, _, nearest = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments,
                                       n_nearest=n_nearest)
     app = tube_appearance_cost(obs, polys, lms, heel_signs)

@@ -154,8 +154,8 @@ def _heel_signs(heel_sign, k: int) -> np.ndarray:
     return s
 
 
-def tube_polygon(params: np.ndarray, *, heel_sign,
-                 inset_px: float = 0.0) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+def tube_polygon(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
+                 frames: dict | None = None) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Outline of the side / heel model.
 
     The tube bends about its inner corner at the joint (the pivot), so the outer side runs round
@@ -168,6 +168,7 @@ def tube_polygon(params: np.ndarray, *, heel_sign,
         or 0 (heel up/down model: the outer side of whichever way it bends is rounded, and its
         "heel" point carries no meaning)
     inset_px : landmarks are moved this far inside the outline (toward the sock's inside)
+    frames : ``tube_frames(params)`` when already computed (e.g. for :func:`tube_legal`)
 
     Returns
     -------
@@ -182,7 +183,7 @@ def tube_polygon(params: np.ndarray, *, heel_sign,
     r = params[:, 6]
     w = params[:, 7]
     h = 0.5 * w
-    fr = tube_frames(params)
+    fr = tube_frames(params) if frames is None else frames
     # heel model: the rounded side is the outside of the bend
     s = np.where(signs == 0.0, np.where(fr["bend_rad"] > 0, -1.0, 1.0), signs)
     s2 = s[:, None]
@@ -283,10 +284,10 @@ def bunched_polygon(params: np.ndarray, *,
 
 
 def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
-               bounds: ModelBounds = DEFAULT_BOUNDS) -> np.ndarray:
+               bounds: ModelBounds = DEFAULT_BOUNDS, frames: dict | None = None) -> np.ndarray:
     """Which candidates of the side (``heel_sign`` +-1) or heel (``heel_sign`` 0) model are legal.
 
-    ``heel_sign`` is a scalar or a (K,) array, as in :func:`tube_polygon`.
+    ``heel_sign`` is a scalar or a (K,) array, and ``frames`` optional, as in :func:`tube_polygon`.
 
     Legal: width and length within ``bounds``; toe radius between ``min_toe_fraction`` and 1 of
     the half width; the bend within the limit (side: only away from the heel, so the heel corner is
@@ -298,7 +299,7 @@ def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
     (K,) bool
     """
     params = _check_batch(params, len(SIDE_PARAMS), "tube")
-    fr = tube_frames(params)
+    fr = tube_frames(params) if frames is None else frames
     r, w = params[:, 6], params[:, 7]
     h = 0.5 * w
     wmin, wmax = (x * px_per_mm for x in bounds.width_mm)
