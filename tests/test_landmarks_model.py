@@ -59,9 +59,12 @@ def test_side_generator_gives_legal_simple_closed_polygons(params):
     assert not np.allclose(poly[0, 0], poly[0, -1])          # closed implicitly
     assert geo.polygon_is_simple(poly[0])
     assert np.isclose(weights.sum(), 1.0)
-    inside = mask_of(poly[0])
+    # draw on a canvas that holds the whole outline (long socks can reach past the image)
+    shift = 20.0 - poly[0].min(axis=0)
+    size = np.ceil(poly[0].max(axis=0) + shift + 20).astype(int)
+    inside = mask_of(poly[0] + shift, shape=(size[1], size[0]))
     for name in ("opening", "heel", "toe"):
-        x, y = np.round(lms[name][0]).astype(int)
+        x, y = np.round(lms[name][0] + shift).astype(int)
         assert inside[y, x], f"{name} landmark falls outside the outline"
 
 

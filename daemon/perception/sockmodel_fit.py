@@ -836,7 +836,9 @@ def tube_initialisations(frame: PrincipalFrame, *, heel_signs: tuple[float, ...]
                     cand.append(np.concatenate([toe - end_in * axis, joint,
                                                 opening + end_in * axis,
                                                 [0.8 * width / 2, width]]))
-            # push the joint toward the heel side: a small legal bend (the heel corner convex)
+            # push the joint toward the heel side: a legal bend of ~30 deg (the heel corner
+            # convex); from a nearly straight start (~18 deg) the side model also fitted
+            # straight heel up/down tubes and won a third of them (dev socks 80-91)
             joint = opening + 0.45 * (toe - opening) + s * 0.15 * length * left
             cand.append(np.concatenate([toe, joint, opening, [0.8 * width / 2, width]]))
             cand = np.array(cand)

@@ -51,7 +51,6 @@ class ModelBounds:
     width_mm: tuple[float, float] = (25.0, 160.0)
     length_mm: tuple[float, float] = (50.0, 600.0)
     max_bend_rad: float = np.deg2rad(120.0)
-    min_side_bend_rad: float = 0.0
     heel_max_bend_rad: float = np.deg2rad(40.0)
     min_toe_fraction: float = 0.3
 
@@ -309,7 +308,7 @@ def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
     # turning toward +n puts the outer (convex) corner on -n: the heel side must be the outside
     turn_away = -s * bend
     bend_ok = np.where(s == 0.0, np.abs(bend) <= bounds.heel_max_bend_rad,
-                       (turn_away >= bounds.min_side_bend_rad) & (turn_away <= bounds.max_bend_rad))
+                       (turn_away >= 0.0) & (turn_away <= bounds.max_bend_rad))
     inner_reach = h * np.tan(np.minimum(np.abs(bend), 3.0) / 2)
     total = fr["leg_len"] + fr["foot_len"]
     return ((w >= wmin) & (w <= wmax) & (r >= bounds.min_toe_fraction * h) & (r <= h)
