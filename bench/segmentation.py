@@ -199,6 +199,20 @@ def time_segment(segment, rgb, *, px_per_mm: float, repeats: int) -> dict:
 
 
 def timing(segment, root: Path, *, repeats: int) -> dict:
+    """Timings with OpenCV's default threads (as the daemon runs) and with one thread (on a busy
+    machine OpenCV's idle workers spin and inflate the process CPU time; one thread shows the
+    work itself)."""
+    threads = cv2.getNumThreads()
+    try:
+        default = _timing(segment, root, repeats=repeats)
+        cv2.setNumThreads(1)
+        single = _timing(segment, root, repeats=repeats)
+    finally:
+        cv2.setNumThreads(threads)
+    return {**default, "opencv_one_thread": single, "opencv_default_threads": threads}
+
+
+def _timing(segment, root: Path, *, repeats: int) -> dict:
     from bench.daemon_bench import synthetic_frame
     from sim.world import load_dataset
 

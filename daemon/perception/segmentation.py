@@ -622,9 +622,11 @@ def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm
     nearest pairs first. The joined region is the two with the gap closed (a closing of
     ``max_gap_mm``), minus other regions' pixels. Returns (labels, n) with labels renumbered.
     """
-    out = labels.copy()
-    area = np.bincount(out.ravel(), minlength=n + 1).astype(np.int64)
+    area = np.bincount(labels.ravel(), minlength=n + 1).astype(np.int64)
     small = max_fragment_mm2 * px_per_mm ** 2
+    if not np.any((area[1:] > 0) & (area[1:] < small)):
+        return labels, n  # no fragments (the usual case)
+    out = labels.copy()
     gap_px = max_gap_mm * px_per_mm
     kernel = _disk(gap_px)
     changed = True
@@ -644,12 +646,18 @@ def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm
             candidates = np.unique(crop[near])
             order = sorted(candidates, key=lambda j: float(dist[crop == j].min()))
             for j in order:
-                union = cv2.morphologyEx(((out == k) | (out == j)).view(np.uint8), cv2.MORPH_CLOSE, kernel)
-                union = union.view(bool) & ((out == 0) | (out == k) | (out == j))
+                # both pieces' box with room for the closing
+                jy, jx = boxes[j - 1]
+                uy = slice(max(min(by.start, jy.start) - m, 0), max(by.stop, jy.stop) + m)
+                ux = slice(max(min(bx.start, jx.start) - m, 0), max(bx.stop, jx.stop) + m)
+                sub = out[uy, ux]
+                both = (sub == k) | (sub == j)
+                union = cv2.morphologyEx(both.view(np.uint8), cv2.MORPH_CLOSE, kernel).view(bool)
+                union &= both | (sub == 0)
                 if (np.count_nonzero(union) > max_area_mm2 * px_per_mm ** 2
                         or _inscribed_radius(union) > max_radius_px):
                     continue
-                out[union] = j
+                sub[union] = j
                 area[j] = np.count_nonzero(union)
                 area[k] = 0
                 changed = True
@@ -714,8 +722,8 @@ def _refine_labels(labels: np.ndarray, score: np.ndarray, threshold: float, *, c
     score_up = cv2.resize(normalised, size, interpolation=cv2.INTER_LINEAR)
     # inside: the inner label; in the band: the label where the score passes its threshold
     # (grown equals inner wherever inner is set, so a maximum combines the two)
-    passed = cv2.compare(score_up, 1.0, cv2.CMP_GT)
-    return cv2.max(inner_up, cv2.bitwise_and(grown_up, grown_up, mask=passed))
+    grown_up[score_up <= 1.0] = 0
+    return np.maximum(inner_up, grown_up)
 
 
 def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int) -> float:
