@@ -191,7 +191,8 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
     (pairable and in view: a pair the matcher left out), ``true_strays_paired``, and
     ``pairable_true_pairs``: true pairs whose both socks the daemon could pair (flat and
     rightside-out in truth, one region each); ``judged``: each proposal's true socks, whether
-    they are mates, its cost and confidence.
+    they are mates, its cost and confidence; ``refused_mates``: true pairs both of whose socks
+    the matcher left as strays, with their true modes.
     """
     ids = look.get("ids", {})
     by_index = {s.index: s for s in table.socks}
@@ -216,12 +217,17 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
                            *(reply.get("strays") or []))]
     offered_true = {ids.get(i) for i in offered} - {None}
     strays_with_mate = 0
-    for i in reply.get("strays") or []:
-        j = ids.get(i)
+    refused_mates = []
+    stray_ids = {ids.get(i): i for i in reply.get("strays") or []}
+    for j, i in stray_ids.items():
         if j is None or by_index[j].pair_id is None:
             continue
         mates = [s.index for s in table.socks if s.pair_id == by_index[j].pair_id and s.index != j]
         strays_with_mate += int(any(m in offered_true for m in mates))
+        for m in mates:
+            if m in stray_ids and j < m:
+                # both refused: a true pair the matcher left out (the true modes: shape cues differ)
+                refused_mates.append({"true": [j, m], "modes": [by_index[j].mode, by_index[m].mode]})
     clean = {s.index for s in table.on_table() if s.flat and not s.inside_out}
     seen = list(ids.values())
     single = {j for j in clean if seen.count(j) == 1}
@@ -229,7 +235,8 @@ def pair_record(reply: dict, look: dict, table: Table) -> dict:
                    if all(s.index in single for s in table.socks if s.pair_id == pid))
     return {"seq": reply.get("frame_seq"), "proposed": right + wrong + unknown, "right": right,
             "wrong": wrong, "unknown": unknown, "true_strays_paired": strays_paired,
-            "strays_with_mate": strays_with_mate, "pairable_true_pairs": pairable, "judged": judged}
+            "strays_with_mate": strays_with_mate, "pairable_true_pairs": pairable, "judged": judged,
+            "refused_mates": refused_mates}
 
 
 def summarize(looks: list[dict], pairs: list[dict], refusals: list[dict]) -> dict:
@@ -292,6 +299,9 @@ def summarize(looks: list[dict], pairs: list[dict], refusals: list[dict]) -> dic
                     for key in ("proposed", "right", "wrong", "unknown", "true_strays_paired",
                                 "strays_with_mate", "pairable_true_pairs")}
     out["pairs"]["requests"] = len(pairs)
+    refused = [m for p in pairs for m in p.get("refused_mates", [])]
+    out["pairs"]["refused_mates"] = len(refused)
+    out["pairs"]["refused_mates_in_other_modes"] = sum(m["modes"][0] != m["modes"][1] for m in refused)
     codes: dict[str, int] = {}
     for r in refusals:
         key = f"{r.get('primitive')}: {r.get('code')}"

@@ -109,3 +109,5 @@ def test_pair_record_counts_right_wrong_and_refused_mates(table):
     assert rec["true_strays_paired"] == 1
     assert rec["strays_with_mate"] == 1        # sock 0 refused while its mate 1 was offered
     assert rec["pairable_true_pairs"] == 1     # sock 0 is inside-out in truth: only pair 1 is
+    refused = diagnosis.pair_record({"frame_seq": 2, "pairs": [], "strays": ["2", "3", "4"]}, look, table)
+    assert refused["refused_mates"] == [{"true": [2, 3], "modes": ["heel_up", "sideways"]}]
