@@ -434,8 +434,10 @@ class Executive:
                     continue
                 if primitive == "flip" and not self._believed_inside_out(sock):
                     continue
-                if primitive == "flatten" and self._stuck(xy) >= 2 and self._tries_near("relay", xy):
-                    # drawn at twice from two poses and never moved: not a bunch we can open
+                if primitive == "flatten" and self._stuck(xy) and self._tries_near("relay", xy):
+                    # a flatten left it where it was, and seen again from another pose it still
+                    # looks bunched: most likely a flat sock the daemon takes for a bunch (another
+                    # flatten would only drag it); left alone
                     continue
                 other_end = None
                 if primitive == "flip" and tries % 2 == 1:

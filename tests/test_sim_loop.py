@@ -234,6 +234,12 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_one_dragged_aside_is_
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
         assert [primitive for primitive, _, _ in batch] == [expected]
+    # relayed where it was stuck and still called bunched: left alone (no second wrong flatten)
+    exe = Executive(_ScriptedSession([{"frame_seq": 1, "pairs": []}]), scene=None,
+                    table=type("T", (), {"socks": [0]})())
+    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: None})()
+    exe._attempts += [("flatten", np.array([-0.25, 0.1])), ("relay", np.array([-0.25, 0.1]))]
+    assert exe.next_actions({"seq": 1, "socks": [sock]}) == []
 
 
 def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
