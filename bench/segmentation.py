@@ -37,6 +37,8 @@ REAL_DIR = REPO.parent / "shared" / "real-socks" / "dev"
 REAL_LONG_SIDE_PX = 1600
 #: socks per real pile photograph (README of the photographs)
 REAL_PILE_SOCKS = 10
+#: scales at which the real piles are also segmented, to show the count's dependence on the scale
+SCALE_SWEEP_PX_PER_MM = (0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5)
 
 
 def _stats(values) -> dict:
@@ -181,7 +183,10 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
                              "image_wh": [rgb.shape[1], rgb.shape[0]],
                              "areas_mm2": sorted((round(r.area_px / ppm ** 2) for r in regions), reverse=True),
                              "touching_flagged": int(sum(r.touching_others for r in regions)),
-                             "scale_and_segment_s": round(wall, 3), "overlay": png.name}
+                             "scale_and_segment_s": round(wall, 3), "overlay": png.name,
+                             # how much the count depends on the scale given (no ruler in the photos)
+                             "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s))
+                                                  for s in SCALE_SWEEP_PX_PER_MM}}
     return result
 
 
