@@ -84,7 +84,9 @@ def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_conto
     timing = None
     try:
         if mode == "bunched":
+            c0 = time.process_time()
             fits, obs = fitter.fit_models(rgb, region, px_per_mm=ppm, mode="bunched")
+            preds["bunched_cpu_ms"] = (time.process_time() - c0) * 1e3
             preds["appearance"] = appearance_landmarks(obs.patches, mode=mode)
             best = _best(fits, "bunched")
             preds["model_known"] = dict(best.landmarks_px) if best else {}
@@ -265,6 +267,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     fit_ms, fit_cpu_ms = [], []
     mode_pairs: list[tuple[str, str | None]] = []       # (true mode, model-unknown mode)
     heel_side_pairs: list[tuple[str, str]] = []          # (true, chosen) with the heel model known
+    bunched_cpu_ms: list[float] = []
     for split in range(n_splits):
         rng = np.random.default_rng(1000 + split)
         shuffled = rng.permutation(sock_ids)
@@ -293,6 +296,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                 mode_pairs.append((sample.mode, preds.get("mode_unknown")))
             if "heel_side" in preds:
                 heel_side_pairs.append((sample.mode, preds["heel_side"]))
+            if "bunched_cpu_ms" in preds:
+                bunched_cpu_ms.append(preds["bunched_cpu_ms"])
             for k, val in _score(preds, sample, sock).items():
                 scores.setdefault(k, []).append(val)
         per_split.append(scores)
@@ -352,6 +357,12 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                            "min_of_3_n fits of the last split's test socks"},
         "mode_unknown_accuracy": (round(float(np.mean([t == p for t, p in mode_pairs])), 4)
                                   if mode_pairs else None),
+        "fit_ms_bunched": {
+            "cpu_p50": round(float(np.percentile(bunched_cpu_ms, 50)), 1) if bunched_cpu_ms else None,
+            "cpu_p95": round(float(np.percentile(bunched_cpu_ms, 95)), 1) if bunched_cpu_ms else None,
+            "n": len(bunched_cpu_ms),
+            "what": "per bunched sock, mode known (bunched model, 10 initialisations), detector "
+                    "responses included, process CPU time"},
         "mode_unknown": mode_report(mode_pairs),
         "heel_side_model_known": mode_report(heel_side_pairs),
         "real_photographs": real,
