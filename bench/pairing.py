@@ -32,16 +32,21 @@ import numpy as np
 
 from daemon.perception.pairing import (
     CUES,
+    PAPER_CUES,
+    SIGNATURE_VERSION,
     default_layout,
     exact_perfect_matching_networkx,
-    half_of,
-    learn_stray_cost,
     match_socks,
-    min_cost_perfect_matching,
     pairwise_chi2,
     save_pairing_model,
     sock_signature,
     weighted_signatures,
+)
+from daemon.perception.pairing_learn import (
+    learn_cue_weights_logistic,
+    learn_stray_threshold,
+    mate_probability,
+    precision_recall,
 )
 
 log = logging.getLogger("sockd.bench.pairing")
@@ -71,8 +76,8 @@ CALIBRATION_TARGET = {"size": (0.13, 0.15), "color": (0.89, 0.91)}
 # --------------------------------------------------------------------------------------------
 
 
-def _render_signature(task: dict) -> np.ndarray:
-    """Worker: render one sock flat on the green cloth and return its signature."""
+def _render_scene(task: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Worker: render one sock flat on the green cloth; its scene as (JPEG bytes, mask PNG bytes)."""
     from sim.world import SockSpec, WorldDifficulty, compose_scene, render_sock
 
     spec = SockSpec.from_json(task["spec"])
@@ -87,41 +92,87 @@ def _render_signature(task: dict) -> np.ndarray:
     scene = compose_scene([sock], rng=rng, background="green_cloth",
                           size_wh=(w + 2 * margin, h + 2 * margin), positions=[(margin, margin)],
                           difficulty=difficulty)
-    return sock_signature(scene.rgb, scene.instances == 1, px_per_mm=PX_PER_MM)
+    ok, mask_png = cv2.imencode(".png", (scene.instances == 1).astype(np.uint8))
+    if not ok:
+        raise RuntimeError("OpenCV could not encode a mask as PNG")
+    return np.frombuffer(scene.jpeg, np.uint8), mask_png.ravel()
 
 
-def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                   workers: int = 2) -> tuple[np.ndarray, list]:
-    """Signatures (n, D) and pair ids (None for strays) of a rendered pool, cached on disk."""
+def decode_scene(jpeg: np.ndarray, mask_png: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb (H, W, 3) uint8, mask (H, W) bool) of a cached pool scene (the JPEG as stored)."""
+    rgb = cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return rgb, cv2.imdecode(mask_png, cv2.IMREAD_UNCHANGED) > 0
+
+
+def _signature_of_scene(item) -> np.ndarray:
+    rgb, mask = decode_scene(*item)
+    return sock_signature(rgb, mask, px_per_mm=PX_PER_MM)
+
+
+def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
+                     workers: int = 2) -> tuple[list, list]:
+    """Rendered pool scenes ``[(jpeg, mask_png)]`` and pair ids (None for strays), cached on disk
+    (keyed by the generator version, the world's knobs and the pool parameters, not by the
+    signature, so a signature change does not re-render)."""
     from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION, sample_sock_specs
 
     difficulty = DEFAULT_DIFFICULTY if difficulty is None else difficulty
     dj = difficulty.to_json()
     key = json.dumps({"v": GENERATOR_VERSION, "d": dj, "pairs": n_pairs, "strays": n_strays,
-                      "seed": seed, "ppm": PX_PER_MM, "sig": default_layout().length,
-                      "sigv": 2}, sort_keys=True)
+                      "seed": seed, "ppm": PX_PER_MM, "images": 1}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    path = CACHE / f"{name}_{digest}.npz"
+    path = CACHE / f"{name}_images_{digest}.npz"
     if path.exists():
         with np.load(path, allow_pickle=False) as z:
             ids = [None if p < 0 else int(p) for p in z["pair_ids"]]
-            return z["signatures"], ids
+            n = len(ids)
+            return [(z[f"jpeg_{i}"], z[f"mask_{i}"]) for i in range(n)], ids
     specs = sample_sock_specs(2 * n_pairs + n_strays, rng=np.random.default_rng([seed, 7]),
                               n_strays=n_strays, difficulty=difficulty)
     tasks = [{"spec": s.to_json(), "difficulty": dj, "seed": [seed, 11, i]}
              for i, s in enumerate(specs)]
     t0 = time.perf_counter()
-    if workers > 1:
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            sigs = list(pool.map(_render_signature, tasks, chunksize=4))
-    else:
-        sigs = [_render_signature(t) for t in tasks]
+    items = _map(_render_scene, tasks, workers=workers)
     log.info("pool %s: %d socks rendered in %.0f s", name, len(tasks), time.perf_counter() - t0)
-    x = np.stack(sigs)
     ids = [s.pair_id for s in specs]
     CACHE.mkdir(parents=True, exist_ok=True)
-    np.savez(path, signatures=x, pair_ids=np.array([-1 if p is None else p for p in ids]))
+    arrays = {f"jpeg_{i}": j for i, (j, _) in enumerate(items)}
+    arrays.update({f"mask_{i}": m for i, (_, m) in enumerate(items)})
+    np.savez(path, pair_ids=np.array([-1 if p is None else p for p in ids]), **arrays)
+    return items, ids
+
+
+def _map(fn, tasks, *, workers: int) -> list:
+    if workers > 1 and len(tasks) > 1:
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(fn, tasks, chunksize=4))
+    return [fn(t) for t in tasks]
+
+
+def _signature_code_digest() -> str:
+    """sha256 of the source files the signature is computed by (a cache key part)."""
+    root = REPO / "daemon" / "perception"
+    h = hashlib.sha256()
+    for name in ("pairing.py", "pairing_design.py", "lbp.py", "color.py", "checks.py"):
+        h.update((root / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
+                   workers: int = 2) -> tuple[np.ndarray, list]:
+    """Signatures (n, D) and pair ids (None for strays) of a rendered pool; the signatures are
+    cached beside the images, keyed by the images and the signature's source code."""
+    items, ids = synthetic_images(name, n_pairs=n_pairs, n_strays=n_strays, seed=seed,
+                                  difficulty=difficulty, workers=workers)
+    h = hashlib.sha256(_signature_code_digest().encode())
+    for jpeg, mask in items:
+        h.update(hashlib.sha256(jpeg.tobytes() + mask.tobytes()).digest())
+    path = CACHE / f"{name}_signatures_{h.hexdigest()[:16]}.npy"
+    if path.exists():
+        return np.load(path, allow_pickle=False), ids
+    x = np.stack(_map(_signature_of_scene, items, workers=workers))
+    np.save(path, x, allow_pickle=False)
     return x, ids
 
 
@@ -137,60 +188,33 @@ def pair_accuracy(matching, ids) -> float:
     return good / n_true if n_true else float("nan")
 
 
-def learn_cue_weights(x: np.ndarray, ids: list, *, layout) -> dict:
-    """Cue weights from training socks.
-
-    Each cue is first scaled to a median non-mate distance of 1 (so no cue wins by its units),
-    then multipliers of the macro LBP, colour and size cues (micro LBP fixed at 1) are searched on
-    a grid for the largest share of training socks whose nearest sock is their mate, ties broken
-    by the median ratio (nearest rival cost / mate cost), then by the most even weights.
-    """
-    paired = [i for i, p in enumerate(ids) if p is not None]
-    xs = x[paired]
-    pid = np.array([ids[i] for i in paired])
-    n = len(xs)
-    iu = np.triu_indices(n, 1)
-    non_mate = pid[iu[0]] != pid[iu[1]]
-    dist = {c: pairwise_chi2(xs[:, s]) for c, s in layout.slices.items()}
-    scale = {c: 1.0 / max(float(np.median(d[iu][non_mate])), 1e-12) for c, d in dist.items()}
-    mate = np.array([[j for j in np.flatnonzero(pid == p) if j != i][0] for i, p in enumerate(pid)])
-    rows = np.arange(n)
-    grid = (0.25, 0.5, 1.0, 2.0, 4.0)
-    best = None
-    for wM in grid:
-        for wc in grid:
-            for ws in grid:
-                mult = {"micro_lbp": 1.0, "macro_lbp": wM, "color": wc, "size": ws}
-                cost = sum(mult[c] * scale[c] * dist[c] for c in dist)
-                np.fill_diagonal(cost, np.inf)
-                mate_cost = cost[rows, mate].copy()
-                cost[rows, mate] = np.inf
-                rival = cost.min(axis=1)
-                nn_acc = float(np.mean(mate_cost < rival))
-                margin = float(np.median(rival / np.maximum(mate_cost, 1e-12)))
-                spread = float(np.std(np.log(list(mult.values()))))
-                score = (nn_acc, margin, -spread)
-                if best is None or score > best[0]:
-                    best = (score, mult)
-    mult = best[1]
-    return {"weights": {c: float(mult[c] * scale[c]) for c in dist},
-            "train_nearest_is_mate": best[0][0], "train_median_rival_over_mate": best[0][1],
-            "unit_scale": scale, "multipliers": mult,
-            "rule": "scale each cue to median non-mate chi2 = 1, then grid-search multipliers "
-                    "for nearest-is-mate share, then margin, then evenness"}
-
-
 def _pr_points(x, ids, thresholds) -> list[dict]:
     """Precision and recall of optimal matching with each stray threshold."""
-    n_true = len({p for p in ids if p is not None})
     pts = []
     for s in thresholds:
         m = match_socks(x, method="optimal", stray_cost=float(s))
-        good = sum(1 for p in m.pairs if ids[p.i] is not None and ids[p.i] == ids[p.j])
-        prec = good / len(m.pairs) if m.pairs else 1.0
-        pts.append({"stray_cost": float(s), "precision": prec, "recall": good / n_true,
+        prec, rec = precision_recall(m, ids)
+        pts.append({"stray_cost": float(s), "precision": prec, "recall": rec,
                     "pairs": len(m.pairs)})
     return pts
+
+
+def confidence_reliability(x, ids, model, *, layout) -> dict:
+    """How well the pairs' confidences are calibrated: the perfect matching's pairs binned by
+    confidence, with the share of true pairs in each bin, and the Brier score."""
+    m = match_socks(x, method="optimal", cue_weights=model["cue_weights"], layout=layout,
+                    confidence_intercept=model["confidence_intercept"])
+    conf = np.array([p.confidence for p in m.pairs])
+    true = np.array([ids[p.i] is not None and ids[p.i] == ids[p.j] for p in m.pairs])
+    edges = np.array([0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0 + 1e-9])
+    bins = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (conf >= lo) & (conf < hi)
+        if sel.any():
+            bins.append({"confidence": [float(lo), float(min(hi, 1.0))], "pairs": int(sel.sum()),
+                         "mean_confidence": float(conf[sel].mean()),
+                         "true_share": float(true[sel].mean())})
+    return {"pairs": len(conf), "brier": float(np.mean((conf - true) ** 2)), "bins": bins}
 
 
 def _recall_at_precision(points, target) -> float:
@@ -256,7 +280,7 @@ def _real_inputs(pattern: str):
     return files, segment_socks
 
 
-def real_piles(weights: dict, layout) -> dict:
+def real_piles(model: dict, layout) -> dict:
     """Segment, pair and score each pile photograph (pairs (1,2), (3,4)... top to bottom)."""
     files, segment_socks = _real_inputs("piles-*.jpg")
     if files is None:
@@ -273,7 +297,9 @@ def real_piles(weights: dict, layout) -> dict:
             rows = [float(np.mean(np.nonzero(r.mask)[0])) for r in regions]
             rank = np.argsort(np.argsort(rows))
             truth = [int(k) // 2 for k in rank]
-            m = match_socks(sigs, method="optimal", cue_weights=weights, layout=layout)
+            m = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"],
+                            layout=layout, confidence_intercept=model["confidence_intercept"])
+            entry["confidences"] = sorted(round(p.confidence, 3) for p in m.pairs)
             entry["pairs_correct"] = sum(1 for p in m.pairs if truth[p.i] == truth[p.j])
             entry["pairs"] = sorted(sorted([int(rank[p.i]) + 1, int(rank[p.j]) + 1])
                                     for p in m.pairs)
@@ -293,19 +319,31 @@ def real_piles(weights: dict, layout) -> dict:
                      f"photos resized to {REAL_LONG_SIDE_PX} px on the long side"}
 
 
-def real_singles(weights: dict, layout) -> dict:
+def real_singles(model: dict, layout) -> dict:
     """Is each single-sock photograph's nearest neighbour the other photograph of that sock?"""
     files, segment_socks = _real_inputs("socks-colorful-*.jpg")
     if files is None:
         return {"skipped": segment_socks}
     names, sigs = real_single_signatures(files, segment_socks)
-    x = weighted_signatures(np.stack(sigs), layout=layout, cue_weights=weights)
-    d = pairwise_chi2(x)
-    np.fill_diagonal(d, np.inf)
-    nn = d.argmin(axis=1)
-    own = [names[i] == names[j] for i, j in enumerate(nn)]
-    return {"photos": [f.name for f in files], "own_nearest_neighbour": own,
-            "share": float(np.mean(own))}
+    out = {"photos": [f.name for f in files]}
+    # the photographs carry no scale (each sock's length is assumed), so besides the shipped
+    # model the check is also made without the scale cues
+    scale_free = dict(model["cue_weights"], size=0.0, shape=0.0)
+    for name, weights in (("learned", model["cue_weights"]), ("learned_without_scale_cues",
+                                                              scale_free)):
+        x = weighted_signatures(np.stack(sigs), layout=layout, cue_weights=weights)
+        d = pairwise_chi2(x)
+        np.fill_diagonal(d, np.inf)
+        same = np.array([[a == b for b in names] for a in names])
+        own = [bool(same[i, int(j)]) for i, j in enumerate(d.argmin(axis=1))]
+        out[name] = {"own_nearest_neighbour": own, "share": float(np.mean(own)),
+                     "cost_to_self": [round(float(d[i][same[i]].min()), 3)
+                                      for i in range(len(names))],
+                     "cost_to_nearest_other": [round(float(d[i][~same[i]].min()), 3)
+                                               for i in range(len(names))]}
+    out["own_nearest_neighbour"] = out["learned"]["own_nearest_neighbour"]
+    out["share"] = out["learned"]["share"]
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -319,9 +357,9 @@ def _timing_instance(n: int, rng) -> np.ndarray:
     m = (n + 1) // 2
     for cue, s in layout.slices.items():
         dim = s.stop - s.start
-        if cue == "size":
-            base = np.column_stack([rng.uniform(1.9, 3.4, m), rng.uniform(0.75, 1.0, m)])
-            x = np.repeat(base, 2, axis=0)[:n] + rng.normal(0, 0.02, (n, 2))
+        if cue in ("size", "shape"):
+            base = rng.uniform(0.75, 3.4, (m, dim))
+            x = np.repeat(base, 2, axis=0)[:n] + rng.normal(0, 0.02, (n, dim))
         else:
             base = rng.dirichlet(np.full(dim, 0.3), size=m)
             x = np.repeat(base, 2, axis=0)[:n] * np.exp(0.15 * rng.normal(size=(n, dim)))
@@ -363,20 +401,25 @@ def timing(sizes, weights, *, networkx_max: int) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-def table4(x, ids, weights, *, sizes, n_subsets, seed=0) -> dict:
+def single_cue_weights(cue: str) -> dict:
+    """Cue weights that keep one cue (pairing by that cue alone, as in Table IV)."""
+    return {c: (1.0 if c == cue else 0.0) for c in CUES}
+
+
+def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0) -> dict:
+    """Share of true pairs found, per weighting ``{name: cue_weights}``, greedy and optimal, on
+    ``n_subsets`` random subsets of ``n`` socks (whole pairs) for each ``n`` in ``sizes``."""
     layout = default_layout()
     pair_list = sorted({p for p in ids if p is not None})
     by_pair = {p: [i for i, q in enumerate(ids) if q == p] for p in pair_list}
     rng = np.random.default_rng(seed)
-    cue_weights = {c: {k: (weights[k] if k == c else 0.0) for k in CUES} for c in CUES}
-    cue_weights["all"] = weights
-    out = {c: {"greedy": {}, "optimal": {}} for c in cue_weights}
+    out = {c: {"greedy": {}, "optimal": {}} for c in weightings}
     for n in sizes:
         subsets = []
         for _ in range(n_subsets):
             chosen = rng.choice(pair_list, size=n // 2, replace=False)
             subsets.append([i for p in chosen for i in by_pair[int(p)]])
-        for cue, w in cue_weights.items():
+        for cue, w in weightings.items():
             for method in ("greedy", "optimal"):
                 accs = []
                 for idx in subsets:
@@ -387,8 +430,10 @@ def table4(x, ids, weights, *, sizes, n_subsets, seed=0) -> dict:
     return out
 
 
-def calibration(x, ids, weights, *, n_subsets=N_SUBSETS) -> dict:
-    t = table4(x, ids, weights, sizes=(100,), n_subsets=n_subsets, seed=1)
+def calibration(x, ids, *, n_subsets=N_SUBSETS) -> dict:
+    """The world's difficulty baselines (size alone, colour alone at n = 100) against target."""
+    t = table4(x, ids, {c: single_cue_weights(c) for c in ("size", "color")}, sizes=(100,),
+               n_subsets=n_subsets, seed=1)
     res = {cue: t[cue]["optimal"]["100"] for cue in ("size", "color")}
     ok = {cue: CALIBRATION_TARGET[cue][0] <= res[cue]["mean"] <= CALIBRATION_TARGET[cue][1]
           for cue in res}
@@ -417,12 +462,108 @@ def _plot_pr(curves: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0) -> dict:
+    """Pairing on the simulator's camera: the default scenario's socks (pairs + stray) laid flat,
+    sideways and rightside-out on the green cloth, rendered by pybullet at the camera's 2 px/mm
+    (``sim.looks`` textures), segmented by the daemon's ``segment_socks`` and paired with the
+    learned model (stray threshold included). Scene k uses the scenario seed ``seed + k``."""
+    from daemon.perception.segmentation import segment_socks
+    from sim.bullet import BulletScene, CameraSpec
+    from sim.looks import world_looks
+    from sim.rules import frame_to_table, make_layout
+    from sim.scenario import load_scenario
+    from sim.world.specs import sample_sock_specs
+
+    camera = CameraSpec()
+    ppm = camera.px_per_mm
+    looks = world_looks(px_per_mm=ppm)
+    scenes = []
+    for k in range(n_scenes):
+        scenario = load_scenario(seed=seed + k)
+        rng = np.random.default_rng(scenario.seed)
+        specs = sample_sock_specs(scenario.n_socks, rng=rng, n_strays=scenario.strays)
+        view_x, view_y = scenario.view_bounds_m()
+        table = make_layout(specs, modes=["sideways"] * len(specs), inside_out=[False] * len(specs),
+                            looks=looks, view_x_m=view_x, view_y_m=view_y, rng=rng)
+        with BulletScene(camera=camera, seed=int(rng.integers(1 << 30))) as scene:
+            scene.sync(table)
+            rgb = scene.render(full=True)
+            outlines = [scene.table_to_pixel(frame_to_table(table.look(sock).outline_mm,
+                                                            sock.xy_m, sock.yaw_rad))
+                        for sock in table.socks]
+        regions = segment_socks(rgb, px_per_mm=ppm)
+        matched = _regions_to_socks(regions, outlines)
+        sigs = np.stack([sock_signature(rgb, r.mask, px_per_mm=ppm) for r, _ in matched])
+        pid = [table.socks[t].pair_id for _, t in matched]
+        m = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"], layout=layout,
+                        stray_cost=model["stray_cost"],
+                        confidence_intercept=model["confidence_intercept"])
+        good = sum(1 for p in m.pairs if pid[p.i] is not None and pid[p.i] == pid[p.j])
+        stray_idx = [i for i, q in enumerate(pid) if q is None]
+        perfect = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"],
+                              layout=layout)
+        scenes.append({
+            "scenario_seed": scenario.seed, "socks": len(specs), "regions": len(regions),
+            "socks_matched_to_regions": len(matched),
+            "true_pairs": scenario.pairs, "pairs": len(m.pairs), "pairs_correct": good,
+            "pairs_wrong": len(m.pairs) - good,
+            "stray_left_alone": all(i in m.strays for i in stray_idx),
+            "perfect_matching_correct": sum(1 for p in perfect.pairs
+                                            if pid[p.i] is not None and pid[p.i] == pid[p.j]),
+            "pair_costs": [round(p.cost, 2) for p in m.pairs],
+            "confidences": [round(p.confidence, 3) for p in m.pairs]})
+        log.info("sim scene %d: %d/%d pairs right, %d wrong", k, good, scenario.pairs,
+                 len(m.pairs) - good)
+    return {"scenes": scenes,
+            "pairs_correct": sum(e["pairs_correct"] for e in scenes),
+            "pairs_total": sum(e["true_pairs"] for e in scenes),
+            "pairs_wrong": sum(e["pairs_wrong"] for e in scenes),
+            "strays_left_alone": sum(e["stray_left_alone"] for e in scenes),
+            "data": f"pybullet renders at {ppm} px/mm of the default scenario (seeds {seed}.."
+                    f"{seed + n_scenes - 1}), every sock flat sideways rightside-out on the green "
+                    "cloth; masks from the daemon's segment_socks (auto background)"}
+
+
+def _regions_to_socks(regions, outlines_px) -> list[tuple]:
+    """``[(region, sock index)]``: each segmented region whose centroid lies inside exactly one
+    true sock outline ((N, 2) px polygons), that sock claimed by no other region."""
+    claims = {}
+    for r in regions:
+        ys, xs = np.nonzero(r.mask)
+        c = (float(xs.mean()), float(ys.mean()))
+        inside = [k for k, poly in enumerate(outlines_px)
+                  if cv2.pointPolygonTest(poly.astype(np.float32).reshape(-1, 1, 2), c, False) >= 0]
+        if len(inside) == 1:
+            claims.setdefault(inside[0], []).append(r)
+    return [(rs[0], k) for k, rs in sorted(claims.items()) if len(rs) == 1]
+
+
+def learn_model(x, ids, *, layout, cues, precision_target: float, seed: int) -> dict:
+    """The pairing model from a training pool: logistic cue weights, intercept, stray cost."""
+    fit = learn_cue_weights_logistic(x, ids, layout=layout, rng=np.random.default_rng(seed),
+                                     cues=cues)
+    stray = learn_stray_threshold(x, ids, cue_weights=fit["cue_weights"], layout=layout,
+                                  precision_target=precision_target)
+    return {"signature_version": SIGNATURE_VERSION, "cue_weights": fit["cue_weights"],
+            "confidence_intercept": fit["confidence_intercept"],
+            "stray_cost": stray["stray_cost"],
+            "cue_weight_fit": {k: v for k, v in fit.items()
+                               if k not in ("cue_weights", "confidence_intercept")},
+            "stray_threshold": stray}
+
+
+#: training precision target of the stray threshold
+STRAY_PRECISION_TARGET = 0.99
+
+
 def main(out_dir: Path, *, quick: bool) -> dict:
+    from sim.world import GENERATOR_VERSION
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     layout = default_layout()
     workers = 2
-    n_train_pairs, n_train_strays = (15, 6) if quick else (50, 20)
+    n_train_pairs, n_train_strays = (15, 6) if quick else (100, 40)
     n_test_pairs = 30 if quick else 100
     n_strays = 20 if quick else 50
     t_start = time.perf_counter()
@@ -434,21 +575,22 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     xst, _ = synthetic_pool("strays", n_pairs=0, n_strays=n_strays, seed=3000, workers=workers)
 
     stage("pools")
-    learned = learn_cue_weights(xtr, idtr, layout=layout)
-    weights = learned["weights"]
-    stray = learn_stray_cost(xtr, idtr, cue_weights=weights, layout=layout)
-    model = {"cue_weights": weights, "stray_cost": stray["stray_cost"],
-             "learned_from": f"synthetic train pool: {n_train_pairs} pairs + {n_train_strays} "
-                             "strays, seed 1000",
-             "cue_weight_search": {k: v for k, v in learned.items() if k != "weights"},
-             "stray_threshold": stray}
+    model = learn_model(xtr, idtr, layout=layout, cues=None,
+                        precision_target=STRAY_PRECISION_TARGET, seed=0)
+    model["learned_from"] = (f"synthetic train pool ({GENERATOR_VERSION}): {n_train_pairs} pairs + "
+                             f"{n_train_strays} strays, seed 1000 (disjoint from the test pools)")
+    paper_model = learn_model(xtr, idtr, layout=layout, cues=PAPER_CUES,
+                              precision_target=STRAY_PRECISION_TARGET, seed=0)
     if not quick:
         save_pairing_model(MODEL_PATH, model)
 
     stage("learning")
     sizes = tuple(s for s in SIZES if s <= 2 * n_test_pairs)
-    t4 = table4(xte, idte, weights, sizes=sizes, n_subsets=N_SUBSETS)
-    calib = calibration(xte, idte, weights) if 2 * n_test_pairs >= 100 else {"skipped": "quick"}
+    weightings = {c: single_cue_weights(c) for c in CUES}
+    weightings["paper_all"] = paper_model["cue_weights"]
+    weightings["all"] = model["cue_weights"]
+    t4 = table4(xte, idte, weightings, sizes=sizes, n_subsets=N_SUBSETS)
+    calib = calibration(xte, idte) if 2 * n_test_pairs >= 100 else {"skipped": "quick"}
 
     stage("table4")
     # Fig. 10: 50 test pairs + k strays, threshold swept
@@ -458,44 +600,57 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     for k in range(0, n_strays + 1, 10):
         x = np.vstack([xte[base_idx], xst[:k]])
         ids = [idte[i] for i in base_idx] + [None] * k
-        xw = weighted_signatures(x, layout=layout, cue_weights=weights)
+        xw = weighted_signatures(x, layout=layout, cue_weights=model["cue_weights"])
         mm = match_socks(xw, method="optimal")
         costs = np.array(sorted(p.cost for p in mm.pairs))
-        # thresholds just above each pair cost of the perfect matching (at most 40 of them)
-        pick = costs[np.unique(np.linspace(0, len(costs) - 1, 40).round().astype(int))]
-        thresholds = np.unique(np.concatenate([pick * (1 + 1e-9), [stray["stray_cost"]]]))
+        if k != n_strays:
+            # the curves of fewer strays only for the figure: at most 40 thresholds each
+            costs = costs[np.unique(np.linspace(0, len(costs) - 1, 40).round().astype(int))]
+        thresholds = np.unique(np.concatenate([costs * (1 + 1e-9), [model["stray_cost"]]]))
         curves[str(k)] = _pr_points(xw, ids, thresholds)
     full = curves[str(n_strays)]
-    learned_pt = [p for p in full if p["stray_cost"] == stray["stray_cost"]][0]
+    learned_pt = [p for p in full if p["stray_cost"] == model["stray_cost"]][0]
+    x_all = np.vstack([xte[base_idx], xst])
+    ids_all = [idte[i] for i in base_idx] + [None] * n_strays
     strays_out = {"n_pairs": len(pairs50), "n_strays": n_strays,
                   "recall_at_precision_0.98": _recall_at_precision(full, 0.98),
                   "recall_at_precision_0.99": _recall_at_precision(full, 0.99),
                   "at_learned_threshold": learned_pt,
+                  "confidence_reliability": confidence_reliability(x_all, ids_all, model,
+                                                                   layout=layout),
                   "points": full, "curves": curves}
     _plot_pr(curves, out_dir / "pairing_strays_pr.png")
 
     stage("strays")
-    piles = real_piles(weights, layout)
-    singles = real_singles(weights, layout)
+    piles = real_piles(model, layout)
+    singles = real_singles(model, layout)
     stage("real")
-    tim = timing((100, 1000) if quick else (100, 200, 1000, 10000), weights,
+    sim = sim_renders(model, layout, n_scenes=1 if quick else 3)
+    stage("sim")
+    tim = timing((100, 1000) if quick else (100, 200, 1000, 10000), model["cue_weights"],
                  networkx_max=200)
     stage("timing")
 
     result = {
         "data": {
-            "synthetic": f"sock world {PX_PER_MM} px/mm, flat sideways rightside-out, random "
-                         "rotation and mirror, on green cloth with the world's camera effects "
-                         "(compose_scene); pools: train seed 1000, test seed 2000, strays seed 3000",
+            "synthetic": f"sock world {GENERATOR_VERSION}, {PX_PER_MM} px/mm, flat sideways "
+                         "rightside-out, random rotation and mirror, on green cloth with the "
+                         "world's camera effects (compose_scene), ground-truth masks; pools: "
+                         f"train seed 1000 ({n_train_pairs} pairs + {n_train_strays} strays), "
+                         f"test seed 2000 ({n_test_pairs} pairs), strays seed 3000 ({n_strays})",
+            "generator_version": GENERATOR_VERSION,
             "real": f"{REAL_DIR} piles-* (4 photos) and socks-colorful-* (6 photos)",
+            "sim": sim["data"],
             "timing": "random histogram signatures (Dirichlet designs + mate noise), same layout",
             "quick": quick,
         },
         "paper": PAPER,
         "model": model,
+        "paper_cues_model": paper_model,
         "table4": t4,
         "calibration": calib,
         "strays": strays_out,
+        "sim_renders": sim,
         "real_piles": piles,
         "real_singles": singles,
         "timing_s": {n: r["optimal_s"] for n, r in tim.items()},

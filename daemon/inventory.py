@@ -56,8 +56,11 @@ from daemon.perception.pairing import (
     validate_signatures,
 )
 
-#: schema version written by this code; files with a higher one are refused
-SCHEMA_VERSION = 1
+#: schema version written by this code; files with a higher one are refused. Version 2: the
+#: signatures follow ``pairing.SIGNATURE_VERSION`` 2 (the paper's cues + the design cues);
+#: a version-1 file holds paper-only signatures that no new sighting can be compared with, so it
+#: is refused with a message saying so (never silently emptied or overwritten)
+SCHEMA_VERSION = 2
 #: SQLite application_id marking a sockd inventory ("SOCK")
 APPLICATION_ID = 0x534F434B
 
@@ -225,6 +228,11 @@ class Inventory:
         if version > SCHEMA_VERSION:
             raise InventoryError(f"inventory {self.path} has schema version {version}, newer than "
                                  f"this sockd understands ({SCHEMA_VERSION}); upgrade sockd")
+        if version == 1 and "socks" in tables:
+            raise InventoryError(f"inventory {self.path} has schema version 1: its signatures use "
+                                 "the paper-only layout (534 values), which this sockd no longer "
+                                 "computes, so its socks cannot be paired with new sightings; "
+                                 "move the file away and let the socks be seen again")
         if version < SCHEMA_VERSION or "socks" not in tables:
             raise InventoryError(f"inventory {self.path} has schema version {version} without a "
                                  f"migration to {SCHEMA_VERSION}")
@@ -390,10 +398,14 @@ class Inventory:
         costing more than ``stray_cost`` are not made: those socks keep waiting.
         ``stray_cost``/``cue_weights`` None: the learned values (``daemon/models/pairing.json``).
         """
+        intercept = None
         if stray_cost is None or cue_weights is None:
             model = load_pairing_model()
             stray_cost = model["stray_cost"] if stray_cost is None else stray_cost
-            cue_weights = model["cue_weights"] if cue_weights is None else cue_weights
+            if cue_weights is None:
+                # the learned weights come with their calibrated mate probability
+                cue_weights = model["cue_weights"]
+                intercept = model.get("confidence_intercept")
         when = time.time() if matched_s is None else float(matched_s)
         with self._write() as db:
             rows = db.execute("SELECT id, signature, signature_len FROM socks WHERE removed = 0 "
@@ -406,7 +418,8 @@ class Inventory:
             if sigs.shape[1] == default_layout().length:
                 layout = default_layout()
             m = match_socks(sigs, method=method, stray_cost=stray_cost,
-                            cue_weights=cue_weights if layout is not None else None, layout=layout)
+                            cue_weights=cue_weights if layout is not None else None, layout=layout,
+                            confidence_intercept=intercept if layout is not None else None)
             out = []
             for p in m.pairs:
                 a, b = sorted((ids[p.i], ids[p.j]))

@@ -67,9 +67,17 @@ from daemon.perception.color import N_BINS as N_COLOR_BINS
 from daemon.perception.color import hue_histogram
 from daemon.perception.lbp import N_BINS as LBP_BINS
 from daemon.perception.lbp import lbp_histogram, local_binary_pattern
+from daemon.perception.pairing_design import DESIGN_CUE_LENGTHS, DESIGN_CUES, design_cues
 
-#: cue names in signature order
-CUES = ("micro_lbp", "macro_lbp", "color", "size")
+#: the paper's four cues (Table IV), first in the signature
+PAPER_CUES = ("micro_lbp", "macro_lbp", "color", "size")
+#: cue names in signature order: the paper's, then the design cues of
+#: :mod:`daemon.perception.pairing_design` (colour bands, stripe and pattern spectra, pattern-scale
+#: LBP, shape)
+CUES = PAPER_CUES + DESIGN_CUES
+
+#: version of the signature layout (stored by the inventory; bump when the layout changes)
+SIGNATURE_VERSION = 2
 
 #: size cue unit: millimetres per signature unit (a 250 mm sock becomes 2.5)
 SIZE_SCALE_MM = 100.0
@@ -99,7 +107,9 @@ DEFAULT_K = 8
 class Pair:
     """One accepted pair of socks.
 
-    ``i < j`` index the input signatures; ``cost`` is their distance; ``confidence`` in [0, 1] is
+    ``i < j`` index the input signatures; ``cost`` is their distance; ``confidence`` in [0, 1]:
+    with a learned model (``match_socks(confidence_intercept=b)``, cost in logit units) the mate
+    probability ``sigmoid(b - cost)`` (see :mod:`daemon.perception.pairing_learn`); without one,
     the ratio margin ``1 - cost / alternative``, where ``alternative`` is the cheapest pairing of
     either sock with any third sock (1: no rival is close; 0: a rival is as close as the mate).
     """
@@ -185,15 +195,25 @@ class SignatureLayout:
         return {c: (1.0 if c == cue else 0.0) for c in self.slices}
 
 
-def make_layout(n_lbp_bins: int, n_color_bins: int = 20) -> SignatureLayout:
-    """Signature layout for LBP histograms of ``n_lbp_bins`` bins and a colour histogram."""
+def make_layout(n_lbp_bins: int, n_color_bins: int = 20, *,
+                design_lengths: dict | None = None) -> SignatureLayout:
+    """Signature layout: the paper's cues for LBP histograms of ``n_lbp_bins`` bins and a colour
+    histogram of ``n_color_bins``, then the design cues ``{cue: length}`` in order (None: none,
+    the paper's layout alone)."""
     if n_lbp_bins < 1 or n_color_bins < 1:
         raise ValueError(f"bin counts must be >= 1, got lbp={n_lbp_bins}, color={n_color_bins}")
     a = n_lbp_bins
     b = 2 * n_lbp_bins
     c = b + n_color_bins
-    return SignatureLayout({"micro_lbp": slice(0, a), "macro_lbp": slice(a, b),
-                            "color": slice(b, c), "size": slice(c, c + 2)})
+    slices = {"micro_lbp": slice(0, a), "macro_lbp": slice(a, b),
+              "color": slice(b, c), "size": slice(c, c + 2)}
+    start = c + 2
+    for cue, length in (design_lengths or {}).items():
+        if cue in slices or length < 1:
+            raise ValueError(f"design cue {cue!r} needs a new name and length >= 1, got {length}")
+        slices[cue] = slice(start, start + int(length))
+        start += int(length)
+    return SignatureLayout(slices)
 
 
 def validate_signatures(signatures, *, length: int | None = None) -> np.ndarray:
@@ -824,7 +844,7 @@ def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int =
 
 def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None = None,
                 cue_weights: dict | None = None, layout: SignatureLayout | None = None,
-                k: int = DEFAULT_K) -> Matching:
+                k: int = DEFAULT_K, confidence_intercept: float | None = None) -> Matching:
     """Pair socks by their signatures.
 
     Parameters
@@ -841,6 +861,9 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
     layout : SignatureLayout of the signatures (needed for cue weights); default: the layout of
         :func:`sock_signature` when the length matches it
     k : candidate neighbours per sock for the optimal method (speed only)
+    confidence_intercept : float or None: the learned model's intercept ``b``
+        (``load_pairing_model()["confidence_intercept"]``, with its cue weights); each pair's
+        confidence is then its mate probability ``sigmoid(b - cost)``. None: the ratio margin.
 
     Returns
     -------
@@ -871,7 +894,12 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
                 if stray_cost is None or c <= stray_cost]
         certified, lower, stats = pm.certified, pm.lower_bound, pm.stats
     trip.sort(key=lambda t: (t[2], t[0], t[1]))
-    conf = _confidences(x, trip, k=k)
+    if confidence_intercept is not None:
+        if not np.isfinite(confidence_intercept):
+            raise ValueError(f"confidence_intercept must be finite, got {confidence_intercept}")
+        conf = [float(1.0 / (1.0 + np.exp(-(confidence_intercept - c)))) for _, _, c in trip]
+    else:
+        conf = _confidences(x, trip, k=k)
     pairs = tuple(Pair(i, j, c, f) for (i, j, c), f in zip(trip, conf))
     used = {p.i for p in pairs} | {p.j for p in pairs}
     strays = tuple(i for i in range(n) if i not in used)
@@ -947,7 +975,9 @@ def _default_model_path() -> Path:
 
 
 def load_pairing_model(path: str | Path | None = None) -> dict:
-    """Learned pairing parameters (``cue_weights``, ``stray_cost``) from JSON; None: shipped."""
+    """Learned pairing parameters from JSON (None: the shipped ``daemon/models/pairing.json``):
+    ``cue_weights`` (logit units per chi2), ``confidence_intercept``, ``stray_cost``, and how they
+    were learned. A model of another signature version raises ValueError."""
     p = Path(path) if path is not None else _default_model_path()
     try:
         model = json.loads(p.read_text())
@@ -957,6 +987,14 @@ def load_pairing_model(path: str | Path | None = None) -> dict:
     for key in ("cue_weights", "stray_cost"):
         if key not in model:
             raise ValueError(f"pairing model {p} lacks {key!r}")
+    version = model.get("signature_version", 1)
+    if version != SIGNATURE_VERSION:
+        raise ValueError(f"pairing model {p} was learned for signature version {version}, this "
+                         f"sockd computes version {SIGNATURE_VERSION} (layout {list(CUES)}); "
+                         "rerun `sockd bench --only pairing` to learn it again")
+    unknown = set(model["cue_weights"]) - set(CUES)
+    if unknown:
+        raise ValueError(f"pairing model {p} weighs unknown cues {sorted(unknown)}")
     return model
 
 
@@ -966,8 +1004,9 @@ def save_pairing_model(path: str | Path, model: dict) -> None:
 
 
 def default_layout() -> SignatureLayout:
-    """Layout of :func:`sock_signature` (256-bin LBP histograms, 20-bin colour, 2 sizes)."""
-    return make_layout(LBP_BINS[LBP_METHOD], N_COLOR_BINS)
+    """Layout of :func:`sock_signature`: the paper's cues (256-bin LBP histograms, 20-bin colour,
+    2 sizes), then the design cues (:data:`DESIGN_CUES`)."""
+    return make_layout(LBP_BINS[LBP_METHOD], N_COLOR_BINS, design_lengths=DESIGN_CUE_LENGTHS)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1056,10 +1095,12 @@ def sock_signature(rgb, mask, *, px_per_mm: float) -> np.ndarray:
 
     Returns
     -------
-    signature : (D,) float64, D = ``default_layout().length`` (534): micro LBP (256, sums to 1),
-        macro LBP on the image downscaled by two (256, sums to 1), colour (20, sums to 1; the 19
-        hue bins smoothed circularly with [1/4, 1/2, 1/4], the non-colour bin as is),
-        size (long, short side in units of :data:`SIZE_SCALE_MM`).
+    signature : (D,) float64, D = ``default_layout().length``. The paper's cues: micro LBP (256,
+        sums to 1), macro LBP on the image downscaled by two (256, sums to 1), colour (20, sums
+        to 1; the 19 hue bins smoothed circularly with [1/4, 1/2, 1/4], the non-colour bin as
+        is), size (long, short side in units of :data:`SIZE_SCALE_MM`); then the design cues of
+        :func:`daemon.perception.pairing_design.design_cues` (colour bands along the sock, stripe
+        and pattern spectra, pattern-scale LBP, shape), see that module.
 
     Notes
     -----
@@ -1083,7 +1124,9 @@ def sock_signature(rgb, mask, *, px_per_mm: float) -> np.ndarray:
     macro = _symmetrised(lbp_histogram(local_binary_pattern(gray2, method=LBP_METHOD),
                                        mask=mask2, method=LBP_METHOD))
     color = _soft_hue(hue_histogram(rgb_c, mask=mask_c))
-    return np.concatenate([micro, macro, color, size_mm / SIZE_SCALE_MM])
+    design = design_cues(rgb_c, mask_c, px_per_mm=CANONICAL_PX_PER_MM, symmetrise=_symmetrised)
+    return np.concatenate([micro, macro, color, size_mm / SIZE_SCALE_MM]
+                          + [design[c] for c in DESIGN_CUES])
 
 
 #: circular smoothing of the 19 hue bins: a hue near a bin edge (lighting, white balance, dye
