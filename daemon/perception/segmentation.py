@@ -44,9 +44,10 @@ a sock can be (``max_sock_width_mm``) and much fatter than either piece.
 
 Socks lying side by side along their length have no neck. A region bigger (``max_sock_area_mm2``)
 or wider (``max_sock_width_mm``) than one sock is cut by the straight line between two notches of
-its outline that leaves two thinner, sock-sized pieces (:func:`split_side_by_side`); on uniform
-backgrounds a region is also cut along its strong edges when the pieces are side by side
-(:func:`split_at_edges`). Regions that come from any split are flagged ``touching_others=True``.
+its outline that leaves two thinner, sock-sized pieces (:func:`split_side_by_side`); optionally
+(``edge_splits``) a region is also cut along its strong edges (:func:`split_at_edges`). Pieces
+cut across one sock are joined again when their shared boundary is as wide as they are and the
+union is not too big or fat for one sock (:func:`rejoin_pieces`). Regions that come from any split are flagged ``touching_others=True``.
 Socks lying on top of one another are not separated (documented limitation).
 
 White socks on a light sheet
@@ -320,13 +321,14 @@ def _inscribed_radius(mask: np.ndarray) -> float:
 
 
 def _merge_wide_necks(ws: np.ndarray, dist: np.ndarray, n: int, *, neck_ratio: float,
-                      max_radius_px: float | None = None) -> np.ndarray:
+                      max_radius_px: float | None = None, max_area_px: float | None = None) -> np.ndarray:
     """Merge watershed pieces whose shared boundary is not a real neck.
 
     Two pieces stay apart only when the widest point of the boundary between them (the largest
     distance-transform value on it, i.e. half the neck width) is below ``neck_ratio`` times the
     smaller of the two pieces' own largest inscribed radius, or when their union would have an
-    inscribed radius above ``max_radius_px`` (wider than one sock: two socks side by side).
+    inscribed radius above ``max_radius_px`` (wider than one sock: two socks side by side) or,
+    with ``max_area_px`` (checked together with ``max_radius_px``), an area above it.
     """
     ws = ws.copy()
     labels = np.arange(n + 1)
@@ -349,7 +351,8 @@ def _merge_wide_necks(ws: np.ndarray, dist: np.ndarray, n: int, *, neck_ratio: f
                                           (current == i, current == j, (current == i) | (current == j)))
             # two socks side by side: the union is much fatter than either piece, and fatter
             # than a sock can be (a sock bent at a neck is not: its union is as thick as its body)
-            if radius > max_radius_px and radius > 1.25 * max(radius_i, radius_j):
+            too_big = max_area_px is not None and np.count_nonzero((current == i) | (current == j)) > max_area_px
+            if too_big or (radius > max_radius_px and radius > 1.25 * max(radius_i, radius_j)):
                 refused.add((min(i, j), max(i, j)))
                 continue
         labels[labels == j] = i
@@ -498,7 +501,10 @@ def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *,
         radius = _inscribed_radius(part)
         oversized = area_px[lab_id] > max_area_px or radius > max_radius_px
         side_by_side = radius > side_by_side_ratio * max(_inscribed_radius(pieces == k) for k in kept)
-        if not (oversized or side_by_side):
+        # the smallest piece must be one sock at most (one sock seen at too small a px_per_mm is
+        # far bigger than that in "mm", and is not cut)
+        one_sock = np.bincount(pieces.ravel())[kept].min() <= max_area_px
+        if not ((oversized or side_by_side) and one_sock):
             continue
         view = out[box]
         ids = [lab_id] + list(range(next_label, next_label + kept.size - 1))
@@ -510,14 +516,14 @@ def split_at_edges(labels: np.ndarray, n: int, split: set, edges: np.ndarray, *,
 
 
 def _best_concavity_cut(part: np.ndarray, *, min_depth_px: float, min_piece_px: float,
-                        max_radius_px: float):
+                        max_radius_px: float, max_piece_px: float):
     """The straight cut between two concavities of a region that best splits it into two
     thinner pieces: (piece_a, piece_b) bool masks, or None when no cut qualifies.
 
     Candidates join two convexity defects deeper than ``min_depth_px``; a cut must lie inside
     the region (it runs along the seam of two socks), leave exactly two pieces of at least
     ``min_piece_px``, and the thicker piece's inscribed radius must be at most
-    ``max_radius_px``. Among those, the one with the thinnest thicker piece wins (then the
+    ``max_radius_px``; the smaller piece must be at most ``max_piece_px`` (one sock). Among those, the one with the thinnest thicker piece wins (then the
     shorter cut).
     """
     padded = np.pad(part, 1).view(np.uint8)
@@ -551,7 +557,9 @@ def _best_concavity_cut(part: np.ndarray, *, min_depth_px: float, min_piece_px: 
             if n - 1 < 2 or big.size != 2:
                 continue
             radii = [_inscribed_radius(comp == k) for k in big]
-            if max(radii) > max_radius_px:
+            # the piece cut off must be one sock (a single sock seen at too small a px_per_mm
+            # is far bigger than that in "mm", and is not cut)
+            if max(radii) > max_radius_px or stats[big, cv2.CC_STAT_AREA].min() > max_piece_px:
                 continue
             key = (max(radii), float(np.hypot(*(points[a] - points[b]))))
             if best_key is None or key < best_key:
@@ -595,7 +603,8 @@ def split_side_by_side(labels: np.ndarray, n: int, split: set, *, px_per_mm: flo
             if area <= max_area_px and _inscribed_radius(part) <= max_radius_px:
                 continue
             cut = _best_concavity_cut(part, min_depth_px=min_depth_mm * px_per_mm,
-                                      min_piece_px=min_piece_px, max_radius_px=max_radius_px * 1.5)
+                                      min_piece_px=min_piece_px, max_radius_px=max_radius_px * 1.5,
+                                      max_piece_px=max_area_px)
             if cut is None:
                 continue
             view = out[box]
@@ -670,6 +679,24 @@ def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm
     return relabel[out], int(present.size)
 
 
+def rejoin_pieces(labels: np.ndarray, n: int, split: set, mask: np.ndarray, *, max_radius_px: float,
+                  max_area_px: float, neck_ratio: float = 0.6) -> tuple[np.ndarray, int, set]:
+    """Join again split pieces whose shared boundary is as wide as they are (one sock cut across
+    by a later split), unless their union is too fat or too big (``max_area_px``) for one sock (see :func:`_merge_wide_necks`,
+    here on the distance transform of the whole foreground ``mask``). Labels are renumbered;
+    ``split`` becomes the labels that still touch another label."""
+    dist = cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    merged = _merge_wide_necks(labels, dist, n, neck_ratio=neck_ratio, max_radius_px=max_radius_px,
+                               max_area_px=max_area_px)
+    present = np.unique(merged[merged > 0])
+    relabel = np.zeros(n + 1, np.int32)
+    relabel[present] = np.arange(1, present.size + 1)
+    merged = relabel[merged]
+    shared = _shared_boundary(merged, int(present.size))
+    touching = {int(k) for k in np.nonzero(shared.sum(axis=1))[0] if k > 0}
+    return merged, int(present.size), touching
+
+
 # --------------------------------------------------------------------------------------------
 # From the working resolution back to the input
 # --------------------------------------------------------------------------------------------
@@ -735,6 +762,7 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
                   max_sock_width_mm: float = 130.0, split_h: float = 0.35,
                   max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
                   bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
+                  edge_splits: bool = False,
                   work_px_per_mm: float = 1.0,
                   work_max_px: int = 640) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
@@ -755,6 +783,9 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     max_sock_area_mm2 : float, on a uniform background, a region larger than this (or wider
         than ``max_sock_width_mm``) is several socks lying side by side: it is cut along its
         strong edges (:func:`split_at_edges`)
+    edge_splits : bool, on a uniform background also cut regions along strong edges
+        (:func:`split_at_edges`); off by default: on the real piles it adds little to the
+        notch cuts, and at a wrong ``px_per_mm`` it cuts single socks at their coloured parts
     bright_socks : bool, on a uniform background also look for socks lighter than the sheet
         around them (:func:`bright_sock_cores`; white socks on a light sheet)
     work_px_per_mm : float, scale of the working copy (never above the input's)
@@ -822,10 +853,13 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
         labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
                                               max_area_mm2=max_sock_area_mm2,
                                               max_radius_px=max_sock_width_mm * ppm / 2)
-    if kind == "uniform" and n:
+    if kind == "uniform" and edge_splits and n:
         labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
                                           max_area_mm2=max_sock_area_mm2,
                                           max_radius_px=max_sock_width_mm * ppm / 2)
+    if len(split) > 1:
+        labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=max_sock_width_mm * ppm / 2,
+                                         max_area_px=max_sock_area_mm2 * ppm ** 2)
     if kind == "green" and n:
         # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
         # on a sheet, fragments are more often parts of different white socks, left apart
