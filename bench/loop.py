@@ -134,6 +134,46 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
     }
 
 
+def _simulator_key() -> str:
+    """What the oracle baseline depends on: the world generator and the simulator's, the
+    primitives' and this benchmark's code (not the daemon's models or perception)."""
+    import hashlib
+
+    from sim.world.dataset import GENERATOR_VERSION
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256(GENERATOR_VERSION.encode())
+    for path in sorted([*root.glob("sim/**/*.py"), *root.glob("primitives/*.py"), Path(__file__)]):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _oracle_cache_path(run_dir: Path, *, quick: bool) -> Path:
+    return run_dir / f"oracle_{'quick' if quick else 'full'}.json"
+
+
+def _load_oracle_cache(run_dir: Path, *, quick: bool) -> dict:
+    """Oracle rows (and their looks) of an earlier run on the same simulator (``_simulator_key``):
+    perfect perception does not depend on the daemon, so they are reused, not rerun."""
+    path = _oracle_cache_path(run_dir, quick=quick)
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except ValueError:
+        return {}
+    if data.get("key") != _simulator_key():
+        return {}
+    log.info("oracle baseline reused from %s for seeds %s", path, sorted(data["seeds"]))
+    return {int(k): v for k, v in data["seeds"].items()}
+
+
+def _save_oracle_cache(run_dir: Path, cached: dict, *, quick: bool) -> None:
+    _oracle_cache_path(run_dir, quick=quick).write_text(json.dumps(
+        {"key": _simulator_key(), "seeds": {str(k): v for k, v in cached.items()}}))
+
+
 def _commit() -> str | None:
     """The checkout's HEAD (the daemon and simulator ran from its working tree)."""
     import subprocess
@@ -160,10 +200,35 @@ ORACLE_KEYS = ("n_scenarios", "perception_errors", "completion_rate", "wrong_fli
                "sim_s_per_scenario", "scenarios")
 
 
+def fill_oracle_cache(out_dir: Path, *, quick: bool) -> int:
+    """Run the oracle baseline alone for the seeds the cache lacks (no daemon needed); returns
+    how many it ran. ``main`` then reuses them."""
+    import zenoh
+
+    from daemon import net
+    from daemon.run_all import free_port
+
+    run_dir = Path(out_dir) / "cache" / "loop"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cached = _load_oracle_cache(run_dir, quick=quick)
+    port, ran = free_port(), 0
+    with zenoh.open(net.zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as responder, \
+            zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+        for seed in range(N_QUICK if quick else N_SCENARIOS):
+            if seed not in cached:
+                looks: list[dict] = []
+                cached[seed] = {"row": _oracle_row(seed, responder, session, looks), "looks": looks}
+                _save_oracle_cache(run_dir, cached, quick=quick)
+                ran += 1
+    return ran
+
+
 def main(out_dir: Path, *, quick: bool) -> dict:
     """Each seed runs first against the ground-truth responder, then against the real daemon;
     ``loop.json`` is rewritten after each seed, so a run cut short still leaves honest numbers for
-    the seeds it finished (``n_scenarios`` of ``n_scenarios_planned``)."""
+    the seeds it finished (``n_scenarios`` of ``n_scenarios_planned``). The oracle rows are kept in
+    ``cache/loop/`` and reused while the simulator, primitives, world generator and this file are
+    unchanged (perfect perception does not depend on the daemon)."""
     import zenoh
 
     from daemon import net
@@ -199,8 +264,16 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         with zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session, \
                 zenoh.open(net.zenoh_config(listen=[f"tcp/127.0.0.1:{oracle_port}"])) as responder, \
                 zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{oracle_port}"])) as oracle_session:
+            cached = _load_oracle_cache(run_dir, quick=quick)
             for seed in range(n):
-                oracle_rows.append(_oracle_row(seed, responder, oracle_session, oracle_looks))
+                if seed in cached:
+                    oracle_rows.append(cached[seed]["row"])
+                    oracle_looks.extend(cached[seed]["looks"])
+                else:
+                    before = len(oracle_looks)
+                    oracle_rows.append(_oracle_row(seed, responder, oracle_session, oracle_looks))
+                    cached[seed] = {"row": oracle_rows[-1], "looks": oracle_looks[before:]}
+                    _save_oracle_cache(run_dir, cached, quick=quick)
                 scenario = load_scenario(None, seed=seed, max_actions=MAX_ACTIONS)
                 report = run_scenario(scenario, session).to_json()
                 looks.extend(report["perception_looks"])
