@@ -685,9 +685,16 @@ def rejoin_pieces(labels: np.ndarray, n: int, split: set, mask: np.ndarray, *, m
     by a later split), unless their union is too fat or too big (``max_area_px``) for one sock (see :func:`_merge_wide_necks`,
     here on the distance transform of the whole foreground ``mask``). Labels are renumbered;
     ``split`` becomes the labels that still touch another label."""
-    dist = cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
-    merged = _merge_wide_necks(labels, dist, n, neck_ratio=neck_ratio, max_radius_px=max_radius_px,
-                               max_area_px=max_area_px)
+    # only the split pieces can rejoin: work in their box (the distance transform of the whole
+    # foreground, cropped, so that the box's edge is no boundary)
+    dist_full = cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    ys, xs = np.nonzero(np.isin(labels, list(split)))
+    box = (slice(max(ys.min() - 1, 0), ys.max() + 2), slice(max(xs.min() - 1, 0), xs.max() + 2))
+    inside = np.where(np.isin(labels[box], list(split)), labels[box], 0)
+    joined = _merge_wide_necks(inside, dist_full[box], n, neck_ratio=neck_ratio,
+                               max_radius_px=max_radius_px, max_area_px=max_area_px)
+    merged = labels.copy()
+    merged[box] = np.where(inside > 0, joined, labels[box])
     present = np.unique(merged[merged > 0])
     relabel = np.zeros(n + 1, np.int32)
     relabel[present] = np.arange(1, present.size + 1)
