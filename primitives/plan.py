@@ -16,9 +16,10 @@ import numpy as np
 PLAN_SCHEMA = "sockd.plan/1"
 ARMS = ("left", "right")
 GRIPPER_STATES = ("open", "closed")
-#: relay (pick a flat sock up and lay it back turned, for a second look) is planned by the robot
-#: itself and never travels on the wire (schemas/plan.schema.json lists the other three)
-PRIMITIVES = ("flip", "flatten", "pair", "relay")
+#: relay (pick a flat sock up and lay it back turned, for a second look) and smooth (draw a flat
+#: sock out by its opening so it lies sideways) are planned by the robot itself and never travel
+#: on the wire (schemas/plan.schema.json lists the other three)
+PRIMITIVES = ("flip", "flatten", "pair", "relay", "smooth")
 #: a gripper that changes state may not have moved further than this since its last waypoint
 STILL_TOLERANCE_M = 1e-3
 

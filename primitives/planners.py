@@ -19,6 +19,8 @@ from primitives.plan import DEFAULT_WORKSPACE, Plan, PlanError, Waypoint, Worksp
 
 #: how far (m) a flattening pull moves the opening, as a share of the sock's length
 FLATTEN_PULL_SHARE = 0.5
+#: how far (m) smoothing draws a flat sock's opening along the table
+SMOOTH_PULL_M = 0.06
 #: how far below the dowel's top the rim is pulled down over it (m)
 DOWEL_PULL_DOWN_M = 0.08
 #: how high above the dowel the second gripper pulls the sock off it (m)
@@ -319,4 +321,39 @@ def plan_relay(sock: dict, *, grasp_xy_m, turn_rad: float = math.pi / 2,
     ]
     plan = Plan(primitive="relay", sock_ids=(sid,), waypoints=tuple(waypoints), preconditions=(
         _precondition("GRASPABLE", sid, "the grasp point lies on the sock"),))
+    return validate_plan(plan, workspace=workspace)
+
+
+def plan_smooth(sock: dict, *, workspace: Workspace = DEFAULT_WORKSPACE) -> Plan:
+    """Lay a flat sock out again by its opening: grasp the opening's rim and draw it a short way
+    along the table, so the sock comes to lie sideways (heel to the side), its natural flat state,
+    as the Berkeley executive smoothed socks before pairing them.
+
+    Raises
+    ------
+    PlanError
+        ``E_NO_LANDMARK``, ``E_PRECONDITION`` (the sock is bunched), ``E_NO_ROOM`` or any code of
+        :func:`validate_plan`.
+    """
+    grasp_xy, approach = _opening(sock)
+    sid = sock["id"]
+    if _mode(sock) == "bunched":
+        raise PlanError("E_PRECONDITION", f"sock {sid} is bunched; flatten it instead")
+    direction, end_xy = _flatten_direction(grasp_xy, approach, SMOOTH_PULL_M / FLATTEN_PULL_SHARE,
+                                           workspace)
+    if direction is None:
+        raise PlanError("E_NO_ROOM", f"sock {sid}: no pull direction from {grasp_xy.round(3)} keeps "
+                        "the sock inside the lay area")
+    arm = _arm_for(grasp_xy)
+    yaw = _yaw(direction)
+    waypoints = _grasp(arm, grasp_xy, approach, workspace)[:3]
+    waypoints += [
+        _wp(arm, grasp_xy, workspace.lay_z_m + 0.04, yaw, "closed", "raise_opening"),
+        _wp(arm, end_xy, workspace.lay_z_m, yaw, "closed", "draw_out"),
+        _wp(arm, end_xy, workspace.lay_z_m, yaw, "open", "release"),
+        _wp(arm, end_xy, workspace.approach_z_m, yaw, "open", "retreat"),
+    ]
+    plan = Plan(primitive="smooth", sock_ids=(sid,), waypoints=tuple(waypoints), preconditions=(
+        _precondition("FLAT", sid, "the sock lies flat"),
+        _precondition("OPENING_VISIBLE", sid, "the opening can be grasped at the landmark")))
     return validate_plan(plan, workspace=workspace)

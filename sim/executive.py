@@ -53,6 +53,9 @@ RELAY_TURN_RAD = math.pi
 RELAY_GRASP_DEPTH_M = 0.02
 
 
+PRIMITIVE_NAMES = ("flip", "flatten", "pair", "relay", "smooth")
+
+
 class ExecutiveError(RuntimeError):
     """The loop cannot go on (no daemon, no perception)."""
 
@@ -65,9 +68,9 @@ class LoopReport:
     stop_reason: str = ""
     problems: list = field(default_factory=list)
     actions: int = 0
-    attempts: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
-    successes: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
-    wrong: dict = field(default_factory=lambda: {"flip": 0, "flatten": 0, "pair": 0, "relay": 0})
+    attempts: dict = field(default_factory=lambda: dict.fromkeys(PRIMITIVE_NAMES, 0))
+    successes: dict = field(default_factory=lambda: dict.fromkeys(PRIMITIVE_NAMES, 0))
+    wrong: dict = field(default_factory=lambda: dict.fromkeys(PRIMITIVE_NAMES, 0))
     refused: int = 0
     #: worst distance (m) between a gripper and the waypoint it was sent to
     max_tracking_error_m: float = 0.0
@@ -645,9 +648,29 @@ class Executive:
                 log.info("pair %s-%s not planned: %s", a["id"], b["id"], exc)
                 self._refuse("pair", a, exc.code, exc.message, "planned here")
         if not batch:
+            batch = self._smooth_strays(body, by_id)
+        if not batch:
             log.info("nothing to do in frame %s: %d socks (modes %s), %d pairs offered%s",
                      frame.get("seq"), len(by_id), sorted(str(s.get("mode")) for s in by_id.values()),
                      len(pairs), ("; unusable: " + "; ".join(skipped)) if skipped else "")
+        return batch
+
+    def _smooth_strays(self, reply: dict, by_id: dict) -> list[tuple[str, primitives.Plan, list]]:
+        """When no pair is left to bin, lay the refused flat socks seen heel up or heel down out
+        sideways (once each): the matcher compares socks best in the same flat state, and mates
+        lying in different ones were the pairs it refused."""
+        batch = []
+        for sid in reply.get("strays") or []:
+            sock = by_id.get(sid)
+            if sock is None or sock.get("mode") not in ("heel_up", "heel_down"):
+                continue
+            xy = _sock_xy(sock)
+            if xy is None or self._believed_inside_out(sock) or self._tries_near("smooth", xy):
+                continue
+            try:
+                batch.append(("smooth", primitives.plan_smooth(sock), [xy]))
+            except primitives.PlanError as exc:
+                self._refuse("smooth", sock, exc.code, exc.message, "planned here")
         return batch
 
     def _judge_pairs(self, reply: dict, frame: dict, looked_at: dict) -> None:
@@ -677,7 +700,8 @@ class Executive:
             log.warning("%s plan: a gripper strayed %.0f mm from its waypoints", primitive,
                         motion["max_tracking_error_m"] * 1000)
         needed = {"flip": ("grasp", "lay_start", "lay_end"), "flatten": ("grasp", "release"),
-                  "pair": ("grasp", "place_on_mate", "grasp_pair"), "relay": ("grasp", "release")}[primitive]
+                  "pair": ("grasp", "place_on_mate", "grasp_pair"), "relay": ("grasp", "release"),
+                  "smooth": ("grasp", "release")}[primitive]
         missing = [k for k in needed if k not in points]
         if missing:
             raise primitives.PlanError("E_BAD_VALUE", f"{primitive} plan lacks {missing}")

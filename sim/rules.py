@@ -16,6 +16,7 @@ the daemon's perception:
   grasped at the opening is dragged flat (a wrong flatten);
 * **relay**: a sock picked up anywhere on its cloth is laid back turned about the grasp point
   (for a second look from another pose); never wrong, it changes only the pose;
+* **smooth**: a flat sock grasped at its opening and drawn along the table lies sideways after;
 * **pair**: sock A grasped at its opening and laid onto sock B's opening, then both grasped at B's
   opening, go to the paired bin; correct only when A and B are true mates. Any failed grasp or
   placement leaves both where they were.
@@ -354,13 +355,34 @@ class Table:
         pts = {k: np.asarray(v, dtype=np.float64)[:2] for k, v in points.items()}
         if primitive == "relay":
             return self._relay(pts, float(turn_rad))
+        if primitive == "smooth":
+            return self._smooth(pts)
         if primitive == "flip":
             return self._flip(pts)
         if primitive == "flatten":
             return self._flatten(pts)
         if primitive == "pair":
             return self._pair(pts)
-        raise ValueError(f"unknown primitive {primitive!r}; use flip, flatten, pair or relay")
+        raise ValueError(f"unknown primitive {primitive!r}; use flip, flatten, pair, relay or smooth")
+
+    def _smooth(self, pts) -> Outcome:
+        """A flat sock grasped at its opening and drawn along the table comes to lie sideways
+        (its natural flat state), the opening where it is let go; else it is left as it was."""
+        sock = self.touched(pts["grasp"])
+        if sock is None:
+            return Outcome("smooth", False, "the grasp closed on no sock")
+        err = self.opening_error_m(sock, pts["grasp"])
+        if not sock.flat:
+            return Outcome("smooth", False, "the sock is bunched: drawing it out needs a flatten",
+                           (sock.index,), grasp_error_m=err)
+        if err > self.rules.opening_tolerance_m:
+            return Outcome("smooth", False, f"grasp {err * 1000:.0f} mm from the opening: it slipped, "
+                           "left as it was", (sock.index,), grasp_error_m=err)
+        pull = pts["release"] - pts["grasp"]
+        new_look = self._look_for(sock, "sideways")
+        xy, yaw = pose_aligning(new_look, pts["release"], pts["release"] - pull)
+        self.place(sock, mode="sideways", inside_out=sock.inside_out, xy_m=xy, yaw_rad=yaw)
+        return Outcome("smooth", True, "drawn out, lies sideways", (sock.index,), grasp_error_m=err)
 
     def _relay(self, pts, turn_rad: float) -> Outcome:
         """A sock picked up anywhere on its cloth moves rigidly with the gripper: turned by

@@ -193,3 +193,14 @@ def test_relay_picks_the_sock_up_turns_it_and_lays_it_back_at_the_point():
         plan_relay(make_sock("r"), grasp_xy_m=(2.0, 0.0))
     with pytest.raises(PlanError, match="E_BAD_VALUE"):
         plan_relay(make_sock("r"), grasp_xy_m=(float("nan"), 0.0))
+
+
+def test_smooth_draws_a_flat_sock_out_by_its_opening():
+    from primitives import plan_smooth
+
+    plan = plan_smooth(make_sock("m", opening=(0.1, 0.05), toe=(0.32, 0.05), mode="heel_up"))
+    grasp, release = plan.find("grasp"), plan.find("release")
+    np.testing.assert_allclose(grasp.xyz_m[:2], (0.1, 0.05))
+    assert 0.05 < np.linalg.norm(np.subtract(release.xyz_m[:2], grasp.xyz_m[:2])) < 0.07
+    with pytest.raises(PlanError, match="E_PRECONDITION"):
+        plan_smooth(make_sock("b", mode="bunched"))

@@ -300,3 +300,19 @@ def test_pairs_the_daemon_rates_near_zero_are_not_binned():
     exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
     exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
     assert [plan.sock_ids for _, plan, _ in exe._pairs(msg)] == [("s1", "s0")]
+
+
+def test_refused_socks_seen_heel_up_are_smoothed_sideways_when_no_pair_is_left():
+    from tests.test_primitives_plans import make_sock
+
+    up = make_sock("u", opening=(-0.3, 0.1), toe=(-0.1, 0.1), mode="heel_up")
+    side = make_sock("s", opening=(0.2, -0.1), toe=(0.4, -0.1), mode="sideways")
+    up["centroid_table_m"], side["centroid_table_m"] = [-0.2, 0.1, 0.0], [0.3, -0.1, 0.0]
+    msg = {"seq": 4, "socks": [up, side]}
+    session = _ScriptedSession([{"frame_seq": 4, "pairs": [], "strays": ["u", "s"]}] * 2)
+    exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
+    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
+    (primitive, plan, places), = exe._pairs(msg)
+    assert primitive == "smooth" and plan.sock_ids == ("u",)
+    exe._attempts += [("smooth", np.asarray(p)) for p in places]
+    assert exe._pairs(msg) == []            # once per sock

@@ -258,3 +258,15 @@ def test_a_crowded_table_is_scattered_again_rather_than_overlapping():
     for s in t.socks:
         others = t.occupancy(exclude=(s.index,))
         assert t.fits(t.outline_m(s), others), s.index
+
+
+def test_smooth_lays_a_flat_sock_sideways_only_when_grasped_at_the_opening():
+    t = table_of([(0, "heel_up", False)], [((0.0, 0.0), 0.0)])
+    s = t.socks[0]
+    opening = t.landmark_m(s, "opening")
+    release = opening + np.array([-0.06, 0.0])
+    assert not t.apply("smooth", {"grasp": opening + np.array([0.06, 0.0]), "release": release}).success
+    assert s.mode == "heel_up"
+    out = t.apply("smooth", {"grasp": opening, "release": release})
+    assert out.success and not out.wrong and s.mode == "sideways" and not s.inside_out
+    np.testing.assert_allclose(t.landmark_m(s, "opening"), release, atol=1e-9)
