@@ -192,6 +192,23 @@ def _flatten_direction(grasp_xy, approach, length_m: float, workspace: Workspace
     return None, None
 
 
+def _draw_out(sid, grasp_xy, approach, length_m: float, workspace: Workspace) -> list[Waypoint]:
+    """Grasp the opening, raise it a little and draw it ``FLATTEN_PULL_SHARE * length_m`` along
+    the table in a direction that keeps a sock of ``length_m`` in the lay area, then let go."""
+    direction, end_xy = _flatten_direction(grasp_xy, approach, length_m, workspace)
+    if direction is None:
+        raise PlanError("E_NO_ROOM", f"sock {sid}: no pull direction from {grasp_xy.round(3)} keeps "
+                        "the sock inside the lay area")
+    arm = _arm_for(grasp_xy)
+    yaw = _yaw(direction)
+    return _grasp(arm, grasp_xy, approach, workspace)[:3] + [
+        _wp(arm, grasp_xy, workspace.lay_z_m + 0.04, yaw, "closed", "raise_opening"),
+        _wp(arm, end_xy, workspace.lay_z_m, yaw, "closed", "draw_out"),
+        _wp(arm, end_xy, workspace.lay_z_m, yaw, "open", "release"),
+        _wp(arm, end_xy, workspace.approach_z_m, yaw, "open", "retreat"),
+    ]
+
+
 def plan_flatten(sock: dict, *, workspace: Workspace = DEFAULT_WORKSPACE) -> Plan:
     """Draw a bunched sock out flat: grasp its opening and pull it along the table, then release.
 
@@ -209,20 +226,7 @@ def plan_flatten(sock: dict, *, workspace: Workspace = DEFAULT_WORKSPACE) -> Pla
     if _mode(sock) != "bunched":
         raise PlanError("E_PRECONDITION", f"sock {sid} is {_mode(sock)!r}, not bunched; "
                         "nothing to flatten")
-    length_m = workspace.sock_length_m
-    direction, end_xy = _flatten_direction(grasp_xy, approach, length_m, workspace)
-    if direction is None:
-        raise PlanError("E_NO_ROOM", f"sock {sid}: no pull direction from {grasp_xy.round(3)} keeps "
-                        "the flattened sock inside the lay area")
-    arm = _arm_for(grasp_xy)
-    yaw = _yaw(direction)
-    waypoints = _grasp(arm, grasp_xy, approach, workspace)[:3]
-    waypoints += [
-        _wp(arm, grasp_xy, workspace.lay_z_m + 0.04, yaw, "closed", "raise_opening"),
-        _wp(arm, end_xy, workspace.lay_z_m, yaw, "closed", "draw_out"),
-        _wp(arm, end_xy, workspace.lay_z_m, yaw, "open", "release"),
-        _wp(arm, end_xy, workspace.approach_z_m, yaw, "open", "retreat"),
-    ]
+    waypoints = _draw_out(sid, grasp_xy, approach, workspace.sock_length_m, workspace)
     plan = Plan(primitive="flatten", sock_ids=(sid,), waypoints=tuple(waypoints), preconditions=(
         _precondition("BUNCHED", sid, "the sock is bunched"),
         _precondition("OPENING_VISIBLE", sid, "the opening can be grasped at the landmark")))
@@ -339,20 +343,7 @@ def plan_smooth(sock: dict, *, workspace: Workspace = DEFAULT_WORKSPACE) -> Plan
     sid = sock["id"]
     if _mode(sock) == "bunched":
         raise PlanError("E_PRECONDITION", f"sock {sid} is bunched; flatten it instead")
-    direction, end_xy = _flatten_direction(grasp_xy, approach, SMOOTH_PULL_M / FLATTEN_PULL_SHARE,
-                                           workspace)
-    if direction is None:
-        raise PlanError("E_NO_ROOM", f"sock {sid}: no pull direction from {grasp_xy.round(3)} keeps "
-                        "the sock inside the lay area")
-    arm = _arm_for(grasp_xy)
-    yaw = _yaw(direction)
-    waypoints = _grasp(arm, grasp_xy, approach, workspace)[:3]
-    waypoints += [
-        _wp(arm, grasp_xy, workspace.lay_z_m + 0.04, yaw, "closed", "raise_opening"),
-        _wp(arm, end_xy, workspace.lay_z_m, yaw, "closed", "draw_out"),
-        _wp(arm, end_xy, workspace.lay_z_m, yaw, "open", "release"),
-        _wp(arm, end_xy, workspace.approach_z_m, yaw, "open", "retreat"),
-    ]
+    waypoints = _draw_out(sid, grasp_xy, approach, SMOOTH_PULL_M / FLATTEN_PULL_SHARE, workspace)
     plan = Plan(primitive="smooth", sock_ids=(sid,), waypoints=tuple(waypoints), preconditions=(
         _precondition("FLAT", sid, "the sock lies flat"),
         _precondition("OPENING_VISIBLE", sid, "the opening can be grasped at the landmark")))
