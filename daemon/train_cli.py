@@ -10,7 +10,7 @@ HELP = "train the inside-out / bunched classifiers and landmark detectors (daemo
 #: what ``--only`` can select; inside_out and bunched are saved together (one SockClassifiers)
 PARTS = ("inside_out", "bunched", "landmarks")
 #: simulator frames added to the classifiers' training set by default (13 socks each)
-DEFAULT_SIM_RENDERS = 16
+DEFAULT_SIM_RENDERS = 32
 SIM_RENDER_SEED = 500
 
 
