@@ -97,6 +97,9 @@ _REL_TOL = 1e-9
 #: default number of nearest-neighbour candidates per sock
 DEFAULT_K = 8
 
+#: up to this many socks the assignment bound is solved densely (scipy's linear_sum_assignment)
+_DENSE_ASSIGNMENT_MAX = 2000
+
 
 # --------------------------------------------------------------------------------------------
 # Results
@@ -430,9 +433,23 @@ def _assignment_with_duals(n: int, rows, cols, costs):
     order = np.argsort(r * n + c)
     r, c, w = r[order], c[order], w[order]
     uk = r * n + c
-    a = csr_matrix((w + 1.0, (r, c)), shape=(n, n))
-    _, sigma = min_weight_full_bipartite_matching(a)
-    sigma = np.asarray(sigma, dtype=np.int64)
+    if n <= _DENSE_ASSIGNMENT_MAX:
+        # dense LAPJV: scipy's sparse LAPJVsp was seen to loop forever on some candidate graphs
+        # of 130 socks (design-cue signatures, world 1.5); a missing edge costs more than any
+        # assignment made of real edges
+        from scipy.optimize import linear_sum_assignment
+
+        big = (float(np.max(w)) + 1.0) * (n + 1) if len(w) else 1.0
+        dense = np.full((n, n), big)
+        dense[r, c] = w
+        rows_a, cols_a = linear_sum_assignment(dense)
+        sigma = np.asarray(cols_a[np.argsort(rows_a)], dtype=np.int64)
+        if (dense[np.arange(n), sigma] >= big).any():
+            raise ValueError("the candidate graph has no full assignment")
+    else:
+        a = csr_matrix((w + 1.0, (r, c)), shape=(n, n))
+        _, sigma = min_weight_full_bipartite_matching(a)
+        sigma = np.asarray(sigma, dtype=np.int64)
     # duals by shortest paths in the residual graph: forward row i -> col j (c_ij) on every edge,
     # backward col sigma(i) -> row i (-c_i,sigma(i)); all distances start at 0 (super source)
     match_cost = np.empty(n)
