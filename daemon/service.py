@@ -635,10 +635,9 @@ def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> 
         return [], strays_no_sig + [i for i, _ in usable]
     from daemon.perception import pairing
 
-    stray_cost, cue_weights, layout, intercept = learned_pairing(len(usable[0][1]))
+    stray_cost, cue_weights, layout = learned_pairing(len(usable[0][1]))
     matching = pairing.match_socks(np.stack([s for _, s in usable]), method=method, stray_cost=stray_cost,
-                                   cue_weights=cue_weights, layout=layout,
-                                   confidence_intercept=intercept)
+                                   cue_weights=cue_weights, layout=layout)
     pairs = []
     for pair in matching.pairs:
         a, b = usable[int(pair.i)][0], usable[int(pair.j)][0]
@@ -650,9 +649,8 @@ def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> 
 
 
 def learned_pairing(signature_length: int):
-    """``(stray_cost, cue_weights, layout, confidence_intercept)`` from the shipped pairing model
-    (each pair's confidence is then its calibrated mate probability), or plain chi2 with everybody
-    paired and the rival-margin confidence when there is no model (logged once)."""
+    """``(stray_cost, cue_weights, layout)`` from the shipped pairing model, or plain chi2 with
+    everybody paired when there is no model (logged once)."""
     from daemon.perception import pairing
 
     try:
@@ -661,13 +659,11 @@ def learned_pairing(signature_length: int):
         if not _warned.get("pairing_model"):
             log.warning("degraded: %s; pairing uses plain chi2 and pairs every sock", exc)
             _warned["pairing_model"] = True
-        return None, None, None, None
+        return None, None, None
     layout = pairing.default_layout()
     if layout.length != signature_length:
-        return float(model["stray_cost"]), None, None, None
-    intercept = model.get("confidence_intercept")
-    return (float(model["stray_cost"]), model["cue_weights"], layout,
-            None if intercept is None else float(intercept))
+        return float(model["stray_cost"]), None, None
+    return float(model["stray_cost"]), model["cue_weights"], layout
 
 
 _warned: dict[str, bool] = {}

@@ -130,20 +130,3 @@ def test_shipped_model_matches_the_signature(tmp_path):
     save_pairing_model(path, old)
     with pytest.raises(ValueError, match="signature version 1"):
         load_pairing_model(path)
-
-
-def test_daemon_pair_replies_carry_the_calibrated_mate_probability():
-    """The daemon's view-scope pairing uses the shipped model's intercept, as the inventory does."""
-    from daemon.service import pair_socks
-
-    model = load_pairing_model()
-    layout = default_layout()
-    rng = np.random.default_rng(11)
-    base = rng.uniform(0.5, 1.5, (2, layout.length))
-    sigs = [base[0], base[0] * np.exp(0.01 * rng.normal(size=layout.length)),
-            base[1], base[1] * np.exp(0.01 * rng.normal(size=layout.length))]
-    pairs, strays = pair_socks(["a", "b", "c", "d"], sigs)
-    assert pairs and not set(strays) & {i for p in pairs for i in p["sock_ids"]}
-    for p in pairs:
-        expected = float(mate_probability(p["cost"], model["confidence_intercept"]))
-        assert p["confidence"] == pytest.approx(expected, rel=1e-6)
