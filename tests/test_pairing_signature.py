@@ -114,9 +114,6 @@ def _real_singles():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="needs segment_socks to find each whole sock: on main at "
-                   "11:20 UTC it splits the folded sock15 (two colour parts) in both photographs, "
-                   "so their signatures describe different parts; passes (6/6) with whole socks")
 def test_real_single_socks_are_their_own_nearest_neighbours():
     files, segment_socks = _real_singles()
     from bench.pairing import real_single_signatures
