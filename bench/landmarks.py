@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -242,6 +243,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    loadavg_at_start = [round(v, 2) for v in os.getloadavg()]
     n_socks = 20 if quick else 100
     n_splits = 1 if quick else 5
     # every split trains on half the socks; the fits (the slow part on this shared 2-core
@@ -351,8 +353,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                    "min_of_3_n": len(repeat_ms),
                    "what": "per non-bunched sock, model unknown (side 4 + heel up/down 2 "
                            "initialisations), detector responses included; p50/p95 wall clock "
-                           "and cpu_* process CPU time, on this shared 2-core machine (loaded by "
-                           "other work while it ran: the CPU time is the fairer figure); "
+                           "and cpu_* process CPU time, on this shared 2-core machine (see "
+                           "'machine' for its load: under load the CPU time is the fairer figure); "
                            "min_of_3_cpu_*: the least CPU time of 3 repeats of each of "
                            "min_of_3_n fits of the last split's test socks"},
         "mode_unknown_accuracy": (round(float(np.mean([t == p for t, p in mode_pairs])), 4)
@@ -366,6 +368,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
         "mode_unknown": mode_report(mode_pairs),
         "heel_side_model_known": mode_report(heel_side_pairs),
         "real_photographs": real,
+        "machine": {"cpus": os.cpu_count(), "loadavg_at_start": loadavg_at_start,
+                    "loadavg_at_end": [round(v, 2) for v in os.getloadavg()]},
     }
     (out_dir / "landmarks.json").write_text(json.dumps(result, indent=2))
     return result
