@@ -9,6 +9,24 @@ from pathlib import Path
 
 log = logging.getLogger("sockd.bench")
 
+#: the real photographs (read in place, never copied into the repository)
+REAL_PHOTOS_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
+#: processing size (long side) of the real photographs (they are ~4000 px)
+REAL_LONG_SIDE_PX = 1600
+
+
+def load_real_photo(path: Path, *, long_side_px: int = REAL_LONG_SIDE_PX):
+    """A real photograph as RGB ``(H, W, 3) uint8``, area-resized so its long side is
+    ``long_side_px``; returns ``(rgb, scale)`` with ``scale`` the resize factor."""
+    import cv2
+
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read {path}")
+    scale = long_side_px / max(bgr.shape[:2])
+    bgr = cv2.resize(bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), scale
+
 
 def paper_dataset(*, n_socks: int = 100, seed: int = 0, root: Path = Path("data"),
                   **options) -> Path:

@@ -25,6 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bench.common import REAL_PHOTOS_DIR, load_real_photo
+
 log = logging.getLogger("sockd.bench.landmarks")
 
 CONFIGS = {"sideways": "side", "heel_up": "heel_up_down", "heel_down": "heel_up_down",
@@ -139,10 +141,7 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
 
     results = []
     for path in sorted(real_dir.glob("socks-*.jpg")):
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        scale = 1000.0 / max(bgr.shape[:2])
-        small = cv2.resize(bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        rgb = small[:, :, ::-1].copy()
+        rgb, scale = load_real_photo(path, long_side_px=1000)
         # assumed scale: these children's socks are ~19 cm long and span ~3300 px of the
         # 4000 px side, ~16 px/mm there (the photographs carry no calibration)
         px_per_mm = 16.0 * scale
@@ -324,7 +323,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                     "quant_cm_mean": round(float(np.nanmean(quant)), 3),
                     "quant_cm_std": round(float(np.nanstd(quant)), 3)}
             table[config][name]["paper_model_known_qual"] = PAPER_MODEL_KNOWN[config].get(name)
-    real_dir = Path(__file__).resolve().parents[2] / "shared" / "real-socks" / "dev"
+    real_dir = REAL_PHOTOS_DIR
     if real_dir.is_dir():
         # detectors of every synthetic sock (what `sockd train` ships)
         pools = {}

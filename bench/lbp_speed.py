@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.common import REAL_PHOTOS_DIR as REAL_DIR
+
 REPO = Path(__file__).resolve().parents[1]
-REAL_DIR = REPO.parent / "shared" / "real-socks" / "dev"
 WIDTH, HEIGHT = 1280, 960
 #: the issue's requirement: ours at least this many times faster than scikit-image
 GOAL_SPEEDUP = 10.0

@@ -30,6 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
 from daemon.perception.pairing import (
     CUES,
     PAPER_CUES,
@@ -52,7 +53,6 @@ from daemon.perception.pairing_learn import (
 log = logging.getLogger("sockd.bench.pairing")
 
 REPO = Path(__file__).resolve().parent.parent
-REAL_DIR = REPO.parent / "shared" / "real-socks" / "dev"
 CACHE = REPO / "data" / "pairing_cache"
 MODEL_PATH = REPO / "daemon" / "models" / "pairing.json"
 
@@ -60,8 +60,6 @@ MODEL_PATH = REPO / "daemon" / "models" / "pairing.json"
 PX_PER_MM = 2.0
 #: nominal long side of a real sock, used to set the scale of the real photographs (mm)
 REAL_SOCK_LENGTH_MM = 240.0
-#: processing size (long side) of the real photographs (they are ~4000 px)
-REAL_LONG_SIDE_PX = 1600
 
 SIZES = (10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
 N_SUBSETS = 5
@@ -227,15 +225,6 @@ def _recall_at_precision(points, target) -> float:
 # --------------------------------------------------------------------------------------------
 
 
-def _load_real(path: Path) -> tuple[np.ndarray, float]:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ValueError(f"cannot read {path}")
-    scale = REAL_LONG_SIDE_PX / max(bgr.shape[:2])
-    bgr = cv2.resize(bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), scale
-
-
 def _real_regions(rgb, segment_socks):
     # the segmentation needs a scale; a rough one from the image width is enough to find socks,
     # and the signature's scale then comes from the socks' own lengths (no ruler in the photos)
@@ -255,7 +244,7 @@ def real_single_signatures(files, segment_socks) -> tuple[list[str], list[np.nda
     """Signature of the largest segmented sock in each single-sock photograph, with its name."""
     names, sigs = [], []
     for f in files:
-        rgb, _ = _load_real(f)
+        rgb, _ = load_real_photo(f)
         regions, _ = _real_regions(rgb, segment_socks)
         if not regions:
             raise ValueError(f"no sock found in {f.name}")
@@ -270,9 +259,9 @@ def real_single_signatures(files, segment_socks) -> tuple[list[str], list[np.nda
 
 def _real_inputs(pattern: str):
     """(files, segment_socks) for real photographs, or (None, reason to skip)."""
-    files = sorted(REAL_DIR.glob(pattern)) if REAL_DIR.is_dir() else []
+    files = sorted(REAL_PHOTOS_DIR.glob(pattern)) if REAL_PHOTOS_DIR.is_dir() else []
     if not files:
-        return None, f"no {pattern} photographs at {REAL_DIR}"
+        return None, f"no {pattern} photographs at {REAL_PHOTOS_DIR}"
     try:
         from daemon.perception.segmentation import segment_socks
     except ImportError:
@@ -288,7 +277,7 @@ def real_piles(model: dict, layout) -> dict:
     white = {"piles-straight_line-20260101_091152.jpg", "piles-straight_line-20260101_091201.jpg"}
     per = {}
     for f in files:
-        rgb, _ = _load_real(f)
+        rgb, _ = load_real_photo(f)
         regions, ppm = _real_regions(rgb, segment_socks)
         entry = {"socks_found": len(regions), "all_white": f.name in white, "pairs_total": 5}
         if len(regions) == 10:
@@ -639,7 +628,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                          f"train seed 1000 ({n_train_pairs} pairs + {n_train_strays} strays), "
                          f"test seed 2000 ({n_test_pairs} pairs), strays seed 3000 ({n_strays})",
             "generator_version": GENERATOR_VERSION,
-            "real": f"{REAL_DIR} piles-* (4 photos) and socks-colorful-* (6 photos)",
+            "real": f"{REAL_PHOTOS_DIR} piles-* (4 photos) and socks-colorful-* (6 photos)",
             "sim": sim["data"],
             "timing": "random histogram signatures (Dirichlet designs + mate noise), same layout",
             "quick": quick,

@@ -29,12 +29,10 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from bench.common import REAL_PHOTOS_DIR, load_real_photo
+
 log = logging.getLogger("sockd.bench.segmentation")
 
-REPO = Path(__file__).resolve().parents[1]
-REAL_DIR = REPO.parent / "shared" / "real-socks" / "dev"
-#: processing size (long side) of the real photographs (they are ~4000 px), as bench/pairing.py
-REAL_LONG_SIDE_PX = 1600
 #: socks per real pile photograph (README of the photographs)
 REAL_PILE_SOCKS = 10
 #: scales at which the real piles are also segmented, to show the count's dependence on the scale
@@ -159,15 +157,12 @@ def overlay(rgb: np.ndarray, regions, *, long_side_px: int = 900) -> np.ndarray:
 
 
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
-    files = sorted(REAL_DIR.glob("piles-*.jpg"))
+    files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
-        return {"skipped": f"real photographs not found at {REAL_DIR}"}
+        return {"skipped": f"real photographs not found at {REAL_PHOTOS_DIR}"}
     result = {}
     for path in files:
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        s = REAL_LONG_SIDE_PX / max(bgr.shape[:2])
-        rgb = cv2.cvtColor(cv2.resize(bgr, None, fx=s, fy=s, interpolation=cv2.INTER_AREA),
-                           cv2.COLOR_BGR2RGB)
+        rgb, _ = load_real_photo(path)
         t0 = time.perf_counter()
         ppm = estimate_scale(segment, rgb)
         regions = segment(rgb, px_per_mm=ppm)
