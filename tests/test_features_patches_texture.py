@@ -122,6 +122,33 @@ def test_macro_lbp_adds_a_half_scale_histogram():
     np.testing.assert_allclose(both.sum(1), 1.0)
 
 
+def test_outer_border_points_keep_every_extreme_of_the_mask():
+    """The minimum-area rectangle (up to float32 rounding) and the bounding box from the outer
+    borders equal those of all the mask's pixels (pairing's canonical_sock relies on it)."""
+    from daemon.perception.patches import outer_border_points
+
+    assert outer_border_points(np.zeros((4, 5), bool)) is None
+    square = np.zeros((6, 6), bool)
+    square[1:4, 2:5] = True  # 3 x 3: every pixel but the centre is on the border
+    assert sorted(map(tuple, outer_border_points(square))) == sorted(
+        (x, y) for y in range(1, 4) for x in range(2, 5) if (x, y) != (3, 2))
+    rng = np.random.default_rng(1)
+    for _ in range(60):  # blobs with holes, several components, one-pixel speckle
+        h, w = rng.integers(5, 120, 2)
+        if rng.random() < 0.3:
+            mask = rng.random((h, w)) > 0.7
+        else:
+            mask = cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+        if np.count_nonzero(mask) < 3:
+            continue
+        every = cv2.findNonZero(mask.view(np.uint8))
+        border = outer_border_points(mask)
+        (c_b, s_b, a_b), (c_e, s_e, a_e) = cv2.minAreaRect(border), cv2.minAreaRect(every)
+        # the same hull; OpenCV's float32 calipers may round differently from another start
+        np.testing.assert_allclose([*c_b, *s_b, a_b], [*c_e, *s_e, a_e], rtol=0, atol=1e-3)
+        assert cv2.boundingRect(border) == cv2.boundingRect(every)
+
+
 def test_size_mm_golden_and_equal_to_all_pixel_extents():
     from daemon.perception.features import size_mm
 

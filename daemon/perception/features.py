@@ -17,8 +17,8 @@ import numpy as np
 from daemon.perception.checks import check_mask, check_positive, check_rgb
 from daemon.perception.hog import hog_descriptor
 from daemon.perception.lbp import N_BINS, local_binary_pattern
-from daemon.perception.patches import (PatchSpec, extract_patches, mask_moments, principal_angle_rad,
-                                       sock_patches)
+from daemon.perception.patches import (PatchSpec, extract_patches, mask_moments, outer_border_points,
+                                       principal_angle_rad, sock_patches)
 
 #: version of the feature code: bump when a change alters feature values (models are refused)
 FEATURE_VERSION = 1
@@ -246,13 +246,11 @@ def size_mm(mask: np.ndarray, *, px_per_mm: float, moments: dict | None = None) 
     theta = principal_angle_rad(mask, moments=moments)
     u = np.array([np.cos(theta), -np.sin(theta)])
     v = np.array([-u[1], u[0]])
-    # a linear function's extremes over the mask's pixels lie on its outer borders (past the
-    # extreme pixel, the whole ray is background): those pixels give the same extents, ~20x fewer
-    contours, _ = cv2.findContours(np.ascontiguousarray(mask).view(np.uint8), cv2.RETR_EXTERNAL,
-                                   cv2.CHAIN_APPROX_NONE)
-    if not contours:
+    # a linear function's extremes over the mask's pixels lie on its outer borders
+    border = outer_border_points(mask)
+    if border is None:
         raise ValueError("size_mm needs a non-empty mask")
-    pts = np.vstack([c.reshape(-1, 2) for c in contours]).astype(np.float64)
+    pts = border.astype(np.float64)
     a, b = pts @ u, pts @ v
     return float((a.max() - a.min() + 1) / px_per_mm), float((b.max() - b.min() + 1) / px_per_mm)
 

@@ -66,6 +66,7 @@ from daemon.perception.checks import check_mask, check_positive, check_rgb
 from daemon.perception.color import N_BINS as N_COLOR_BINS
 from daemon.perception.color import hue_histogram
 from daemon.perception.lbp import N_BINS as LBP_BINS
+from daemon.perception.patches import outer_border_points
 from daemon.perception.lbp import lbp_histogram, local_binary_pattern
 from daemon.perception.pairing_design import DESIGN_CUE_LENGTHS, DESIGN_CUES, design_cues
 
@@ -1066,9 +1067,11 @@ def canonical_sock(rgb, mask, *, px_per_mm: float):
     mask = check_mask(mask, rgb.shape[:2])
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
     m8 = mask.view(np.uint8)
-    pts = cv2.findNonZero(m8)
-    if pts is None or len(pts) < 3:
-        raise ValueError(f"sock mask needs at least 3 pixels, got {0 if pts is None else len(pts)}")
+    n_pixels = int(np.count_nonzero(m8))
+    if n_pixels < 3:
+        raise ValueError(f"sock mask needs at least 3 pixels, got {n_pixels}")
+    # the rectangle and the box depend only on the extremes, which lie on the outer borders
+    pts = outer_border_points(mask)
     (cx, cy), (w, h), angle = cv2.minAreaRect(pts)
     size_mm = np.array([max(w, h), min(w, h)], dtype=np.float64) / px_per_mm
     if w < h:

@@ -35,6 +35,21 @@ class PatchSpec:
             raise ValueError(f"min_coverage must be in (0, 1], got {self.min_coverage}")
 
 
+def outer_border_points(mask: np.ndarray) -> np.ndarray | None:
+    """The pixels on the outer borders of a mask's components, ``(N, 2) int32`` (x, y), or None
+    for an empty mask.
+
+    Every extreme of the mask's pixel set (its convex hull, the extents along any direction, its
+    bounding box and minimum-area rectangle) lies on these borders: past an extreme pixel the
+    whole ray is background. So they stand in for all the mask's pixels at ~20x fewer points.
+    """
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask).view(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    return np.vstack([c.reshape(-1, 2) for c in contours])
+
+
 def mask_moments(mask: np.ndarray) -> dict:
     """``cv2.moments`` of a binary mask (bool or uint8), for reuse by the functions below."""
     mask = np.asarray(mask)
