@@ -122,6 +122,16 @@ def test_macro_lbp_adds_a_half_scale_histogram():
     np.testing.assert_allclose(both.sum(1), 1.0)
 
 
+def _random_masks(rng, n: int):
+    """Blobs with holes, several components, one-pixel speckle."""
+    for _ in range(n):
+        h, w = rng.integers(5, 120, 2)
+        if rng.random() < 0.3:
+            yield rng.random((h, w)) > 0.7
+        else:
+            yield cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+
+
 def test_outer_border_points_keep_every_extreme_of_the_mask():
     """The minimum-area rectangle (up to float32 rounding) and the bounding box from the outer
     borders equal those of all the mask's pixels (pairing's canonical_sock relies on it)."""
@@ -133,12 +143,7 @@ def test_outer_border_points_keep_every_extreme_of_the_mask():
     assert sorted(map(tuple, outer_border_points(square))) == sorted(
         (x, y) for y in range(1, 4) for x in range(2, 5) if (x, y) != (3, 2))
     rng = np.random.default_rng(1)
-    for _ in range(60):  # blobs with holes, several components, one-pixel speckle
-        h, w = rng.integers(5, 120, 2)
-        if rng.random() < 0.3:
-            mask = rng.random((h, w)) > 0.7
-        else:
-            mask = cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+    for mask in _random_masks(rng, 60):
         if np.count_nonzero(mask) < 3:
             continue
         every = cv2.findNonZero(mask.view(np.uint8))
@@ -166,12 +171,7 @@ def test_size_mm_golden_and_equal_to_all_pixel_extents():
         return (a.max() - a.min() + 1) / px_per_mm, (b.max() - b.min() + 1) / px_per_mm
 
     rng = np.random.default_rng(0)
-    for _ in range(60):  # blobs with holes, several components, one-pixel speckle
-        h, w = rng.integers(5, 120, 2)
-        if rng.random() < 0.3:
-            mask = rng.random((h, w)) > 0.7
-        else:
-            mask = cv2.GaussianBlur(rng.random((h, w)), (0, 0), rng.uniform(0.5, 4)) > 0.5
+    for mask in _random_masks(rng, 60):
         if mask.any():
             np.testing.assert_allclose(size_mm(mask, px_per_mm=1.5), all_pixels(mask, 1.5),
                                        rtol=0, atol=1e-12)
