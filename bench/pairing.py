@@ -32,6 +32,7 @@ import numpy as np
 
 from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
 from daemon.perception.pairing import (
+    COST_POWER,
     CUES,
     PAPER_CUES,
     SIGNATURE_VERSION,
@@ -372,7 +373,7 @@ def timing(sizes, weights, *, networkx_max: int) -> dict:
         if n <= networkx_max:
             xw = weighted_signatures(x, layout=layout, cue_weights=weights)
             t0 = time.perf_counter()
-            cost = pairwise_chi2(xw)
+            cost = pairwise_chi2(xw) ** COST_POWER
             _, ref = exact_perfect_matching_networkx(cost)
             row["networkx_full_graph_s"] = round(time.perf_counter() - t0, 3)
             row["networkx_total_cost"] = ref
@@ -533,7 +534,8 @@ def learn_model(x, ids, *, layout, cues, precision_target: float, seed: int) -> 
                                      cues=cues)
     stray = learn_stray_threshold(x, ids, cue_weights=fit["cue_weights"], layout=layout,
                                   precision_target=precision_target)
-    return {"signature_version": SIGNATURE_VERSION, "cue_weights": fit["cue_weights"],
+    return {"signature_version": SIGNATURE_VERSION, "cost_power": fit["cost_power"],
+            "cue_weights": fit["cue_weights"],
             "confidence_intercept": fit["confidence_intercept"],
             "stray_cost": stray["stray_cost"],
             "cue_weight_fit": {k: v for k, v in fit.items()

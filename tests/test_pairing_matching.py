@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daemon.perception.pairing import (
+    COST_POWER,
     chi2_rows,
     exact_perfect_matching_networkx,
     greedy_matching,
@@ -113,16 +114,16 @@ def test_empty_and_single():
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(2, 36), dim=st.integers(1, 12), k=st.integers(1, 6),
        noise=st.sampled_from([0.05, 0.5, 3.0]), seed=st.integers(0, 2**32 - 1),
-       cap_quantile=st.sampled_from([None, 0.2, 0.6]))
-def test_pruned_equals_exact_full_graph(n, dim, k, noise, seed, cap_quantile):
+       cap_quantile=st.sampled_from([None, 0.2, 0.6]), power=st.sampled_from([1.0, 0.5, 0.3]))
+def test_pruned_equals_exact_full_graph(n, dim, k, noise, seed, cap_quantile, power):
     rng = np.random.default_rng(seed)
     x = _pairs_instance(n, dim=dim, noise=noise, rng=rng)
-    cost = pairwise_chi2(x)
+    cost = pairwise_chi2(x) ** power
     cap = None
     if cap_quantile is not None and n > 1:
         cap = float(np.quantile(cost[np.triu_indices(n, 1)], cap_quantile)) + 1e-6
         cost = np.minimum(cost, cap)
-    pm = min_cost_perfect_matching(x, k=k, cap=cap)
+    pm = min_cost_perfect_matching(x, k=k, cap=cap, power=power)
     ref = _reference_cost(cost)
     assert pm.certified
     assert pm.lower_bound <= ref + 1e-9
@@ -161,6 +162,34 @@ def test_scale_1000_is_certified_and_fast():
     assert m.certified
     assert {(p.i, p.j) for p in m.pairs} == {(2 * i, 2 * i + 1) for i in range(500)}
     assert elapsed < 10.0  # the benchmark holds the real timing goal; this catches blow-ups
+
+
+def test_match_socks_costs_are_chi2_to_the_cost_power():
+    rng = np.random.default_rng(3)
+    x = _pairs_instance(12, dim=6, noise=0.3, rng=rng)
+    d = pairwise_chi2(x)
+    for power in (1.0, COST_POWER, 0.25):
+        for method in ("greedy", "optimal"):
+            m = match_socks(x, method=method, cost_power=power)
+            assert m.stats["cost_power"] == power
+            for p in m.pairs:
+                assert p.cost == pytest.approx(d[p.i, p.j] ** power, rel=1e-12)
+    assert match_socks(x).stats["cost_power"] == COST_POWER
+    for bad in (0.0, -1.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="cost power"):
+            match_socks(x, cost_power=bad)
+
+
+def test_square_root_cost_keeps_one_dissimilar_true_pair():
+    # the world 1.5 case: mates (0, 1) at 2.33 and (2, 3) at 3.55; the wrong pairs (0, 3) and
+    # (1, 2) at 2.49 + 3.36 cost less in summed chi2, more in summed root chi2
+    c = np.array([[0.0, 2.33, 3.80, 2.49], [2.33, 0.0, 3.36, 3.78],
+                  [3.80, 3.36, 0.0, 3.55], [2.49, 3.78, 3.55, 0.0]])
+    chi2_mates, _ = exact_perfect_matching_networkx(c)
+    root_mates, _ = exact_perfect_matching_networkx(np.sqrt(c))
+    assert chi2_mates.tolist() == [3, 2, 1, 0]
+    assert root_mates.tolist() == [1, 0, 3, 2]
+    assert greedy_matching(c) == [(0, 1), (2, 3)]
 
 
 # ---- strays -----------------------------------------------------------------------------

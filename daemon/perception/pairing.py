@@ -101,6 +101,24 @@ DEFAULT_K = 8
 #: up to this many socks the assignment bound is solved densely (scipy's linear_sum_assignment)
 _DENSE_ASSIGNMENT_MAX = 2000
 
+#: the matching cost of a pair is its weighted chi2 raised to this power. chi2 is a *squared*
+#: distance (its square root, the triangular discrimination's root, is a metric), and a sum of
+#: squared distances trades one true pair of mates that differ a little more than most for two
+#: wrong pairs of medium distance (world 1.5 test pool: two pairs of look-alike designs,
+#: 2.33 + 3.55 = 5.88 against 3.36 + 2.49 = 5.85, swapped at n = 20..100 while greedy kept
+#: them; their square roots sum to 3.4105 against 3.4110). The learned model is calibrated in
+#: these units (``pairing_learn``), so ``stray_cost``, ``Pair.cost`` and the confidence are too.
+COST_POWER = 0.5
+
+
+def check_cost_power(power) -> float:
+    """``power`` as a float in (0, 1] (a concave increasing transform keeps the lower bounds)."""
+    p = float(power)
+    if not (0.0 < p <= 1.0):
+        raise ValueError(f"cost power must lie in (0, 1] (1: plain chi2, {COST_POWER}: its "
+                         f"square root), got {power}")
+    return p
+
 
 # --------------------------------------------------------------------------------------------
 # Results
@@ -282,17 +300,22 @@ def pairwise_chi2(x: np.ndarray, *, block_rows: int = 64) -> np.ndarray:
 
 
 class _Chi2Oracle:
-    """Chi2 costs of weighted signatures, capped at ``cap``; Hellinger lower bound by GEMM."""
+    """Costs ``chi2(x_i, x_j) ** power`` of weighted signatures, capped at ``cap``; their lower
+    bound ``h ** power`` from the Hellinger distance by GEMM (valid: ``t -> t ** power`` is
+    increasing)."""
 
-    def __init__(self, x: np.ndarray, cap: float | None):
+    def __init__(self, x: np.ndarray, cap: float | None, power: float = 1.0):
         self.x = x
         self.n = len(x)
         self.cap = cap
+        self.power = float(power)
         self.root = np.sqrt(x)
         self.sq = x.sum(axis=1)  # = ||sqrt x||^2
 
     def exact(self, rows, cols):
         c = _edge_costs(self.x, rows, cols)
+        if self.power != 1.0:
+            c = c ** self.power
         return c if self.cap is None else np.minimum(c, self.cap)
 
     def lower_bound_block(self, start: int, stop: int) -> np.ndarray:
@@ -303,6 +326,9 @@ class _Chi2Oracle:
         # the GEMM loses a little precision: shrink so it stays a valid lower bound
         lb *= (1.0 - 1e-9)
         lb -= 1e-12 * (self.sq[start:stop, None] + self.sq[None, :])
+        if self.power != 1.0:
+            np.maximum(lb, 0.0, out=lb)
+            lb **= self.power
         if self.cap is not None:
             np.minimum(lb, self.cap, out=lb)
         return lb
@@ -664,12 +690,14 @@ def _solve_components(n, gr, gc, gw, mates0, stats) -> np.ndarray:
 
 
 def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float | None = None,
-                              k: int = DEFAULT_K, block_rows: int = 1024) -> PerfectMatching:
+                              k: int = DEFAULT_K, block_rows: int = 1024,
+                              power: float = 1.0) -> PerfectMatching:
     """Certified minimum-cost perfect matching of chi2 signatures (or of a dense cost matrix).
 
     Parameters
     ----------
-    signatures : (n, D) float64, non-negative, already cue-weighted; cost = chi2 between rows
+    signatures : (n, D) float64, non-negative, already cue-weighted; cost = chi2 between rows,
+        raised to ``power`` (0 < power <= 1; :data:`COST_POWER` is the matching cost)
     cost_matrix : (n, n) float64 symmetric, alternative to ``signatures`` (tests, small inputs)
     cap : float or None, cap every cost at this value (stray handling)
     k : candidate neighbours per node (only speed depends on it, not the result)
@@ -685,16 +713,17 @@ def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float |
         raise ValueError("give exactly one of signatures or cost_matrix")
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
+    power = check_cost_power(power)
     if signatures is not None:
         x = validate_signatures(signatures)
         n = len(x)
         if cap is not None:
-            return _capped_matching(_Chi2Oracle(x, None), cap, block_rows=block_rows)
+            return _capped_matching(_Chi2Oracle(x, None, power), cap, block_rows=block_rows)
         if n % 2:
             # fake sock: a zero row plus a constant cost to all is handled by the dense wrapper
             # below only for small n; for chi2 we add a zero signature and compensate
-            return _odd_with_fake(x, cap=cap, k=k, block_rows=block_rows)
-        oracle = _Chi2Oracle(x, cap)
+            return _odd_with_fake(x, cap=cap, k=k, block_rows=block_rows, power=power)
+        oracle = _Chi2Oracle(x, cap, power)
     else:
         cm = np.asarray(cost_matrix, dtype=np.float64)
         if cm.ndim != 2 or cm.shape[0] != cm.shape[1]:
@@ -808,9 +837,10 @@ class _FakeOracle:
         return out
 
 
-def _odd_with_fake(x, *, cap, k, block_rows) -> PerfectMatching:
+def _odd_with_fake(x, *, cap, k, block_rows, power=1.0) -> PerfectMatching:
     n = len(x)
-    pm = _perfect_matching_core(_FakeOracle(_Chi2Oracle(x, cap)), k=k, block_rows=block_rows)
+    pm = _perfect_matching_core(_FakeOracle(_Chi2Oracle(x, cap, power)), k=k,
+                                block_rows=block_rows)
     return _drop_fake(pm, n)
 
 
@@ -834,12 +864,13 @@ def weighted_signatures(signatures, *, layout: SignatureLayout | None = None,
     return x * layout.weight_vector(cue_weights)[None, :]
 
 
-def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int = DEFAULT_K):
+def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int = DEFAULT_K,
+                 power: float = 1.0):
     """Ratio-margin confidence of each pair against each sock's cheapest rival (k candidates)."""
     n = len(x)
     if n < 3 or not pairs:
         return [1.0 for _ in pairs]
-    oracle = _Chi2Oracle(x, None)
+    oracle = _Chi2Oracle(x, None, power)
     kk = min(k + 1, n - 1)
     rows, cols = _knn_candidates(oracle, kk, 1024)
     costs = oracle.exact(rows, cols)
@@ -862,8 +893,12 @@ def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int =
 
 def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None = None,
                 cue_weights: dict | None = None, layout: SignatureLayout | None = None,
-                k: int = DEFAULT_K, confidence_intercept: float | None = None) -> Matching:
+                k: int = DEFAULT_K, confidence_intercept: float | None = None,
+                cost_power: float | None = None) -> Matching:
     """Pair socks by their signatures.
+
+    The cost of a pair is ``chi2_w(x_i, x_j) ** cost_power``, the weighted chi2 raised to
+    :data:`COST_POWER` (see there: why the square root) unless told otherwise.
 
     Parameters
     ----------
@@ -882,6 +917,8 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
     confidence_intercept : float or None: the learned model's intercept ``b``
         (``load_pairing_model()["confidence_intercept"]``, with its cue weights); each pair's
         confidence is then its mate probability ``sigmoid(b - cost)``. None: the ratio margin.
+    cost_power : float in (0, 1] or None (None: :data:`COST_POWER`); 1 is the plain chi2 sum.
+        ``stray_cost``, ``Pair.cost`` and ``total_cost`` are in these units.
 
     Returns
     -------
@@ -891,6 +928,7 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
         raise ValueError(f"method must be 'greedy' or 'optimal', got {method!r}")
     if stray_cost is not None and (not np.isfinite(stray_cost) or stray_cost <= 0):
         raise ValueError(f"stray_cost must be a positive finite number or None, got {stray_cost}")
+    power = check_cost_power(COST_POWER if cost_power is None else cost_power)
     raw = validate_signatures(signatures)
     if layout is None and cue_weights is not None:
         layout = default_layout()
@@ -900,14 +938,14 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
     x = weighted_signatures(raw, layout=layout, cue_weights=cue_weights)
     n = len(x)
     if method == "greedy":
-        dense = pairwise_chi2(x)
+        dense = pairwise_chi2(x) ** power
         ij = greedy_matching(dense, stray_cost=stray_cost)
         trip = [(i, j, float(dense[i, j])) for i, j in ij]
         certified, lower, stats = False, float("nan"), {}
     else:
-        pm = min_cost_perfect_matching(x, cap=stray_cost, k=k)
+        pm = min_cost_perfect_matching(x, cap=stray_cost, k=k, power=power)
         h = half_of(pm.mates)
-        cst = _edge_costs(x, h, pm.mates[h]) if len(h) else np.empty(0)
+        cst = _edge_costs(x, h, pm.mates[h]) ** power if len(h) else np.empty(0)
         trip = [(int(i), int(pm.mates[i]), float(c)) for i, c in zip(h, cst)
                 if stray_cost is None or c <= stray_cost]
         certified, lower, stats = pm.certified, pm.lower_bound, pm.stats
@@ -917,12 +955,13 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
             raise ValueError(f"confidence_intercept must be finite, got {confidence_intercept}")
         conf = [float(1.0 / (1.0 + np.exp(-(confidence_intercept - c)))) for _, _, c in trip]
     else:
-        conf = _confidences(x, trip, k=k)
+        conf = _confidences(x, trip, k=k, power=power)
     pairs = tuple(Pair(i, j, c, f) for (i, j, c), f in zip(trip, conf))
     used = {p.i for p in pairs} | {p.j for p in pairs}
     strays = tuple(i for i in range(n) if i not in used)
     return Matching(pairs=pairs, strays=strays, total_cost=float(sum(p.cost for p in pairs)),
-                    method=method, certified=certified, lower_bound=lower, stats=stats)
+                    method=method, certified=certified, lower_bound=lower,
+                    stats=dict(stats, cost_power=power))
 
 
 # --------------------------------------------------------------------------------------------
@@ -931,7 +970,8 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
 
 
 def learn_stray_cost(signatures, pair_ids, *, cue_weights: dict | None = None,
-                     layout: SignatureLayout | None = None) -> dict:
+                     layout: SignatureLayout | None = None,
+                     cost_power: float | None = None) -> dict:
     """Learn the stray threshold from training socks with known mates.
 
     For every training sock with a mate we take two costs: to its mate (``mate``), and to its
@@ -953,7 +993,7 @@ def learn_stray_cost(signatures, pair_ids, *, cue_weights: dict | None = None,
     ids = list(pair_ids)
     if len(ids) != len(x):
         raise ValueError(f"pair_ids needs one entry per signature ({len(x)}), got {len(ids)}")
-    d = pairwise_chi2(x)
+    d = pairwise_chi2(x) ** check_cost_power(COST_POWER if cost_power is None else cost_power)
     np.fill_diagonal(d, np.inf)
     mate_c, rival_c = [], []
     for i, pid in enumerate(ids):
@@ -1006,6 +1046,11 @@ def load_pairing_model(path: str | Path | None = None) -> dict:
         if key not in model:
             raise ValueError(f"pairing model {p} lacks {key!r}")
     version = model.get("signature_version", 1)
+    power = model.get("cost_power", 1.0)
+    if power != COST_POWER:
+        raise ValueError(f"pairing model {p} was calibrated for the cost chi2 ** {power}, this "
+                         f"sockd matches on chi2 ** {COST_POWER} (COST_POWER); rerun `sockd bench "
+                         "--only pairing` to learn it again")
     if version != SIGNATURE_VERSION:
         raise ValueError(f"pairing model {p} was learned for signature version {version}, this "
                          f"sockd computes version {SIGNATURE_VERSION} (layout {list(CUES)}); "

@@ -11,7 +11,11 @@ For a pair of socks the features are the per-cue chi-squared distances ``d_c``. 
 is fitted by L-BFGS-B on: every mate pair (positives) and, per training sock, its
 :data:`HARD_NEGATIVES` nearest non-mates under the unweighted, unit-scaled sum of the cues
 (the rivals that matter for matching) plus as many random non-mates. The two classes are weighted
-to equal total weight, with a small L2 penalty. The matching cost is then in logit units and
+to equal total weight, with a small L2 penalty. That gives the cues' relative weights. The
+matching cost is the square root of that weighted chi2 (``pairing.COST_POWER``: chi2 is a squared
+distance, and summed squared distances let two mediocre wrong pairs beat one true pair), so a
+second one-feature logistic model ``sigmoid(b - a * sqrt(sum_c w_c d_c))`` calibrates it on the
+same pairs; the weights are scaled by ``a ** 2``. The matching cost is then in logit units and
 ``sigmoid(b - cost)`` is the pair's mate probability among competitive candidates: the
 confidence each accepted pair carries.
 
@@ -29,7 +33,9 @@ from __future__ import annotations
 import numpy as np
 
 from daemon.perception.pairing import (
+    COST_POWER,
     SignatureLayout,
+    check_cost_power,
     chi2_rows,
     match_socks,
     pairwise_chi2,
@@ -156,8 +162,16 @@ def fit_nonnegative_logistic(features: np.ndarray, is_mate: np.ndarray, *,
 
 
 def learn_cue_weights_logistic(signatures, pair_ids, *, layout: SignatureLayout, rng,
-                               cues: tuple[str, ...] | None = None) -> dict:
+                               cues: tuple[str, ...] | None = None,
+                               cost_power: float | None = None) -> dict:
     """Cue weights (logit units) and the intercept of the mate probability (module docstring).
+
+    Two steps: the relative cue weights ``w`` from the logistic model on the per-cue distances
+    (linear in them), then the calibration of the matching cost ``(sum_c w_c d_c) ** p``
+    (``p = cost_power``, default :data:`~daemon.perception.pairing.COST_POWER`): a one-feature
+    logistic model ``sigmoid(b - a * cost)`` on the same pairs. The returned weights are
+    ``a ** (1 / p) * w``, so that ``match_socks(..., cost_power=p)`` gives costs in logit units and
+    ``sigmoid(b - cost)`` is the calibrated mate probability.
 
     Parameters
     ----------
@@ -174,18 +188,24 @@ def learn_cue_weights_logistic(signatures, pair_ids, *, layout: SignatureLayout,
     cues = tuple(layout.slices) if cues is None else tuple(cues)
     rows, cols, y = training_pairs(signatures, pair_ids, layout=layout, rng=rng)
     feats = cue_distances(signatures, rows, cols, layout=layout, cues=cues)
-    w, b = fit_nonnegative_logistic(feats, y)
+    power = check_cost_power(COST_POWER if cost_power is None else cost_power)
+    w, _ = fit_nonnegative_logistic(feats, y)
+    (a,), b = fit_nonnegative_logistic((feats @ w)[:, None] ** power, y)
+    if a <= 0:
+        raise RuntimeError("the cost calibration found no relation between cost and mates")
+    w = w * a ** (1.0 / power)
     weights = {c: 0.0 for c in layout.slices}
     weights.update({c: float(v) for c, v in zip(cues, w)})
-    cost = feats @ w
+    cost = (feats @ w) ** power
     p = 1.0 / (1.0 + np.exp(-(b - cost)))
-    return {"cue_weights": weights, "confidence_intercept": b,
+    return {"cue_weights": weights, "confidence_intercept": b, "cost_power": power,
             "train_pairs": {"mates": int(y.sum()), "non_mates": int((~y).sum())},
             "train_pair_accuracy": float(np.mean((p > 0.5) == y)),
             "rule": "non-negative class-balanced logistic regression of mate vs non-mate on the "
                     "per-cue chi2 distances (all mate pairs; per sock its "
                     f"{HARD_NEGATIVES} nearest non-mates and {HARD_NEGATIVES} random ones), "
-                    f"L2 {L2_PENALTY} on median-scaled weights"}
+                    f"L2 {L2_PENALTY} on median-scaled weights; then the cost (weighted sum) ** "
+                    f"{power} calibrated by a one-feature logistic model on the same pairs"}
 
 
 def mate_probability(cost, intercept: float) -> np.ndarray:
@@ -204,7 +224,8 @@ def precision_recall(matching, pair_ids) -> tuple[float, float]:
 
 
 def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: SignatureLayout,
-                          precision_target: float = 0.99, max_coarse: int = 30) -> dict:
+                          precision_target: float = 0.99, max_coarse: int = 30,
+                          cost_power: float | None = None) -> dict:
     """The stray cost with the most training recall at a precision of ``precision_target`` or more.
 
     Returns a dict with ``stray_cost`` and the training precision / recall it gives.
@@ -212,7 +233,8 @@ def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: Si
     if not 0.0 < precision_target <= 1.0:
         raise ValueError(f"precision_target must be in (0, 1], got {precision_target}")
     ids = list(pair_ids)
-    full = match_socks(signatures, method="optimal", cue_weights=cue_weights, layout=layout)
+    full = match_socks(signatures, method="optimal", cue_weights=cue_weights, layout=layout,
+                       cost_power=cost_power)
     costs = np.unique([p.cost for p in full.pairs])
     if len(costs) == 0:
         raise ValueError("learn_stray_threshold needs at least two socks")
@@ -223,7 +245,7 @@ def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: Si
         for i in idx:
             if int(i) not in points:
                 m = match_socks(signatures, method="optimal", stray_cost=float(cand[i]),
-                                cue_weights=cue_weights, layout=layout)
+                                cue_weights=cue_weights, layout=layout, cost_power=cost_power)
                 points[int(i)] = precision_recall(m, ids)
 
     def best_point():
