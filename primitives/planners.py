@@ -174,22 +174,42 @@ def plan_flip(sock: dict, *, workspace: Workspace = DEFAULT_WORKSPACE) -> Plan:
     return validate_plan(plan, workspace=workspace)
 
 
+def _outside_m(workspace: Workspace, xy) -> float:
+    """How far (m) a point lies outside the lay area (0 inside)."""
+    x, y = float(xy[0]), float(xy[1])
+    dx = max(workspace.lay_area_x_m[0] - x, 0.0, x - workspace.lay_area_x_m[1])
+    dy = max(workspace.lay_area_y_m[0] - y, 0.0, y - workspace.lay_area_y_m[1])
+    return math.hypot(dx, dy)
+
+
+#: pull directions tried, in turns of this step (radians) either side of straight away
+PULL_TURN_STEP_RAD = math.pi / 12
+
+
 def _flatten_direction(grasp_xy, approach, length_m: float, workspace: Workspace):
     """A pull direction (unit, table xy) that keeps the drawn-out sock inside the lay area.
 
     The first choice pulls straight away from the bunch (against the approach); others turn it in
-    30-degree steps, nearest first.
+    15-degree steps, nearest first. Near a corner no direction may keep the whole sock in (it
+    stretches back past the grasp point): then the release stays in the lay area and the sock's
+    far end overshoots it least (the cloth slides back onto the table).
     """
     base = _yaw(-approach)
     pull_m = FLATTEN_PULL_SHARE * length_m
-    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6):
-        angle = base + k * math.pi / 6.0
+    n_steps = int(round(math.pi / PULL_TURN_STEP_RAD))
+    best, best_overshoot = (None, None), math.inf
+    for k in [0] + [j * sign for j in range(1, n_steps) for sign in (1, -1)] + [n_steps]:
+        angle = base + k * PULL_TURN_STEP_RAD
         direction = np.array([math.cos(angle), math.sin(angle)])
         end_xy = grasp_xy + direction * pull_m
-        far_xy = end_xy - direction * length_m
-        if workspace.in_lay_area(end_xy) and workspace.in_lay_area(far_xy):
+        if not workspace.in_lay_area(end_xy):
+            continue
+        overshoot = _outside_m(workspace, end_xy - direction * length_m)
+        if overshoot == 0.0:
             return direction, end_xy
-    return None, None
+        if overshoot < best_overshoot - 1e-9:
+            best, best_overshoot = (direction, end_xy), overshoot
+    return best
 
 
 def _draw_out(sid, grasp_xy, approach, length_m: float, workspace: Workspace) -> list[Waypoint]:

@@ -13,7 +13,8 @@ the daemon's perception:
 * **flatten**: a bunched sock grasped at its opening is drawn out flat, the opening let go at the
   plan's ``release`` point, the sock stretching back towards where it was grasped; a bunched sock
   grasped elsewhere stays bunched and is dragged half way (left bunched elsewhere); a flat sock
-  grasped at the opening is dragged flat (a wrong flatten);
+  grasped at the opening is drawn out as a smooth draws it and lies sideways after (a wrong
+  flatten all the same);
 * **relay**: a sock picked up anywhere on its cloth is laid back turned about the grasp point
   (for a second look from another pose); never wrong, it changes only the pose;
 * **smooth**: a flat sock grasped at its opening and drawn along the table lies sideways after;
@@ -320,12 +321,15 @@ class Table:
         sock.version += 1
 
     # ---- judging grasps -------------------------------------------------------------------
-    def touched(self, xy_m) -> SockState | None:
-        """The sock on the table a gripper closing at ``xy_m`` takes hold of, or None: a sock
-        under the fingers before one merely within ``touch_margin_m`` of them, then the one laid
-        down last (on top when several overlap)."""
+    def touched(self, xy_m, *, exclude: tuple[int, ...] = ()) -> SockState | None:
+        """The sock on the table a gripper closing at ``xy_m`` takes hold of (or a held sock laid
+        down there lands on), or None: a sock under the fingers before one merely within
+        ``touch_margin_m`` of them, then the one laid down last (on top when several overlap).
+        Socks in ``exclude`` (indices) are skipped."""
         best, best_key = None, None
         for s in self.on_table():
+            if s.index in exclude:
+                continue
             d = _point_polygon_distance(xy_m, self.outline_m(s))
             if d <= self.rules.touch_margin_m:
                 key = (d == 0.0, s.version)
@@ -434,7 +438,8 @@ class Table:
             return Outcome("flatten", False, f"grasp {err * 1000:.0f} mm from the opening: dragged, "
                            "still bunched", (sock.index,), grasp_error_m=err)
         if sock.flat:
-            mode = sock.mode
+            # drawn along the table by its opening, as a smooth does: it comes to lie sideways
+            mode = "sideways"
         else:
             mode = str(self.rng.choice(FLAT_MODES, p=[0.6, 0.2, 0.2]))
         new_look = self._look_for(sock, mode)
@@ -451,12 +456,9 @@ class Table:
         if err_a > self.rules.opening_tolerance_m:
             return Outcome("pair", False, f"first grasp {err_a * 1000:.0f} mm from the opening",
                            (a.index,), grasp_error_m=err_a)
-        others = [s for s in self.on_table() if s.index != a.index]
-        b = None
-        for s in sorted(others, key=lambda s: -s.version):
-            if _point_polygon_distance(pts["place_on_mate"], self.outline_m(s)) <= self.rules.touch_margin_m:
-                b = s
-                break
+        # the sock A is laid onto: the one under the point before a neighbour at the margin (a
+        # neighbour laid down later once stole the placement from the mate under the fingers)
+        b = self.touched(pts["place_on_mate"], exclude=(a.index,))
         if b is None:
             return Outcome("pair", False, "sock laid onto no other sock; put back", (a.index,),
                            grasp_error_m=err_a)

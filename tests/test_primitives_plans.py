@@ -82,6 +82,25 @@ def test_flatten_near_the_edge_turns_to_stay_in_the_lay_area():
     assert release[1] > ws.lay_area_y_m[0]
 
 
+def test_flatten_in_a_corner_keeps_the_release_in_the_lay_area():
+    # on the loop benchmark (seed 13) a bunch at (-0.503, -0.368) had no pull direction in
+    # 30-degree steps that kept the whole drawn-out sock in the lay area: it was never flattened
+    ws = DEFAULT_WORKSPACE
+    for opening in ((-0.503, -0.368), (ws.lay_area_x_m[0] + 0.01, ws.lay_area_y_m[1] - 0.01)):
+        for theta in np.linspace(-math.pi, math.pi, 13):
+            sock = make_sock(3, opening=opening, theta=float(theta), toe=None, mode="bunched")
+            release = plan_flatten(sock).find("release").xyz_m[:2]
+            assert ws.in_lay_area(release), (opening, theta, release)
+
+
+def test_flatten_from_outside_the_lay_area_has_no_room():
+    ws = DEFAULT_WORKSPACE
+    sock = make_sock(3, opening=(ws.lay_area_x_m[1] + 0.2, 0.0), theta=0.0, toe=None, mode="bunched")
+    with pytest.raises(PlanError) as err:
+        plan_flatten(sock)
+    assert err.value.code in ("E_NO_ROOM", "E_UNREACHABLE")
+
+
 def test_pair_lays_a_on_b_ankles_aligned_and_bins_the_pair():
     a = make_sock("a", opening=(-0.30, 0.20), toe=(-0.30, 0.0), theta=-math.pi / 2)
     b = make_sock("b", opening=(0.20, -0.10), toe=(0.40, -0.10), theta=0.0)

@@ -84,6 +84,20 @@ def test_flatten_at_the_opening_lays_the_sock_flat_along_the_pull():
     assert toe[0] > release[0] + 0.2  # the sock stretches back towards where it was grasped
 
 
+def test_flattening_a_flat_sock_is_wrong_and_draws_it_out_sideways_as_a_smooth_does():
+    t = table_of([(0, "heel_up", False)], [((0.0, 0.0), 0.0)])
+    s = t.socks[0]
+    o = t.landmark_m(s, "opening")
+    out = t.apply("flatten", {"grasp": o, "release": o + np.array([-0.12, 0.0])})
+    assert out.success and out.wrong
+    assert s.mode == "sideways" and not s.inside_out
+    slipped = table_of([(0, "heel_up", False)], [((0.0, 0.0), 0.0)])
+    s = slipped.socks[0]
+    toe = slipped.landmark_m(s, "toe")
+    out = slipped.apply("flatten", {"grasp": toe, "release": toe + np.array([0.12, 0.0])})
+    assert not out.success and out.wrong and s.mode == "heel_up"
+
+
 def test_flatten_off_the_opening_leaves_it_bunched_elsewhere():
     t = table_of([(0, "bunched", False)], [((0.0, 0.0), 0.0)])
     s = t.socks[0]
@@ -116,6 +130,17 @@ def test_pairing_non_mates_is_a_wrong_pair_and_incomplete():
     st = t.status()
     assert not st["complete"]
     assert any("non-mate" in p for p in st["problems"])
+
+
+def test_a_sock_laid_onto_its_mate_lands_on_the_mate_not_on_a_neighbour_at_the_margin():
+    # sock 2 lies 2 mm beyond the mate's opening edge and was laid down later (on top when
+    # socks overlap): the mate's opening landmark is within the touch margin of it, but on the mate
+    t = table_of([(0, "sideways", False), (0, "sideways", False), (None, "sideways", False)],
+                 [((-0.3, 0.2), 0.0), ((0.2, -0.2), 0.0), ((-0.052, -0.2), 0.0)])
+    t.socks[2].version = 5
+    out = t.apply("pair", _pair_points(t, 0, 1))
+    assert out.success and not out.wrong, out
+    assert t.status()["complete"], t.status()
 
 
 def test_pairing_with_a_missed_grasp_changes_nothing():
