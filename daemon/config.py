@@ -68,6 +68,8 @@ class PerceptionConfig:
     inside_out: bool
     fit_model: bool
     signatures: bool
+    #: run the classifiers on a second thread beside the sock-model fits (Perceiver overlap)
+    overlap: bool = False
 
 
 @dataclass(frozen=True)
@@ -155,6 +157,7 @@ DEFAULTS: dict[str, Any] = {
         "inside_out": True,
         "fit_model": True,
         "signatures": True,
+        "overlap": False,
     },
     "models": {"dir": ""},
     "rerun": {
@@ -339,6 +342,7 @@ def _perception(m: Mapping) -> PerceptionConfig:
         inside_out=_bool("perception.inside_out", m["inside_out"]),
         fit_model=_bool("perception.fit_model", m["fit_model"]),
         signatures=_bool("perception.signatures", m["signatures"]),
+        overlap=_bool("perception.overlap", m["overlap"]),
     )
 
 

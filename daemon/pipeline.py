@@ -89,6 +89,9 @@ class FrameResult:
     socks: list[dict]
     timings_ms: dict[str, float]
     analyses: list[SockAnalysis] = field(default_factory=list)
+    #: CPU time per stage (ms of the thread that ran it, summed over socks; ``total`` is the
+    #: sum over the stages): with ``timings_ms`` it shows waiting for a core or the GIL
+    cpu_ms: dict[str, float] = field(default_factory=dict)
     px_per_mm: float = float("nan")
     #: the frame, kept while signatures are computed on demand (``Perceiver.lazy_signatures``)
     rgb: np.ndarray | None = None
@@ -261,7 +264,7 @@ class Perceiver:
         stages, degraded = build_real_stages(perception, models_dir=models_dir or None)
         return cls(stages, max_socks=perception.max_socks,
                    bunched_threshold=perception.bunched_threshold, degraded=degraded,
-                   lazy_signatures=True, overlap=False)
+                   lazy_signatures=True, overlap=perception.overlap)
 
     def process(self, rgb: np.ndarray, *, camera: CameraContext, seq: int = 0,
                 cancelled: Callable[[], bool] | None = None) -> FrameResult:
@@ -288,18 +291,21 @@ class Perceiver:
         st = self.stages
         px_per_mm = camera.px_per_mm
         timings: dict[str, float] = {}
+        cpu: dict[str, float] = {}
         timings_lock = threading.Lock()
 
         def timed(name, fn, *args, **kwargs):
             if cancelled is not None and cancelled():
                 raise FrameCancelled(f"frame {seq} of {camera.name} cancelled before {name}")
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 dt_ms = (time.perf_counter() - t0) * 1e3
+                dc_ms = (time.thread_time() - c0) * 1e3
                 with timings_lock:
                     timings[name] = timings.get(name, 0.0) + dt_ms
+                    cpu[name] = cpu.get(name, 0.0) + dc_ms
 
         def bunched(a: SockAnalysis) -> None:
             a.bunched_p = float(timed("bunched", st.bunched, rgb, a.region, px_per_mm=px_per_mm))
@@ -338,12 +344,13 @@ class Perceiver:
             if st.signature is not None and not self.lazy_signatures:
                 a.signature = np.asarray(timed("signature", st.signature, rgb, a.region.mask,
                                                px_per_mm=px_per_mm), dtype=np.float64)
-        t0 = time.perf_counter()
-        socks = [sock_to_wire(a, camera=camera, bunched_threshold=self.bunched_threshold) for a in analyses]
-        timings["wire"] = (time.perf_counter() - t0) * 1e3
+        socks = timed("wire", lambda: [sock_to_wire(a, camera=camera, bunched_threshold=self.bunched_threshold)
+                                       for a in analyses])
         timings["total"] = (time.perf_counter() - t_start) * 1e3
+        cpu["total"] = sum(cpu.values())
         return FrameResult(socks=socks, timings_ms={k: round(v, 3) for k, v in timings.items()},
-                           analyses=analyses, px_per_mm=px_per_mm, rgb=rgb if self.lazy_signatures else None)
+                           analyses=analyses, px_per_mm=px_per_mm, rgb=rgb if self.lazy_signatures else None,
+                           cpu_ms={k: round(v, 3) for k, v in cpu.items()})
 
     def _process_overlapped(self, analyses, bunched, inside_out, fit) -> None:
         pool = self._pool()

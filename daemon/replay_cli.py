@@ -59,7 +59,7 @@ def configure_parser(parser) -> None:
 
 
 #: perception-message fields that differ between two replays of the same frames
-VARYING_FIELDS = ("timings_ms", "seq", "received_ns")
+VARYING_FIELDS = ("timings_ms", "cpu_ms", "seq", "received_ns")
 
 
 def comparable(message: dict) -> dict:

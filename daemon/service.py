@@ -176,6 +176,14 @@ class Daemon:
         self.cameras = {cam.name: CameraState(cam.name) for cam in config.cameras}
         self.bad_inputs: dict[str, int] = {}
         self.internal_errors = 0
+        #: the inventory's sightings go to :meth:`run_inventory_worker` (True) or are recorded on
+        #: the frame worker right after the frame is published (False: tests, :meth:`feed`)
+        self.inventory_threaded = False
+        self._sightings: dict[str, tuple[FrameResult, dict] | None] = {}
+        self._sightings_wake = threading.Event()
+        self.sightings_recorded = 0
+        self.sightings_replaced = 0
+        self.last_sightings_ms: float | None = None
         self.requests_handled = 0
         self.request_errors = 0
         self._bad_log = RateLimitedLog(log, interval_s=config.limits.bad_input_log_interval_s, clock=clock)
@@ -289,7 +297,7 @@ class Daemon:
 
     def _process_frame(self, camera: str, kind: str, payload: Any, received_ns: int) -> bool:
         state = self.cameras[camera]
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.thread_time()
         start_ns = time.time_ns()
         try:
             data = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
@@ -298,6 +306,7 @@ class Daemon:
             self.bad_input(camera, exc.code, str(exc), frame_refused=True)
             return False
         decode_ms = (time.perf_counter() - t_start) * 1e3
+        decode_cpu_ms = (time.thread_time() - c_start) * 1e3
         height, width = frame.rgb.shape[:2]
         if state.info is not None and (state.info.width_px, state.info.height_px) != (width, height):
             self.bad_input(camera, "E_INFO_MISMATCH",
@@ -317,6 +326,7 @@ class Daemon:
         state.seq += 1
         try:
             result = self.perceiver.process(frame.rgb, camera=ctx, seq=seq, cancelled=self._stopping.is_set)
+            t_message, c_message = time.perf_counter(), time.thread_time()
             message = {
                 "schema": PERCEPTION_SCHEMA,
                 "camera": camera,
@@ -330,8 +340,12 @@ class Daemon:
                 "socks": result.socks,
                 "timings_ms": {"queue": round(max(0.0, (start_ns - received_ns) / 1e6), 3),
                                "decode": round(decode_ms, 3), **result.timings_ms},
+                "cpu_ms": {"decode": round(decode_cpu_ms, 3), **result.cpu_ms},
             }
             grasps = grasp_message(message)
+            # building the two messages (the JSON encoding and the put count as transport)
+            message["timings_ms"]["message"] = round((time.perf_counter() - t_message) * 1e3, 3)
+            message["cpu_ms"]["message"] = round((time.thread_time() - c_message) * 1e3, 3)
             # the request handlers see this frame before anyone is told about it, so a request
             # sent on receipt of the perception message is answered from this frame
             with self._lock:
@@ -355,30 +369,84 @@ class Daemon:
             self.viz.submit(camera=camera, seq=seq, rgb=frame.rgb, result=result, message=message,
                             grasps=grasps)
         if self.inventory is not None:
-            self._record_sightings(state, result, message)
+            self._offer_sightings(state, result, message)
         return True
 
-    def _record_sightings(self, state: CameraState, result: FrameResult, message: dict) -> None:
-        """Add the frame's socks to the inventory (at most once per ``inventory.add_interval_s``)."""
+    # ---------------------------------------------------------------------------------------
+    # The inventory (its signatures cost ~0.1 s a sock: off the frame worker when threaded)
+
+    def _offer_sightings(self, state: CameraState, result: FrameResult, message: dict) -> None:
+        """Hand a frame's socks to the inventory, at most once per ``inventory.add_interval_s``.
+
+        With :attr:`inventory_threaded` (set by the Zenoh runner, which runs
+        :meth:`run_inventory_worker`) the frame goes into a one-slot box per camera and the
+        frame worker moves on; a frame still waiting there when the next one comes is replaced
+        (latest wins, counted in ``status.inventory.sightings_replaced``). Otherwise (tests,
+        :meth:`feed`) it is recorded here, at once.
+        """
         now = self.clock()
         if state.last_inventory_s is not None and now - state.last_inventory_s < self.config.inventory.add_interval_s:
             return
         state.last_inventory_s = now
-        self.perceiver.ensure_signatures(result)
+        if not self.inventory_threaded:
+            self._record_sightings(state.name, result, message)
+            return
+        with self._lock:
+            if self._sightings.get(state.name) is not None:
+                self.sightings_replaced += 1
+            self._sightings[state.name] = (result, message)
+        self._sightings_wake.set()
+
+    def record_pending_sightings(self) -> int:
+        """Record the frames waiting for the inventory; returns how many frames were recorded."""
+        with self._lock:
+            pending = [(name, item) for name, item in self._sightings.items() if item is not None]
+            for name, _ in pending:
+                self._sightings[name] = None
+            self._sightings_wake.clear()
+        for name, (result, message) in pending:
+            self._record_sightings(name, result, message)
+        return len(pending)
+
+    def run_inventory_worker(self, stop: threading.Event, *, idle_wait_s: float = 0.05) -> None:
+        """Record sightings handed over by the frame worker until ``stop`` is set (own thread)."""
+        while not stop.is_set():
+            try:
+                n = self.record_pending_sightings()
+            except Exception:
+                with self._lock:
+                    self.internal_errors += 1
+                log.exception("the inventory worker failed; it goes on")
+                n = 0
+            if n == 0:
+                self._sightings_wake.wait(idle_wait_s)
+
+    def _record_sightings(self, camera: str, result: FrameResult, message: dict) -> None:
+        """Add one frame's socks (with their pairing signatures) to the inventory."""
+        t0 = time.perf_counter()
         socks = {s["id"]: s for s in message["socks"]}
         for a in result.analyses:
+            if self._stopping.is_set():
+                # shutting down: the inventory closes next (the rest of the frame is not stored)
+                log.info("camera %s: inventory sightings of frame %s abandoned: shutting down",
+                         camera, message["seq"])
+                return
+            self.perceiver.ensure_signatures(result, only=lambda x, a=a: x is a)
             if a.signature is None:
                 continue
             s = socks[a.id]
             table = s["centroid_table_m"]
             try:
-                self.inventory.add(a.signature, camera=state.name, px=s["centroid_px"],
+                self.inventory.add(a.signature, camera=camera, px=s["centroid_px"],
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
                                    flat=None if s["mode"] is None else s["mode"] != "bunched")
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
-                self.bad_input(state.name, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
+                self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
+        with self._lock:
+            self.sightings_recorded += 1
+            self.last_sightings_ms = round((time.perf_counter() - t0) * 1e3, 3)
 
     # ---------------------------------------------------------------------------------------
     # Requests
@@ -543,6 +611,8 @@ class Daemon:
 
     def status(self) -> dict:
         now = self.clock()
+        # outside self._lock: the inventory may be inside a transaction of the inventory worker
+        inventory_socks = None if self.inventory is None else len(self.inventory)
         with self._lock:
             cams = {}
             for name, st in self.cameras.items():
@@ -570,7 +640,12 @@ class Daemon:
                 "degraded": dict(self.perceiver.degraded),
                 "viz": None if self.viz is None else self.viz.stats(),
                 "inventory": {"enabled": self.inventory is not None,
-                              "socks": None if self.inventory is None else len(self.inventory)},
+                              "socks": inventory_socks,
+                              "threaded": self.inventory_threaded,
+                              "sightings_recorded": self.sightings_recorded,
+                              "sightings_replaced": self.sightings_replaced,
+                              "sightings_waiting": sum(v is not None for v in self._sightings.values()),
+                              "last_sightings_ms": self.last_sightings_ms},
             }
 
     # ---------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal, TypedDict
+from typing import Literal, NotRequired, TypedDict
 
 SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
 
@@ -65,6 +65,7 @@ class PerceptionMsg(TypedDict):
     calibrated: bool
     socks: list[SockMsg]
     timings_ms: dict[str, float]
+    cpu_ms: NotRequired[dict[str, float]]
 
 
 class GraspTarget(TypedDict):

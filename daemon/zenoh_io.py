@@ -13,6 +13,8 @@
 - Received frames: Zenoh 1.10's implicit shared-memory transport already carries large
   payloads on loopback, but its Python ``ZBytes`` / ``ZShm`` expose no buffer, so the worker
   copies the frame once (``to_bytes``, ~0.5 ms for 3.7 MB, in the ``decode`` timing).
+- Inventory sightings (pairing signatures, ~0.1 s a sock, once per ``inventory.add_interval_s``)
+  are recorded on their own thread (:meth:`Daemon.run_inventory_worker`), latest frame wins.
 - A liveliness token ``sockd/daemon/<id>/alive``.
 """
 
@@ -164,6 +166,11 @@ class ZenohRunner:
         self._threads = [threading.Thread(target=d.run_worker, args=(self.stop_event,), name="sockd-worker",
                                           daemon=True),
                          threading.Thread(target=self._serve_requests, name="sockd-requests", daemon=True)]
+        if d.inventory is not None:
+            # the signatures of a frame's socks (~0.1 s each) must not delay the next frame
+            d.inventory_threaded = True
+            self._threads.append(threading.Thread(target=d.run_inventory_worker, args=(self.stop_event,),
+                                                  name="sockd-inventory", daemon=True))
         for t in self._threads:
             t.start()
         log.info("daemon %s up: %d camera(s), requests on %s", d.config.daemon_id, len(d.cameras),
