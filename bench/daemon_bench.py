@@ -115,20 +115,44 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
-class DaemonUnderTest:
-    """A ``sockd daemon`` subprocess and a Zenoh session that feeds it and listens to it."""
+def proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    def __init__(self, *, rerun: str = "off", extra: tuple[str, ...] = ()):
+
+class DaemonUnderTest:
+    """A ``sockd daemon`` subprocess and a Zenoh session that feeds it and listens to it.
+
+    ``key_tag``: the daemon reads its camera on ``bench/<tag>/...`` instead of the default keys,
+    so several daemons can run side by side without seeing each other's frames.
+    ``inventory_path``: run with the SQLite inventory there (default: ``--no-inventory``).
+    """
+
+    def __init__(self, *, rerun: str = "off", extra: tuple[str, ...] = (), key_tag: str | None = None,
+                 inventory_path: Path | None = None):
         import zenoh
 
         from daemon import net
         from daemon.zenoh_io import image_publisher, shm_image_publisher
 
         self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        if key_tag is None:
+            self.image_key, self.compressed_key, self.info_key = (
+                net.camera_image_key(CAMERA), net.camera_compressed_key(CAMERA), net.camera_info_key(CAMERA))
+            keys = []
+        else:
+            self.image_key, self.compressed_key, self.info_key = (
+                f"bench/{key_tag}/image", f"bench/{key_tag}/image/compressed", f"bench/{key_tag}/camera_info")
+            keys = ["--set", f'cameras.{CAMERA}.image_key="{self.image_key}"',
+                    "--set", f'cameras.{CAMERA}.compressed_key="{self.compressed_key}"',
+                    "--set", f'cameras.{CAMERA}.info_key="{self.info_key}"']
+        inventory = ["--no-inventory"] if inventory_path is None else ["--inventory", str(inventory_path)]
         args = [sys.executable, "-m", "daemon.cli", "--log-level", "WARNING", "daemon", "--listen", self.endpoint,
-                "--no-inventory", "--id", "bench", "--rerun", rerun, *extra]
+                *inventory, "--id", "bench", "--rerun", rerun, *keys, *extra]
         if rerun == "serve":
             args += ["--grpc-port", str(_free_port()), "--web-port", str(_free_port())]
+        self.args = args[3:]
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                      text=True)
@@ -144,11 +168,11 @@ class DaemonUnderTest:
                 self._cv.notify_all()
 
         self.sub = self.session.declare_subscriber(net.perception_key(CAMERA), on_result)
-        self.pub = image_publisher(self.session, net.camera_image_key(CAMERA))
-        self.pub_compressed = image_publisher(self.session, net.camera_compressed_key(CAMERA))
-        self.pub_shm = shm_image_publisher(self.session, net.camera_image_key(CAMERA))
+        self.pub = image_publisher(self.session, self.image_key)
+        self.pub_compressed = image_publisher(self.session, self.compressed_key)
+        self.pub_shm = shm_image_publisher(self.session, self.image_key)
         self._wait_ready()
-        self.session.put(net.camera_info_key(CAMERA), camera_info_bytes())
+        self.session.put(self.info_key, camera_info_bytes())
         time.sleep(0.2)
 
     def _wait_ready(self, timeout_s: float = 90.0) -> None:
@@ -172,14 +196,21 @@ class DaemonUnderTest:
         raise RuntimeError("no status reply")
 
     def publish(self, frame: bytearray, stamp_ns: int, *, compressed: bool = False,
-                shm: bool = False) -> None:
+                shm: bool = False) -> int:
         """Publish a CDR Image (or CompressedImage) with its header stamp set to ``stamp_ns``;
-        ``shm``: through a Zenoh shared-memory buffer (one copy) instead of bytes."""
+        ``shm``: through a Zenoh shared-memory buffer (one copy) instead of bytes.
+
+        Returns ``time.time_ns()`` just before the put: a camera driver hands Zenoh bytes it
+        already has, so the bench's own stamping and bytes conversion are not transport."""
         _set_stamp(frame, stamp_ns)  # both messages start with std_msgs/Header
         if shm:
+            t_put = time.time_ns()
             self.pub_shm.put(frame)
         else:
-            (self.pub_compressed if compressed else self.pub).put(bytes(frame))
+            data = bytes(frame)
+            t_put = time.time_ns()
+            (self.pub_compressed if compressed else self.pub).put(data)
+        return t_put
 
     def wait_for(self, stamp_ns: int, timeout_s: float) -> tuple[dict, int] | None:
         deadline = time.monotonic() + timeout_s
@@ -218,43 +249,85 @@ def _summary(values) -> dict:
             "mean": None if not v.size else round(float(v.mean()), 2), "max": None if not v.size else round(float(v.max()), 2)}
 
 
-def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, timeout_s: float = 120.0,
-                compressed: bool = False, shm: bool = False) -> dict:
+#: frames sent (and not counted) before each latency run: lazy imports, caches, the allocator
+WARMUP_FRAMES = 5
+
+
+def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames: int,
+                 warmup: int = WARMUP_FRAMES, timeout_s: float = 120.0, compressed: bool = False,
+                 shm: bool = False) -> dict[str, dict]:
     """One frame in flight at a time: publish, wait for its perception message.
 
-    ``compressed``: send a JPEG CompressedImage (quality 90) instead of the raw rgb8 Image;
-    ``shm``: publish through Zenoh shared memory (``daemon.zenoh_io.shm_image_publisher``)."""
+    With several daemons (each on its own keys) the frames alternate between them, the order
+    flipping every round, so a change of the machine's load hits every row alike (paired
+    comparison). ``compressed``: a JPEG CompressedImage (quality 90) instead of the raw rgb8
+    Image; ``shm``: published through Zenoh shared memory
+    (``daemon.zenoh_io.shm_image_publisher``).
+
+    Per row: end-to-end (put -> our callback), transport in (put -> the daemon's callback) and
+    out (the end of the daemon's work on the frame -> our callback: JSON encoding, put, delivery),
+    per-stage wall and CPU time as the daemon reports them, and the daemon process's CPU time
+    per frame (all its threads: Zenoh's too).
+    """
     from daemon import rosmsg
 
-    load_before = os.getloadavg()[0]
     frame = bytearray(rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90) if compressed
                       else rosmsg.encode_image(rgb, frame_id=CAMERA))
-    e2e, t_in, t_out, stages, n_socks = [], [], [], {}, []
-    for i in range(n_frames + 1):  # the first frame warms up (lazy imports, caches): not counted
-        stamp = time.time_ns()
-        dut.publish(frame, stamp, compressed=compressed, shm=shm)
-        got = dut.wait_for(stamp, timeout_s)
-        if got is None:
-            raise RuntimeError(f"no perception message within {timeout_s} s")
-        msg, t_recv = got
-        if i == 0:
-            continue
-        tm = msg["timings_ms"]
-        e2e.append((t_recv - stamp) / 1e6)
-        t_in.append((msg["received_ns"] - stamp) / 1e6)
-        done_ns = msg["received_ns"] + (tm["queue"] + tm["decode"] + tm["total"]) * 1e6
-        t_out.append(max(0.0, (t_recv - done_ns) / 1e6))
-        for k, v in tm.items():
-            stages.setdefault(k, []).append(v)
-        n_socks.append(len(msg["socks"]))
-    transport = np.asarray(t_in) + np.asarray(t_out)
-    return {"input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
+    rows = {name: {"e2e": [], "in": [], "out": [], "stages": {}, "cpu": {}, "socks": []} for name in duts}
+    load_before = os.getloadavg()[0]
+    cpu_start: dict[str, float] = {}
+    names = list(duts)
+    for i in range(warmup + n_frames):
+        if i == warmup:
+            cpu_start = {name: proc_cpu_s(dut.proc.pid) for name, dut in duts.items()}
+        for name in (names if i % 2 == 0 else names[::-1]):
+            dut = duts[name]
+            stamp = time.time_ns()
+            t_put = dut.publish(frame, stamp, compressed=compressed, shm=shm)
+            got = dut.wait_for(stamp, timeout_s)
+            if got is None:
+                raise RuntimeError(f"{name}: no perception message within {timeout_s} s")
+            if i < warmup:
+                continue
+            msg, t_recv = got
+            row, tm = rows[name], msg["timings_ms"]
+            row["e2e"].append((t_recv - t_put) / 1e6)
+            row["in"].append((msg["received_ns"] - t_put) / 1e6)
+            worked_ms = tm["queue"] + tm["decode"] + tm["total"] + tm.get("message", 0.0)
+            row["out"].append(max(0.0, (t_recv - msg["received_ns"]) / 1e6 - worked_ms))
+            for k, v in tm.items():
+                row["stages"].setdefault(k, []).append(v)
+            for k, v in (msg.get("cpu_ms") or {}).items():
+                row["cpu"].setdefault(k, []).append(v)
+            row["socks"].append(len(msg["socks"]))
+    load_after = os.getloadavg()[0]
+    out = {}
+    for name, dut in duts.items():
+        row = rows[name]
+        cpu_per_frame_ms = (proc_cpu_s(dut.proc.pid) - cpu_start[name]) * 1e3 / n_frames
+        out[name] = {
+            "input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
             "publisher": "zenoh shared memory" if shm else "bytes put",
-            "loadavg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
-            "end_to_end_ms": _summary(e2e), "transport_in_ms": _summary(t_in),
-            "transport_out_ms": _summary(t_out), "transport_total_ms": _summary(transport),
-            "stages_ms_p50": {k: _pct(v, 50) for k, v in stages.items()},
-            "socks_found": {"min": int(min(n_socks)), "max": int(max(n_socks))}}
+            "daemon_args": dut.args, "frames": n_frames, "warmup_frames": warmup,
+            "interleaved_with": [n for n in names if n != name],
+            "loadavg_1min": [round(load_before, 2), round(load_after, 2)],
+            "end_to_end_ms": _summary(row["e2e"]), "transport_in_ms": _summary(row["in"]),
+            "transport_out_ms": _summary(row["out"]),
+            "transport_total_ms": _summary(np.asarray(row["in"]) + np.asarray(row["out"])),
+            "stages_ms_p50": {k: _pct(v, 50) for k, v in row["stages"].items()},
+            "stages_ms_p99": {k: _pct(v, 99) for k, v in row["stages"].items()},
+            "stages_cpu_ms_p50": {k: _pct(v, 50) for k, v in row["cpu"].items()},
+            "daemon_process_cpu_ms_per_frame": round(cpu_per_frame_ms, 2),
+            # one frame in flight: how many a second this daemon answers back to back
+            "one_in_flight_hz": round(1e3 / float(np.mean(row["e2e"])), 2),
+            "socks_found": {"min": int(min(row["socks"])), "max": int(max(row["socks"]))},
+        }
+    return out
+
+
+def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, **options) -> dict:
+    """:func:`latency_runs` with one daemon."""
+    return latency_runs({"dut": dut}, rgb, n_frames=n_frames, **options)["dut"]
 
 
 def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_s: float,
@@ -264,8 +337,9 @@ def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_
 
     frame = bytearray(rosmsg.encode_image(rgb, frame_id=CAMERA))
     before = dut.status()["frames"]
+    cpu_before = proc_cpu_s(dut.proc.pid)
     period = 1.0 / rate_hz
-    stamps, rss = [], []
+    stamps, rss, put_ns = [], [], {}
     t_start = time.monotonic()
     next_t = t_start
     next_rss = t_start
@@ -275,15 +349,16 @@ def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_
             rss.append((round(now - t_start, 2), round(rss_mb(dut.proc.pid), 1)))
             next_rss += sample_rss_every_s
         stamp = time.time_ns()
-        dut.publish(frame, stamp)
+        put_ns[stamp] = dut.publish(frame, stamp)
         stamps.append(stamp)
         next_t += period
         time.sleep(max(0.0, next_t - time.monotonic()))
     # the last frame sent is never replaced, so it must come back (latest frame wins)
     last = dut.wait_for(stamps[-1], 60.0)
+    daemon_cpu_s = proc_cpu_s(dut.proc.pid) - cpu_before
     after = dut.status()["frames"]
     got = [(s, dut.messages[s]) for s in stamps if s in dut.messages]
-    lat = np.array([(t - s) / 1e6 for s, (_, t) in got])
+    lat = np.array([(t - put_ns[s]) / 1e6 for s, (_, t) in got])
     times_s = np.array([(s - stamps[0]) / 1e9 for s, _ in got])
     third = max(1, len(lat) // 3)
     sent = len(stamps)
@@ -294,6 +369,9 @@ def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_
         "rate_hz": rate_hz, "duration_s": duration_s, "sent": sent, "received_by_daemon": received,
         "processed": processed, "dropped": dropped,
         "processed_hz": round(processed / duration_s, 2),
+        "loadavg_1min_at_end": round(os.getloadavg()[0], 2),
+        "daemon_cpu_cores": round(daemon_cpu_s / duration_s, 2),
+        "daemon_cpu_ms_per_processed_frame": round(daemon_cpu_s * 1e3 / max(1, processed), 1),
         "dropped_share": round(dropped / max(1, received), 3),
         "latency_ms": _summary(lat),
         "latency_first_third_p50_ms": _pct(lat[:third], 50),
@@ -304,6 +382,82 @@ def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_
     if rss:
         out["rss_mb"] = rss
     return out
+
+
+def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_frames: int = 5) -> dict:
+    """The daemon's per-frame path without Zenoh: :class:`daemon.service.Daemon` with the real
+    pipeline fed CDR frames in this process, as the worker runs it (decode, pipeline, messages,
+    JSON encoding); wall and CPU time per stage, the messages' sizes, and a cProfile of a few
+    frames (what takes the time outside the named stages)."""
+    import cProfile
+    import pstats
+
+    from daemon import rosmsg
+    from daemon.config import parse_config
+    from daemon.pipeline import Perceiver
+    from daemon.service import Daemon
+
+    config = parse_config({"inventory": {"enabled": False}})
+    perceiver = Perceiver.from_config(config.perception)
+
+    class Encoded:
+        """Keeps the last message of each key as JSON bytes (the encoding is timed)."""
+
+        def __init__(self):
+            self.sizes: dict[str, list[int]] = {}
+
+        def publish(self, key, payload):
+            self.sizes.setdefault(key, []).append(len(payload))
+
+    transport = Encoded()
+    daemon = Daemon(config, perceiver, transport)
+    daemon.handle_camera_info(CAMERA, camera_info_bytes())
+    data = rosmsg.encode_image(rgb, frame_id=CAMERA)
+    walls, cpus, stages, stage_cpu = [], [], {}, {}
+    from daemon.service import dumps
+
+    encode_ms = []
+    try:
+        for i in range(warmup + n_frames):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            daemon.offer_frame(CAMERA, "image", data)
+            daemon.process_pending()
+            wall, cpu = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
+            if i < warmup:
+                continue
+            walls.append(wall)
+            cpus.append(cpu)
+            msg = daemon.cameras[CAMERA].last_message
+            for k, v in msg["timings_ms"].items():
+                stages.setdefault(k, []).append(v)
+            for k, v in msg["cpu_ms"].items():
+                stage_cpu.setdefault(k, []).append(v)
+            t1 = time.perf_counter()
+            dumps(msg)
+            encode_ms.append((time.perf_counter() - t1) * 1e3)
+        profiler = cProfile.Profile()
+        profiler.enable()
+        for _ in range(profile_frames):
+            daemon.offer_frame(CAMERA, "image", data)
+            daemon.process_pending()
+        profiler.disable()
+    finally:
+        perceiver.close()
+    stats = pstats.Stats(profiler)
+    top = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:20]  # by own (tot) time
+    return {
+        "frames": n_frames, "loadavg_1min": round(os.getloadavg()[0], 2),
+        "frame_ms": _summary(walls), "frame_cpu_ms": _summary(cpus),
+        "stages_ms_p50": {k: _pct(v, 50) for k, v in stages.items()},
+        "stages_cpu_ms_p50": {k: _pct(v, 50) for k, v in stage_cpu.items()},
+        "perception_json_bytes": transport.sizes[f"sockd/perception/{CAMERA}"][-1],
+        "grasp_json_bytes": transport.sizes[f"sockd/grasp/{CAMERA}"][-1],
+        "perception_json_encode_ms_p50": _pct(encode_ms, 50),
+        "profile_top_own_time": [
+            {"function": f"{Path(fn).name}:{line}({name})", "own_ms_per_frame": round(tt * 1e3 / profile_frames, 2),
+             "cumulative_ms_per_frame": round(ct * 1e3 / profile_frames, 2), "calls_per_frame": nc // profile_frames}
+            for (fn, line, name), (_, nc, tt, ct, _) in top],
+    }
 
 
 def decode_cost(rgb: np.ndarray, *, repeats: int) -> dict:
@@ -376,8 +530,10 @@ def _plot(out_dir: Path, result: dict) -> None:
 def main(out_dir: Path, *, quick: bool) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    n_one, n_ten, n_serve = (8, 4, 6) if quick else (40, 15, 20)
-    sustained_s, soak_s = (15.0, 60.0) if quick else (60.0, 600.0)
+    # one sock: 200 frames, so p99 is the 2nd-largest sample, not the largest
+    n_one, n_side, n_ten, n_pair, n_pair_ten, n_serve = (
+        (20, 10, 4, 10, 3, 10) if quick else (200, 60, 30, 100, 20, 60))
+    sustained_s, soak_s, overlap_rate_s = (15.0, 60.0, 10.0) if quick else (60.0, 600.0, 30.0)
     from sim.world.dataset import GENERATOR_VERSION
 
     t_bench = time.monotonic()
@@ -392,21 +548,25 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "generator_version": GENERATOR_VERSION,
         "machine": {"cpus": os.cpu_count(), "loadavg_at_start": [round(v, 2) for v in os.getloadavg()],
                     "niceness": os.nice(0),
-                    "note": "shared 2-core machine; other work ran at the same time (load averages "
-                            "per run below)"},
+                    "note": "latency rows: one frame in flight; e2e = put -> our callback; transport in = "
+                            "put -> the daemon's callback, out = end of the daemon's work -> our callback "
+                            "(JSON encoding, put, delivery); CPU = thread CPU of each stage; the load "
+                            "average of each run is in its row"},
         "decode": decode_cost(one, repeats=10 if quick else 50),
         "latency": {},
     }
+    log.info("in-process frame path and profile ...")
+    result["in_process_one_sock"] = in_process_run(one, n_frames=5 if quick else 30)
     dut = DaemonUnderTest()
     try:
         result["degraded_stages"] = dut.status()["degraded"]
-        log.info("latency, one sock ...")
+        log.info("latency, one sock (the default path: CDR Image bytes over Zenoh) ...")
         result["latency"]["one_sock"] = latency_run(dut, one, n_frames=n_one)
         log.info("latency, one sock, published through shared memory ...")
-        result["latency"]["one_sock_shm_publisher"] = latency_run(dut, one, n_frames=n_one, shm=True)
+        result["latency"]["one_sock_shm_publisher"] = latency_run(dut, one, n_frames=n_side, shm=True)
         result["shm_publisher_fallbacks"] = getattr(dut.pub_shm, "fallbacks", None)
         log.info("latency, one sock, JPEG CompressedImage input ...")
-        result["latency"]["one_sock_jpeg"] = latency_run(dut, one, n_frames=n_one, compressed=True)
+        result["latency"]["one_sock_jpeg"] = latency_run(dut, one, n_frames=n_side, compressed=True)
         log.info("latency, ten socks ...")
         result["latency"]["ten_socks"] = latency_run(dut, ten, n_frames=n_ten)
         log.info("sustained 30 Hz for %.0f s ...", sustained_s)
@@ -417,6 +577,34 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         result["soak"] = soak
     finally:
         result["shutdown"] = dut.close()
+
+    log.info("overlap off / on, frames interleaved ...")
+    duts = {"overlap_off": DaemonUnderTest(key_tag="off", extra=("--set", "perception.overlap=false")),
+            "overlap_on": DaemonUnderTest(key_tag="on", extra=("--set", "perception.overlap=true"))}
+    try:
+        overlap = {"one_sock": latency_runs(duts, one, n_frames=n_pair),
+                   "ten_socks": latency_runs(duts, ten, n_frames=n_pair_ten)}
+        # throughput: each alone at 30 Hz (latest wins), one after the other
+        overlap["sustained_30hz"] = {name: rate_run(d, one, rate_hz=30.0, duration_s=overlap_rate_s)
+                                     for name, d in duts.items()}
+        overlap["frames_received"] = {name: d.status()["frames"]["received"] for name, d in duts.items()}
+    finally:
+        overlap["shutdown"] = {name: d.close() for name, d in duts.items()}
+    result["overlap"] = overlap
+
+    log.info("inventory on / off, frames interleaved ...")
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="sockd-bench-") as tmp:
+        duts = {"no_inventory": DaemonUnderTest(key_tag="noinv"),
+                "inventory": DaemonUnderTest(key_tag="inv", inventory_path=Path(tmp) / "inventory.sqlite")}
+        try:
+            inv = latency_runs(duts, one, n_frames=n_pair)
+            inv["inventory_status"] = duts["inventory"].status()["inventory"]
+        finally:
+            inv["shutdown"] = {name: d.close() for name, d in duts.items()}
+    result["inventory"] = inv
+
     log.info("latency with Rerun serving and no viewer ...")
     dut = DaemonUnderTest(rerun="serve")
     try:
@@ -428,7 +616,9 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "p50_ms_one_sock": lat1["end_to_end_ms"]["p50"], "p99_ms_one_sock": lat1["end_to_end_ms"]["p99"],
         "p50_goal_met": lat1["end_to_end_ms"]["p50"] < GOALS["p50_ms_one_sock"],
         "p99_goal_met": lat1["end_to_end_ms"]["p99"] < GOALS["p99_ms_one_sock"],
+        "loadavg_1min_during_one_sock": lat1["loadavg_1min"],
         "transport_p50_ms": lat1["transport_total_ms"]["p50"],
+        "transport_p50_ms_in_out": [lat1["transport_in_ms"]["p50"], lat1["transport_out_ms"]["p50"]],
         "transport_goal_met": lat1["transport_total_ms"]["p50"] < GOALS["transport_ms"],
         "transport_p50_ms_shm_publisher":
             result["latency"]["one_sock_shm_publisher"]["transport_total_ms"]["p50"],
