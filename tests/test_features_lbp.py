@@ -87,6 +87,25 @@ def test_equals_skimage_on_smooth_full_frame_with_many_ties():
     assert int(np.count_nonzero(expected != got)) == 0
 
 
+@pytest.mark.parametrize("shape", [(37, 53), (700, 2200), (1030, 517)])
+def test_ruled_ties_and_near_ties_equal_skimage(shape):
+    # smooth quantised content (more than 2 % ties: the ties are decided by their rule with
+    # full-image comparisons) at row and column binades other than a 1280x960 frame's, plus
+    # planted near-ties (far corner 29 below the centre, sides 35 above: |diff| ~ 0.003)
+    import cv2
+
+    rng = np.random.default_rng(shape[0])
+    smooth = cv2.GaussianBlur(rng.random(shape).astype(np.float32), (0, 0), 4)
+    frame = cv2.normalize(smooth, None, 0, 30, cv2.NORM_MINMAX).astype(np.uint8) + 100
+    for r, c in rng.integers(1, np.array(shape) - 2, size=(40, 2)):
+        frame[r, c] = 100                         # centre
+        frame[r - 1, c + 1] = 71                  # far corner of diagonal bit 1
+        frame[r - 1, c] = frame[r, c + 1] = 135   # its side corners
+    for method in ("default", "uniform"):
+        assert np.array_equal(skimage_lbp(frame, 8, 1, method=method),
+                              local_binary_pattern(frame, method=method)), method
+
+
 def test_lbp_speed_measure_reports_equal_codes():
     from bench.lbp_speed import measure
 

@@ -23,6 +23,8 @@ Float images take that exact formula everywhere (slower, same codes).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -39,6 +41,9 @@ _DIAGONALS = (1, 3, 5, 7)
 _AXES = {0: (0, 1), 2: (-1, 0), 4: (0, -1), 6: (1, 0)}  # bit -> (row, col) neighbour offset
 _TIE_TOLERANCE = 2.5e-4
 _UINT8_SCALE = 128.0
+#: above this share of unsure pixels a diagonal's exact ties are decided by their rule with
+#: full-image comparisons (a fixed cost); below it they are listed and recomputed one by one
+_RULED_TIES_SHARE = 0.02
 
 
 def _rotate_right(value: int, n_bits: int) -> int:
@@ -97,6 +102,7 @@ def _diagonal_kernel(bit: int) -> np.ndarray:
 
 
 _KERNELS = {b: _diagonal_kernel(b) for b in _DIAGONALS}
+_KERNELS_UINT8 = {b: k * _UINT8_SCALE for b, k in _KERNELS.items()}
 
 
 def _check_method(method: str) -> None:
@@ -164,9 +170,126 @@ def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: i
     codes.ravel()[index] |= (sample >= 0).view(np.uint8) << bit
 
 
+#: how scikit-image's float64 formula decides an exact tie (see :func:`_tie_rule`)
+_TIE_ONES, _TIE_SIDE_GE, _TIE_SIDE_LE, _TIE_MIXED = range(4)
+
+
+@lru_cache(maxsize=64)
+def _tie_rule(bit: int, near_r: float, far_r: float, near_c: float, far_c: float) -> int:
+    """scikit-image's bit for every exact tie of diagonal ``bit`` at one pair of row and column
+    weights, found by running its formula (as :func:`_fix_unsure`) on all of them.
+
+    On uint8 images a diagonal's difference is exactly zero only when the far corner of the
+    bilinear sample equals the centre ``E`` and the two side corners are ``E + b`` and ``E - b``
+    (``b`` on the corner in the centre's column). The float result then depends on ``E``, ``b``
+    and the weights only; for almost every pixel's weights it is one of three rules: always set
+    (``_TIE_ONES``), set iff ``b >= 0`` (``_TIE_SIDE_GE``) or iff ``b <= 0`` (``_TIE_SIDE_LE``);
+    ``_TIE_MIXED`` otherwise (those pixels take the formula itself)."""
+    first_r, first_c = int(np.floor(_ROW_OFFSETS[bit])), int(np.floor(_COL_OFFSETS[bit]))
+    centre = np.arange(256, dtype=np.float64)[:, None]
+    b = np.arange(-255, 256, dtype=np.float64)[None, :]
+    valid = (np.abs(b) <= centre) & (np.abs(b) <= 255 - centre)
+
+    def corner(dr: int, dc: int) -> np.ndarray:
+        if dr != 0 and dc == 0:
+            return centre + b
+        if dr == 0 and dc != 0:
+            return centre - b
+        return centre + 0 * b        # the centre itself or the far corner (equal to it)
+
+    top = near_c * corner(first_r, first_c) + far_c * corner(first_r, first_c + 1)
+    bottom = near_c * corner(first_r + 1, first_c) + far_c * corner(first_r + 1, first_c + 1)
+    sample = near_r * top + far_r * bottom
+    sample -= centre
+    got = (sample >= 0)[valid]
+    b_all = np.broadcast_to(b, valid.shape)[valid]
+    for rule, expected in ((_TIE_ONES, np.ones_like(got)), (_TIE_SIDE_GE, b_all >= 0),
+                           (_TIE_SIDE_LE, b_all <= 0)):
+        if np.array_equal(got, expected):
+            return rule
+    return _TIE_MIXED
+
+
+def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
+    """Maximal runs ``(start, stop, label)`` of equal values in a 1-D array."""
+    cuts = np.flatnonzero(np.diff(labels)) + 1
+    starts = np.concatenate([[0], cuts])
+    stops = np.concatenate([cuts, [len(labels)]])
+    return [(int(a), int(z), int(labels[a])) for a, z in zip(starts, stops)]
+
+
+@lru_cache(maxsize=16)
+def _tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, int], ...]:
+    """Rectangles ``(rows, cols, rule)`` covering an ``h x w`` image, each with one tie rule of
+    diagonal ``bit`` (the weights vary with the row and column only through float rounding, so
+    there are few)."""
+    near_r, far_r, _ = _axis_weights(h, _ROW_OFFSETS[bit])
+    near_c, far_c, _ = _axis_weights(w, _COL_OFFSETS[bit])
+    row_keys, row_class = np.unique(np.stack([near_r, far_r], 1), axis=0, return_inverse=True)
+    col_keys, col_class = np.unique(np.stack([near_c, far_c], 1), axis=0, return_inverse=True)
+    rule = np.array([[_tie_rule(bit, *map(float, rk), *map(float, ck)) for ck in col_keys]
+                     for rk in row_keys], dtype=np.int64)
+    by_pixel_rows = rule[row_class.ravel()]            # (h, n_col_classes)
+    rects = []
+    for r0, r1, _ in _runs(row_class.ravel()):
+        for c0, c1, code in _runs(by_pixel_rows[r0][col_class.ravel()]):
+            rects.append((r0, r1, c0, c1, code))
+    # merge vertically adjacent rectangles with the same columns and rule
+    merged: list[list[int]] = []
+    for r0, r1, c0, c1, code in sorted(rects, key=lambda x: (x[2], x[3], x[4], x[0])):
+        last = merged[-1] if merged else None
+        if last and last[1] == r0 and last[2:] == [c0, c1, code]:
+            last[1] = r1
+        else:
+            merged.append([r0, r1, c0, c1, code])
+    return tuple((slice(r0, r1), slice(c0, c1), code) for r0, r1, c0, c1, code in merged)
+
+
+def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsure: np.ndarray,
+                   bit: int, codes: np.ndarray) -> None:
+    """Decide diagonal ``bit`` at its unsure pixels (``unsure``: uint8 0/255 where the scaled
+    difference rounded to 0). Exact ties take their rule (:func:`_tie_rule`) with full-image
+    comparisons, ORed into ``flags`` (uint8 0/255, the bit's sure decisions, not yet in
+    ``codes``); the rest (near-ties, and ties where the rule is mixed) take scikit-image's formula
+    on those pixels, set in ``codes`` directly."""
+    h, w = gray.shape
+    first_r, first_c = int(np.floor(_ROW_OFFSETS[bit])), int(np.floor(_COL_OFFSETS[bit]))
+    dr = first_r if first_r != 0 else first_r + 1      # the corner rows / columns that are not
+    dc = first_c if first_c != 0 else first_c + 1      # the centre's
+    far = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
+    side = padded[1 + dr:1 + dr + h, 1:1 + w]          # the corner in the centre's column
+    # an unsure pixel whose far corner equals the centre is an exact tie (|diff| < 1/256 with
+    # the far corner equal leaves the sides' sum zero); the others are near-ties
+    tie = cv2.compare(far, gray, cv2.CMP_EQ)
+    cv2.bitwise_and(tie, unsure, dst=tie)
+    exact_pixels = []
+    for rows, cols, rule in _tie_layout(h, w, bit):
+        if rule == _TIE_MIXED:
+            local = np.flatnonzero(unsure[rows, cols])
+            if len(local):
+                width = cols.stop - cols.start
+                r, c = local // width + rows.start, local % width + cols.start
+                exact_pixels.append(r * w + c)
+            tie[rows, cols] = 0
+            continue
+        if rule == _TIE_ONES:
+            decided = tie[rows, cols]
+        else:
+            decided = cv2.compare(side[rows, cols], gray[rows, cols],
+                                  cv2.CMP_GE if rule == _TIE_SIDE_GE else cv2.CMP_LE)
+            cv2.bitwise_and(decided, tie[rows, cols], dst=decided)
+        view = flags[rows, cols]
+        cv2.bitwise_or(view, decided, dst=view)
+    near = cv2.subtract(unsure, tie)                    # unsure and not a ruled tie
+    if cv2.countNonZero(near):                          # rare: a full scan only then
+        points = cv2.findNonZero(near)                  # (N, 1, 2) x, y
+        exact_pixels.append(points[:, 0, 1].astype(np.intp) * w + points[:, 0, 0])
+    if exact_pixels:
+        _fix_unsure(codes, np.unique(np.concatenate(exact_pixels)), padded, bit)
+
+
 def _default_codes(gray: np.ndarray) -> np.ndarray:
     h, w = gray.shape
-    codes = np.zeros((h, w), dtype=np.uint8)
     fast_uint8 = gray.dtype == np.uint8
 
     # axis neighbours: exact comparisons on a zero-padded copy
@@ -174,10 +297,21 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
         padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     else:
         padded = np.pad(gray, 1, mode="constant", constant_values=0)
+    codes = None
+    # one flags buffer for every bit: fresh full-size arrays cost page faults that are a good
+    # part of the run time on a 1280x960 frame
+    flags = np.empty((h, w), dtype=np.uint8)
     for bit, (dr, dc) in _AXES.items():
         neighbour = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-        _set_bit(codes, cv2.compare(neighbour, gray, cv2.CMP_GE) if fast_uint8
-                 else neighbour >= gray, bit)
+        if fast_uint8:
+            cv2.compare(neighbour, gray, cv2.CMP_GE, dst=flags)
+        else:
+            np.greater_equal(neighbour, gray, out=flags.view(np.bool_))
+            flags *= np.uint8(255)
+        if codes is None:           # bit 0: the codes start as its 0/1 flags
+            codes = np.bitwise_and(flags, np.uint8(1 << bit))
+        else:
+            _set_bit(codes, flags, bit)
 
     if np.issubdtype(gray.dtype, np.floating):
         every_pixel = np.arange(h * w)
@@ -186,21 +320,31 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
         return codes
 
     image64 = None if fast_uint8 else np.ascontiguousarray(gray, dtype=np.float64)
+    unsure = np.empty((h, w), dtype=np.uint8 if fast_uint8 else np.bool_)
+    unsure_bool = np.empty((h, w), dtype=np.bool_)
+    scaled = np.empty((h, w), dtype=np.int16 if fast_uint8 else np.float64)
     for bit in _DIAGONALS:
         if fast_uint8:
             # differences scaled by 128 and rounded to int16 (|diff| <= 255 fits); a non-zero
             # result has the true sign (float error << 0.5), a zero is a tie or a near-tie
-            scaled = cv2.filter2D(gray, cv2.CV_16S, _KERNELS[bit] * _UINT8_SCALE,
-                                  borderType=cv2.BORDER_CONSTANT)
-            bits = cv2.compare(scaled, 0, cv2.CMP_GT)
-            unsure = scaled == 0
+            cv2.filter2D(gray, cv2.CV_16S, _KERNELS_UINT8[bit], dst=scaled,
+                         borderType=cv2.BORDER_CONSTANT)
+            cv2.compare(scaled, 0, cv2.CMP_GT, dst=flags)
+            # the unsure pixels (a few % of a photo: flat areas and ramps; on smooth cloth
+            # mostly exact ties of two neighbours symmetric about the centre)
+            cv2.compare(scaled, 0, cv2.CMP_EQ, dst=unsure)
+            if cv2.countNonZero(unsure) > _RULED_TIES_SHARE * h * w:
+                _diagonal_ties(flags, gray, padded, unsure, bit, codes)
+            else:   # few: listing them and running the formula there is cheaper
+                np.equal(scaled, 0, out=unsure_bool)
+                _fix_unsure(codes, np.flatnonzero(unsure_bool), padded, bit)
+            _set_bit(codes, flags, bit)
         else:
-            diff = cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], borderType=cv2.BORDER_CONSTANT)
-            bits = cv2.compare(diff, _TIE_TOLERANCE, cv2.CMP_GT)
-            unsure = np.abs(diff) <= _TIE_TOLERANCE
-        _set_bit(codes, bits, bit)
-        # the unsure pixels (a few % of a photo: flat areas and ramps), recomputed exactly
-        _fix_unsure(codes, np.flatnonzero(unsure), padded, bit)
+            cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], dst=scaled, borderType=cv2.BORDER_CONSTANT)
+            cv2.compare(scaled, _TIE_TOLERANCE, cv2.CMP_GT, dst=flags)
+            _set_bit(codes, flags, bit)
+            np.less_equal(np.abs(scaled), _TIE_TOLERANCE, out=unsure)
+            _fix_unsure(codes, np.flatnonzero(unsure), padded, bit)
     return codes
 
 
