@@ -108,6 +108,14 @@ def test_publisher_and_daemon_processes_on_loopback(daemon_proc):
         wire.validate("reply_plan", flip)
         ok, flatten = _ask(session, net.REQUEST_FLATTEN_KEY, {})
         wire.validate("reply_plan" if ok else "error", flatten)
+        # the sightings are recorded on the daemon's inventory thread, off the frame worker
+        assert status["inventory"]["threaded"] is True
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            ok, status = _ask(session, net.REQUEST_STATUS_KEY)
+            if status["inventory"]["sightings_recorded"] >= 1 and status["inventory"]["sightings_waiting"] == 0:
+                break
+            time.sleep(0.05)
         ok, inv = _ask(session, net.INVENTORY_LIST_KEY)
         assert ok, inv
         wire.validate("reply_inventory_list", inv)
