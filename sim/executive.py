@@ -27,7 +27,7 @@ import numpy as np
 import primitives
 from daemon import net, rosmsg
 from sim import diagnosis
-from sim.mesh import deepest_point
+from sim.mesh import deepest_point, nearest_inside
 from sim.rules import Outcome, Table
 
 log = logging.getLogger("sockd.sim")
@@ -36,9 +36,12 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
-#: a failed flatten is regrasped this far (m) to either side of the perceived opening, along the
-#: bunch (world-1.4 bunched openings were perceived near the bunch's middle, 40-70 mm off the rim)
-FLATTEN_REGRASP_SHIFT_M = 0.05
+#: a failed flatten is regrasped at the bunch's far end, its middle and its near end, this far
+#: (m) inside the perceived region (world 1.5: bunched openings perceived 30-100 mm off the rim,
+#: often at the other end)
+BUNCH_END_INSET_M = 0.015
+#: a regrasp point is new when it lies this far (m) from every point tried on the same sock
+REGRASP_CLEARANCE_M = 0.03
 #: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
 #: undone; on the loop benchmark's seeds 0-7 true mates had >= 0.18, non-mates 0.0)
 MIN_PAIR_CONFIDENCE = 0.1
@@ -258,26 +261,66 @@ def swapped_ends(sock: dict) -> dict | None:
     return {**sock, "landmarks": lms}
 
 
-def opening_shifted(sock: dict, *, shift_m: float, axis) -> dict | None:
-    """The sock with its opening landmark moved ``shift_m`` along ``axis`` (a table-frame
-    direction), or None without an opening table point or an axis.
+def with_opening(sock: dict, xy_m, approach) -> dict:
+    """The sock with its opening landmark moved to the table point ``xy_m`` and its approach
+    direction (unit ``(2,)``, pointing into the sock) set to ``approach``; the input is unchanged.
 
-    A regrasp search: when a grasp at the perceived opening of a bunched sock did not hold, the
-    robot tries a few centimetres to either side along the bunch (the rim of a rolled-back cuff
-    lies somewhere between the bunch's ends, and the perception does not tell which end).
-    """
+    For a regrasp the robot plans itself (a point it has not tried on the same bunch)."""
     lms = dict(sock.get("landmarks") or {})
-    opening = lms.get("opening")
-    if not opening or opening.get("table_m") is None or axis is None:
-        return None
-    direction = np.asarray(axis, dtype=np.float64).reshape(2)
-    norm = float(np.linalg.norm(direction))
-    if not norm > 0:
-        return None
-    moved = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1).copy()
-    moved[:2] += direction / norm * shift_m
-    lms["opening"] = {**opening, "table_m": moved.tolist()}
+    opening = dict(lms.get("opening") or {})
+    z = 0.0
+    if opening.get("table_m") is not None and len(opening["table_m"]) > 2:
+        z = float(opening["table_m"][2])
+    yaw = float(math.atan2(float(approach[1]), float(approach[0])))
+    opening.update(table_m=[float(xy_m[0]), float(xy_m[1]), z], yaw_table_rad=yaw, theta_rad=yaw)
+    lms["opening"] = opening
     return {**sock, "landmarks": lms}
+
+
+def polygon_centroid(points) -> np.ndarray:
+    """Area centroid ``(2,)`` of a closed polygon ``(N, 2)`` (the vertex mean when degenerate)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    q = np.roll(p, -1, axis=0)
+    cross = p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]
+    area = cross.sum() / 2.0
+    if abs(area) < 1e-12:
+        return p.mean(axis=0)
+    return ((p + q) * cross[:, None]).sum(axis=0) / (6.0 * area)
+
+
+def bunch_regrasp_points(region_m, opening_xy, *, inset_m: float = BUNCH_END_INSET_M) -> list:
+    """Where to regrasp a bunch whose flatten failed: its far end (from the perceived opening),
+    its middle and its near end, on its principal axis, each at least ``inset_m`` inside.
+
+    Parameters
+    ----------
+    region_m : (N, 2) float64, the perceived outline on the table (m), N >= 3
+    opening_xy : (2,) the perceived opening (m)
+    inset_m : how far inside the outline a point must lie (m)
+
+    Returns
+    -------
+    list of ``(xy (2,) float64, approach (2,) float64 unit)``, the approach pointing into the
+    bunch (the far and near ends: towards its middle; the middle: from the near end to the far).
+    Empty when the outline has no extent.
+    """
+    region = np.asarray(region_m, dtype=np.float64).reshape(-1, 2)
+    if len(region) < 3:
+        raise ValueError(f"region_m needs at least 3 points, got {len(region)}")
+    axis = principal_axis(region)
+    centre = polygon_centroid(region)
+    t = (region - centre) @ axis
+    t_open = float((np.asarray(opening_xy, dtype=np.float64).reshape(2) - centre) @ axis)
+    t_lo, t_hi = float(t.min()) + inset_m, float(t.max()) - inset_m
+    if not t_hi > t_lo:
+        return []
+    far, near = (t_hi, t_lo) if abs(t_hi - t_open) >= abs(t_lo - t_open) else (t_lo, t_hi)
+    along = axis if far > near else -axis          # from the near end to the far end
+    spots = [(far, -along), (0.5 * (far + near), along), (near, along)]
+    on_axis = np.array([centre + t_at * axis for t_at, _ in spots])
+    # a bent bunch: a point of the axis off the cloth moves to the nearest place on it
+    inside = nearest_inside(region, on_axis, depth=inset_m, cell=0.002)
+    return [(xy, approach) for xy, (_, approach) in zip(inside, spots)]
 
 
 def principal_axis(points) -> np.ndarray | None:
@@ -321,6 +364,9 @@ class Executive:
         #: (primitive, where the sock was) of every try; tries carried to where a moved sock went
         self._attempts: list[tuple[str, np.ndarray]] = []
         self._carried: list[tuple[str, np.ndarray]] = []
+        #: (where the sock was, grasp point minus that) of every flatten try; moved and turned
+        #: with the sock (a failed flatten drags a bunch aside, a relay turns it)
+        self._flatten_grasps: list[tuple[np.ndarray, np.ndarray]] = []
         self.report = LoopReport(n_socks=len(table.socks))
         self._stamp_ns = 0
         self._look_ids: dict = {}
@@ -391,8 +437,16 @@ class Executive:
                 continue
             used_g.add(i)
             used_n.add(j)
-            self._carried += [(p, new[j]) for p, at in self._attempts + self._carried
-                              if np.linalg.norm(at - gone[i]) < STUCK_RADIUS_M and p != "relay"]
+            # a try already counted at the new place (the perceived centroid jittered by a few
+            # cm) is not carried again, and a carried try moves rather than doubles: on seed 0
+            # a pair's tries were counted twice, so its retries skipped the end choices that held
+            self._carried = [(p, new[j] if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M else at)
+                             for p, at in self._carried]
+            self._carried += [(p, new[j]) for p, at in self._attempts
+                              if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M and p != "relay"
+                              and np.linalg.norm(at - new[j]) >= SAME_SOCK_RADIUS_M]
+            self._flatten_grasps = [(new[j] if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M else at, off)
+                                    for at, off in self._flatten_grasps]
 
     # ---- choosing -------------------------------------------------------------------------
     def _tries_near(self, primitive: str, xy) -> int:
@@ -437,19 +491,12 @@ class Executive:
                     continue
                 if primitive == "flip" and not self._believed_inside_out(sock):
                     continue
-                if primitive == "flatten" and self._stuck(xy) and self._tries_near("relay", xy):
-                    # a flatten left it where it was, and seen again from another pose it still
-                    # looks bunched: most likely a flat sock the daemon takes for a bunch (another
-                    # flatten would only drag it); left alone
-                    continue
                 other_end = None
                 if primitive == "flip" and tries % 2 == 1:
                     other_end = swapped_ends(sock)
-                elif primitive == "flatten" and tries % 3 > 0:
-                    # regrasp search along the bunch: perceived, one side, the other side
-                    sign = 1.0 if tries % 3 == 1 else -1.0
-                    other_end = opening_shifted(sock, shift_m=sign * FLATTEN_REGRASP_SHIFT_M,
-                                                axis=self._axis_m(sock)) or swapped_ends(sock)
+                elif primitive == "flatten" and tries > 0:
+                    # regrasp search: a point of the bunch no try has held yet
+                    other_end = self._flatten_regrasp(sock, xy)
                 if primitive == "flip" and sock.get("inside_out") is not True:
                     # unsure twice, from two poses: decided on the mean probability of the looks
                     plan = self._plan_here(primitive, {**(other_end or sock), "inside_out": True})
@@ -500,11 +547,12 @@ class Executive:
             return sock.get("inside_out") is None
         return self._stuck(xy) >= 1
 
-    def _stuck(self, xy) -> int:
-        """Flatten tries at the very spot a sock still lies on (a failed flatten of a bunched
-        sock drags it aside; one that slips off a flat sock leaves it where it was)."""
+    def _stuck(self, xy, primitive: str = "flatten") -> int:
+        """Tries of ``primitive`` at the very spot a sock still lies on (a failed flatten of a
+        bunched sock drags it aside; one that slips off a flat sock leaves it where it was, as
+        does a smooth that slips)."""
         return sum(1 for p, at in self._attempts
-                   if p == "flatten" and np.linalg.norm(at - xy) < STUCK_RADIUS_M)
+                   if p == primitive and np.linalg.norm(at - xy) < STUCK_RADIUS_M)
 
     def _region_m(self, sock: dict) -> np.ndarray | None:
         """The perceived region's outline on the table ``(N, 2)`` (m), or None without a contour."""
@@ -514,9 +562,31 @@ class Executive:
         cam = self.scene.camera
         return diagnosis.pixel_to_table(contour, k=cam.k, height_m=cam.height_m)
 
-    def _axis_m(self, sock: dict) -> np.ndarray | None:
+    def _flatten_regrasp(self, sock: dict, xy) -> dict:
+        """The sock with its opening moved to where a flatten has not tried yet: the perceived
+        opening, else the bunch's far end, middle or near end (:func:`bunch_regrasp_points`),
+        the first one at least ``REGRASP_CLEARANCE_M`` from every point tried on this sock
+        (failing that, the one farthest from them)."""
+        opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
-        return None if region is None else principal_axis(region)
+        if opening.get("table_m") is None or region is None:
+            return sock
+        perceived = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)[:2]
+        tried = [np.asarray(xy) + off for at, off in self._flatten_grasps
+                 if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
+        candidates = [(perceived, None), *bunch_regrasp_points(region, perceived)]
+        if not tried:
+            return sock
+
+        def clearance(point):
+            return min(float(np.linalg.norm(point - t)) for t in tried)
+
+        for point, approach in candidates:
+            if clearance(point) >= REGRASP_CLEARANCE_M:
+                break
+        else:
+            point, approach = max(candidates, key=lambda c: clearance(c[0]))
+        return sock if approach is None else with_opening(sock, point, approach)
 
     def _plan_relay(self, sock: dict) -> tuple[primitives.Plan, list] | None:
         """Turn the sock half round in place: ``(plan, places)``, places being where the sock is
@@ -656,19 +726,29 @@ class Executive:
         return batch
 
     def _smooth_strays(self, reply: dict, by_id: dict) -> list[tuple[str, primitives.Plan, list]]:
-        """When no pair is left to bin, lay the refused flat socks seen heel up or heel down out
-        sideways (once each): the matcher compares socks best in the same flat state, and mates
-        lying in different ones were the pairs it refused."""
-        batch = []
+        """When no pair is left to bin, lay the refused flat socks out sideways by their opening
+        (the matcher compares socks best in the same flat state, and mates lying in different
+        ones were the pairs it refused): first those seen heel up or heel down; when none of
+        those is left and several socks still wait, those seen sideways too (the mode the daemon
+        saw is wrong on about one flat sock in ten). Each sock is smoothed once; a smooth that
+        slipped (the sock still lies there) is tried once more at the other end."""
+        waiting = []
         for sid in reply.get("strays") or []:
             sock = by_id.get(sid)
-            if sock is None or sock.get("mode") not in ("heel_up", "heel_down"):
+            xy = None if sock is None else _sock_xy(sock)
+            if xy is None or not _flat(sock) or self._believed_inside_out(sock):
                 continue
-            xy = _sock_xy(sock)
-            if xy is None or self._believed_inside_out(sock) or self._tries_near("smooth", xy):
-                continue
+            slipped = self._stuck(xy, "smooth")
+            if self._tries_near("smooth", xy) > slipped or slipped >= 2:
+                continue                     # smoothed already (it moved), or slipped twice
+            waiting.append((sock, xy, slipped))
+        heel = [w for w in waiting if w[0].get("mode") in ("heel_up", "heel_down")]
+        chosen = heel or (waiting if len(reply.get("strays") or []) > 1 else [])
+        batch = []
+        for sock, xy, slipped in chosen:
+            use = (swapped_ends(sock) if slipped else None) or sock
             try:
-                batch.append(("smooth", primitives.plan_smooth(sock), [xy]))
+                batch.append(("smooth", primitives.plan_smooth(use), [xy]))
             except primitives.PlanError as exc:
                 self._refuse("smooth", sock, exc.code, exc.message, "planned here")
         return batch
@@ -713,6 +793,14 @@ class Executive:
             # the looks so far follow the sock to where it was laid
             self._io_seen += [(places[1], p) for at, p in self._io_seen
                               if np.linalg.norm(at - places[0]) < SAME_SOCK_RADIUS_M]
+            # and so do the points a flatten tried on it, turned with it
+            c, s_ = math.cos(turn), math.sin(turn)
+            rot = np.array([[c, -s_], [s_, c]])
+            self._flatten_grasps = [(places[1], rot @ off) if np.linalg.norm(at - places[0]) < STUCK_RADIUS_M
+                                    else (at, off) for at, off in self._flatten_grasps]
+        if primitive == "flatten" and places and places[0] is not None:
+            at = np.asarray(places[0], dtype=np.float64)
+            self._flatten_grasps.append((at, np.asarray(points["grasp"][:2], dtype=np.float64) - at))
         for xy in places or [np.asarray(points["grasp"][:2])]:
             if xy is not None:
                 self._attempts.append((primitive, np.asarray(xy)))

@@ -99,6 +99,55 @@ def polygon_area(points: np.ndarray) -> float:
     return abs(_signed_area(np.asarray(points, dtype=np.float64)))
 
 
+def _depth_raster(polygon, cell: float):
+    """``(points (N, 2), origin (2,), mask (H, W) uint8, depth (H, W) float32 in cells)`` of a
+    polygon rasterised on a grid of ``cell`` (cell (r, c) centred at ``origin + (c, r) * cell``)."""
+    import cv2
+
+    pts = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 3:
+        raise ValueError(f"polygon needs at least 3 points, got {len(pts)}")
+    if not cell > 0:
+        raise ValueError(f"cell must be > 0, got {cell}")
+    origin = pts.min(axis=0) - 2 * cell
+    size = np.ceil((pts.max(axis=0) - origin) / cell).astype(int) + 3
+    mask = np.zeros((int(size[1]), int(size[0])), dtype=np.uint8)
+    cv2.fillPoly(mask, [np.round((pts - origin) / cell).astype(np.int32).reshape(-1, 1, 2)], 1)
+    depth = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+    return pts, origin, mask, depth
+
+
+def nearest_inside(polygon, points, *, depth: float, cell: float) -> np.ndarray:
+    """Each point moved to the nearest place at least ``depth`` inside the polygon (or, in a
+    polygon thinner than that, half its greatest depth); points already that deep stay.
+
+    Parameters
+    ----------
+    polygon : (N, 2) float64, N >= 3, any units
+    points : (M, 2) float64, same units
+    depth, cell : minimum depth and raster cell size (polygon units; the answer is within
+        about one cell)
+
+    Returns
+    -------
+    (M, 2) float64
+    """
+    pts, origin, mask, dist = _depth_raster(polygon, cell)
+    query = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not mask.any():
+        return query.copy()
+    need = min(depth / cell, 0.5 * float(dist.max()))
+    rows, cols = np.nonzero(dist >= need)
+    centres = origin + np.column_stack([cols, rows]) * cell
+    out = query.copy()
+    for i, q in enumerate(query):
+        c = np.round((q - origin) / cell).astype(int)
+        if 0 <= c[1] < dist.shape[0] and 0 <= c[0] < dist.shape[1] and dist[c[1], c[0]] >= need:
+            continue
+        out[i] = centres[int(np.argmin(((centres - q) ** 2).sum(axis=1)))]
+    return out
+
+
 def deepest_point(polygon, *, cell: float) -> np.ndarray:
     """The point inside a polygon farthest from its edge (the safest place to pick cloth up).
 
@@ -111,20 +160,9 @@ def deepest_point(polygon, *, cell: float) -> np.ndarray:
     -------
     (2,) float64
     """
-    import cv2
-
-    pts = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
-    if len(pts) < 3:
-        raise ValueError(f"polygon needs at least 3 points, got {len(pts)}")
-    if not cell > 0:
-        raise ValueError(f"cell must be > 0, got {cell}")
-    origin = pts.min(axis=0) - 2 * cell
-    size = np.ceil((pts.max(axis=0) - origin) / cell).astype(int) + 3
-    mask = np.zeros((int(size[1]), int(size[0])), dtype=np.uint8)
-    cv2.fillPoly(mask, [np.round((pts - origin) / cell).astype(np.int32).reshape(-1, 1, 2)], 1)
+    pts, origin, mask, depth = _depth_raster(polygon, cell)
     if not mask.any():
         return pts.mean(axis=0)
-    depth = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
     # of the (near-)deepest cells, the one nearest the region's centroid (a bar has a ridge of them)
     rows, cols = np.nonzero(depth >= depth.max() - 1.0)
     mr, mc = np.nonzero(mask)

@@ -221,25 +221,119 @@ def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_nam
     np.testing.assert_allclose(second[1].find("grasp").xyz_m[:2], (-0.1, 0.1))   # A's other end
 
 
-def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_one_dragged_aside_is_flattened_again():
-    import primitives
-    from tests.test_primitives_plans import make_sock
+def _scene_k():
+    from tests.test_sim_diagnosis import K
 
-    sock = make_sock("k", opening=(-0.2, 0.1), toe=None, mode="bunched")
-    sock["centroid_table_m"] = [-0.25, 0.1, 0.0]
+    return type("Scene", (), {"camera": type("Cam", (), {"k": K, "height_m": 1.0})()})()
+
+
+def _bunch(sid="k", *, opening=(-0.2, 0.1), outline=((-0.3, 0.08), (-0.1, 0.08), (-0.1, 0.12), (-0.3, 0.12))):
+    from tests.test_primitives_plans import make_sock
+    from tests.test_sim_diagnosis import to_px
+
+    sock = make_sock(sid, opening=opening, toe=None, mode="bunched")
+    outline = np.asarray(outline, dtype=np.float64)
+    sock.update(centroid_table_m=[*outline.mean(axis=0), 0.0], contour_px=to_px(outline).tolist())
+    return sock
+
+
+def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_then_regrasped_where_no_try_held():
+    import primitives
+
+    sock = _bunch(opening=(-0.285, 0.1))
+    sock["centroid_table_m"] = [-0.2, 0.1, 0.0]
     plan = primitives.plan_flatten(sock).to_json()
-    for tried_at, expected in (((-0.25, 0.1), "relay"), ((-0.25, 0.05), "flatten")):
+    for tried_at, expected in (((-0.2, 0.1), "relay"), ((-0.2, 0.05), "flatten")):
         session = _ScriptedSession([{"plan": plan, "frame_seq": 1}])
-        exe = Executive(session, scene=None, table=type("T", (), {"socks": [0]})())
+        exe = Executive(session, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
         assert [primitive for primitive, _, _ in batch] == [expected]
-    # relayed where it was stuck and still called bunched: left alone (no second wrong flatten)
-    exe = Executive(_ScriptedSession([{"frame_seq": 1, "pairs": []}]), scene=None,
-                    table=type("T", (), {"socks": [0]})())
-    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: None})()
-    exe._attempts += [("flatten", np.array([-0.25, 0.1])), ("relay", np.array([-0.25, 0.1]))]
-    assert exe.next_actions({"seq": 1, "socks": [sock]}) == []
+    # relayed where it was stuck and still called bunched: flattened again, at the far end of
+    # the bunch from the point the first try held (at the perceived opening, turned with it)
+    exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
+    exe._attempts += [("flatten", np.array([-0.2, 0.1])), ("relay", np.array([-0.2, 0.1]))]
+    exe._flatten_grasps.append((np.array([-0.2, 0.1]), np.array([0.085, 0.0])))  # at x = -0.115
+    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+    assert primitive == "flatten"
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.285, 0.1), atol=1e-6)
+
+
+def test_bunch_regrasp_points_lie_inside_at_the_far_end_middle_and_near_end():
+    from sim.executive import bunch_regrasp_points, polygon_centroid, principal_axis
+
+    outline = np.array([[-0.3, 0.08], [-0.1, 0.08], [-0.1, 0.12], [-0.3, 0.12]])
+    np.testing.assert_allclose(np.abs(principal_axis(outline)), (1.0, 0.0), atol=1e-9)
+    np.testing.assert_allclose(polygon_centroid(outline), (-0.2, 0.1), atol=1e-12)
+    (far, a_far), (mid, a_mid), (near, a_near) = bunch_regrasp_points(outline, (-0.28, 0.1))
+    np.testing.assert_allclose(far, (-0.115, 0.1), atol=1e-9)
+    np.testing.assert_allclose(mid, (-0.2, 0.1), atol=1e-9)
+    np.testing.assert_allclose(near, (-0.285, 0.1), atol=1e-9)
+    np.testing.assert_allclose(a_far, (-1.0, 0.0), atol=1e-9)     # into the bunch from its end
+    np.testing.assert_allclose(a_near, (1.0, 0.0), atol=1e-9)
+    # the same bunch turned and moved: the points turn and move with it
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    rot = np.array([[c, -s_], [s_, c]])
+    moved = outline @ rot.T + (0.3, -0.2)
+    got = bunch_regrasp_points(moved, rot @ (-0.28, 0.1) + (0.3, -0.2))
+    for (p, _), q in zip(got, (far, mid, near)):
+        np.testing.assert_allclose(p, rot @ q + (0.3, -0.2), atol=1e-9)
+    # an L-shaped bunch: its middle on the axis falls outside, and is moved inside
+    ell = np.array([[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.17, 0.2], [0.17, 0.03], [0.0, 0.03]])
+    contour = ell.astype(np.float32).reshape(-1, 1, 2)
+    import cv2
+    for p, _ in bunch_regrasp_points(ell, (0.01, 0.015)):
+        assert cv2.pointPolygonTest(contour, (float(p[0]), float(p[1])), True) > 0
+    with pytest.raises(ValueError, match="at least 3 points"):
+        bunch_regrasp_points(outline[:2], (0.0, 0.0))
+
+
+def test_failed_flattens_of_a_dragged_bunch_walk_through_points_not_tried_yet():
+    sock = _bunch(opening=(-0.28, 0.1))
+    grasps = []
+    exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
+    for n_tries in range(1, 4):
+        # each try dragged the sock (so it is not stuck); its tries came along to this place
+        exe._carried.append(("flatten", np.array([-0.2, 0.1])))
+        held = np.asarray(grasps[-1] if grasps else (-0.28, 0.1))
+        exe._flatten_grasps.append((np.array([-0.2, 0.1]), held - (-0.2, 0.1)))
+        (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+        assert primitive == "flatten"
+        grasps.append(plan.find("grasp").xyz_m[:2])
+    # far end, middle, then (the near end lies within 3 cm of the first try) the farthest again
+    np.testing.assert_allclose(grasps[0], (-0.115, 0.1), atol=1e-6)
+    np.testing.assert_allclose(grasps[1], (-0.2, 0.1), atol=1e-6)
+    np.testing.assert_allclose(grasps[2], (-0.285, 0.1), atol=1e-6)
+
+
+def test_flatten_grasps_turn_with_a_relayed_sock_and_follow_a_dragged_one():
+    exe = Executive(None, scene=None, table=type("T", (), {"socks": [0]})())
+    exe._flatten_grasps.append((np.array([0.1, 0.0]), np.array([0.05, 0.0])))
+    exe._track({"seq": 1, "socks": [{"id": "a", "centroid_table_m": [0.1, 0.0, 0.0]}]})
+    exe._track({"seq": 2, "socks": [{"id": "a", "centroid_table_m": [0.18, 0.0, 0.0]}]})  # dragged
+    (at, off), = exe._flatten_grasps
+    np.testing.assert_allclose(at, (0.18, 0.0))
+    np.testing.assert_allclose(off, (0.05, 0.0))
+    # a relay turns the sock half round about its centroid: the point tried turns with it
+
+    class Scene:
+        def execute(self, plan):
+            return {"points": {w.label: w.xyz_m for w in plan.waypoints}, "max_tracking_error_m": 0.0}
+
+    class Table:
+        socks = [0]
+
+        def apply(self, primitive, points, *, turn_rad):
+            from sim.rules import Outcome
+            return Outcome(primitive, True, "turned")
+
+    exe.scene, exe.table = Scene(), Table()
+    import primitives
+    plan = primitives.plan_relay({"id": "a"}, grasp_xy_m=(0.18, 0.0), turn_rad=np.pi)
+    exe.execute("relay", plan, [np.array([0.18, 0.0]), np.array([0.18, 0.0])])
+    (at, off), = exe._flatten_grasps
+    np.testing.assert_allclose(at, (0.18, 0.0))
+    np.testing.assert_allclose(off, (-0.05, 0.0), atol=1e-9)
 
 
 def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
@@ -258,31 +352,18 @@ def test_tries_follow_a_sock_that_was_moved_to_its_new_place():
     assert exe._stuck(np.array([0.08, 0.0])) == 0 and exe._stuck(np.array([0.4, 0.2])) == 1
 
 
-def test_a_failed_flatten_is_regrasped_to_either_side_along_the_bunch():
-    from sim.executive import opening_shifted, principal_axis
-    from tests.test_primitives_plans import make_sock
-    from tests.test_sim_diagnosis import K, to_px
-
-    # a bunch lying along x from -0.3 to -0.1 m; the perceived opening in its middle
-    outline = np.array([[-0.3, 0.08], [-0.1, 0.08], [-0.1, 0.12], [-0.3, 0.12]])
-    np.testing.assert_allclose(np.abs(principal_axis(outline)), (1.0, 0.0), atol=1e-9)
-    sock = make_sock("k", opening=(-0.2, 0.1), toe=None, mode="bunched")
-    sock.update(centroid_table_m=[-0.2, 0.1, 0.0], contour_px=to_px(outline).tolist())
-    moved = opening_shifted(sock, shift_m=-0.05, axis=(2.0, 0.0))
-    np.testing.assert_allclose(moved["landmarks"]["opening"]["table_m"], [-0.25, 0.1, 0.0])
-    assert sock["landmarks"]["opening"]["table_m"] == [-0.2, 0.1, 0.0]   # input unchanged
-    scene = type("Scene", (), {"camera": type("Cam", (), {"k": K, "height_m": 1.0})()})()
-    grasps = []
-    for n_tries in range(4):
-        exe = Executive(None, scene=scene, table=type("T", (), {"socks": [0]})())
-        # earlier tries, each dragged the sock aside (so it is not stuck), carried to its place
-        exe._carried += [("flatten", np.array([-0.2, 0.1]))] * n_tries
-        if n_tries % 3 == 0:
-            continue        # the first try of a cycle asks the daemon (not scripted here)
-        (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
-        assert primitive == "flatten"
-        grasps.append(plan.find("grasp").xyz_m[0])
-    np.testing.assert_allclose(sorted(grasps), [-0.25, -0.15])   # one side, then the other
+def test_a_try_is_counted_once_when_the_perceived_centroid_jitters():
+    # the perceived centroid of a sock that did not move wanders by a few cm between looks
+    exe = Executive(None, scene=None, table=type("T", (), {"socks": [0]})())
+    exe._track({"seq": 1, "socks": [{"id": "a", "centroid_table_m": [0.0, 0.0, 0.0]}]})
+    exe._attempts.append(("pair", np.array([0.0, 0.0])))
+    for x in (0.03, 0.0, 0.03, 0.055, 0.03):
+        exe._track({"seq": 2, "socks": [{"id": "a", "centroid_table_m": [x, 0.0, 0.0]}]})
+        assert exe._tries_near("pair", np.array([x, 0.0])) == 1, x
+    # dragged 10 cm, then 10 cm more: the one try goes along, once
+    for x in (0.13, 0.23):
+        exe._track({"seq": 3, "socks": [{"id": "a", "centroid_table_m": [x, 0.0, 0.0]}]})
+        assert exe._tries_near("pair", np.array([x, 0.0])) == 1, x
 
 
 def test_pairs_the_daemon_rates_near_zero_are_not_binned():
@@ -302,7 +383,7 @@ def test_pairs_the_daemon_rates_near_zero_are_not_binned():
     assert [plan.sock_ids for _, plan, _ in exe._pairs(msg)] == [("s1", "s0")]
 
 
-def test_refused_socks_seen_heel_up_are_smoothed_sideways_when_no_pair_is_left():
+def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_when_several_wait():
     from tests.test_primitives_plans import make_sock
 
     up = make_sock("u", opening=(-0.3, 0.1), toe=(-0.1, 0.1), mode="heel_up")
@@ -313,6 +394,24 @@ def test_refused_socks_seen_heel_up_are_smoothed_sideways_when_no_pair_is_left()
     exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
     exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
     (primitive, plan, places), = exe._pairs(msg)
-    assert primitive == "smooth" and plan.sock_ids == ("u",)
+    assert primitive == "smooth" and plan.sock_ids == ("u",)     # the heel-up one first
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.3, 0.1))
+    # it slipped (the sock still lies there): once more, at the other end
     exe._attempts += [("smooth", np.asarray(p)) for p in places]
-    assert exe._pairs(msg) == []            # once per sock
+    session.bodies.append({"frame_seq": 4, "pairs": [], "strays": ["u", "s"]})
+    (primitive, plan, places), = exe._pairs(msg)
+    assert plan.sock_ids == ("u",)
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.1, 0.1))
+    # slipped twice: no heel-up sock is left to smooth, and two socks wait: the sideways one
+    exe._attempts += [("smooth", np.asarray(p)) for p in places]
+    session.bodies.append({"frame_seq": 4, "pairs": [], "strays": ["u", "s"]})
+    (primitive, plan, places), = exe._pairs(msg)
+    assert primitive == "smooth" and plan.sock_ids == ("s",)
+    # smoothed and moved (its try carried to where it lies): never again; a lone stray is left alone
+    exe._carried += [("smooth", np.asarray(p)) for p in places]
+    session.bodies.append({"frame_seq": 4, "pairs": [], "strays": ["u", "s"]})
+    assert exe._pairs(msg) == []
+    lone = Executive(_ScriptedSession([{"frame_seq": 4, "pairs": [], "strays": ["s"]}]), scene=None,
+                     table=type("T", (), {"socks": []})())
+    lone._inbox = exe._inbox
+    assert lone._pairs(msg) == []
