@@ -71,9 +71,6 @@ def appearance_landmarks(patch_responses: dict, *, mode: str) -> dict:
     return out
 
 
-def _best(fits, model: str):
-    finite = [f for f in fits if f.model == model and np.isfinite(f.cost)]
-    return min(finite, key=lambda f: f.cost) if finite else None
 
 
 def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_contour: bool):
@@ -91,7 +88,7 @@ def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_conto
             fits, obs = fitter.fit_models(rgb, region, px_per_mm=ppm, mode="bunched")
             preds["bunched_cpu_ms"] = (time.process_time() - c0) * 1e3
             preds["appearance"] = appearance_landmarks(obs.patches, mode=mode)
-            best = _best(fits, "bunched")
+            best = fitter.choose_fit(fits, region, model="bunched")
             preds["model_known"] = dict(best.landmarks_px) if best else {}
             preds["model_unknown"] = preds["model_known"]
         else:
@@ -100,7 +97,7 @@ def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_conto
             sock_fit = fitter.to_sock_fit(fits, obs, rgb, region, mode=None)
             timing = ((time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3)
             preds["appearance"] = appearance_landmarks(obs.patches, mode=mode)
-            known = _best(fits, "side" if mode == "sideways" else "heel")
+            known = fitter.choose_fit(fits, region, model="side" if mode == "sideways" else "heel")
             preds["model_known"] = dict(known.landmarks_px) if known else {}
             preds["model_unknown"] = ({n: np.array(l.px) for n, l in sock_fit.landmarks.items()}
                                       if sock_fit.ok else {})
@@ -111,7 +108,8 @@ def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_conto
         if need_contour:
             cfits, _ = shape_fitter.fit_models(rgb, region, px_per_mm=ppm,
                                                mode="bunched" if mode == "bunched" else mode)
-            best = _best(cfits, {"sideways": "side", "bunched": "bunched"}.get(mode, "heel"))
+            best = shape_fitter.choose_fit(cfits, region,
+                                           model={"sideways": "side", "bunched": "bunched"}.get(mode, "heel"))
             preds["contour"] = dict(best.landmarks_px) if best else {}
     except CannotFit as exc:
         log.warning("sock %s %s cannot be fitted: %s", sample.sock_id, mode, exc)
@@ -148,7 +146,7 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
         regions = segment_socks(rgb, px_per_mm=px_per_mm, background="auto")
         entry = {"image": path.name, "px_per_mm_assumed": round(px_per_mm, 3),
                  "n_regions": len(regions)}
-        canvas = small.copy()
+        canvas = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
         if regions:
             region = max(regions, key=lambda r: r.area_px)
             fit = fitter.fit(rgb, region, px_per_mm=px_per_mm, mode="sideways")

@@ -56,6 +56,15 @@ class FitSettings:
     bunched_max_sweeps_per_phase / bunched_min_improvement : the same for the bunched model, whose
         flatter, appearance-led cost needs the finer descent (world 1.4, socks 50-79: 49 vs 53 of
         60 bunched openings)
+    check_ends : report a heel up / down fit only with its ends the right way round when one
+        such start exists: the opening's corners (cut square) fuller of sock than the toe's
+        (rounded; ``sockmodel_fit.tube_end_corner_fills``). The mean contour distance barely
+        tells the ends of a long, deformed straight tube apart: all 4 toe misses of 236 heel up
+        / down images of the development socks (world 1.5, 59 socks never in a benchmark test
+        split) were end-for-end flips, 0.02-0.03 cheaper than the right way round; their fills
+        said opening < toe, those of every correct fit opening > toe (by 0.17 or more). Side
+        fits are left alone: their bend and heel corner already fix the ends (118 of 118 there)
+        and the fills misread one whose toe tip was fitted past the sock's
     """
 
     weights: sf.CostWeights = sf.CostWeights()
@@ -73,6 +82,7 @@ class FitSettings:
     bunched_opening_fractions: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
     bunched_max_sweeps_per_phase: int | tuple[int, ...] = 12
     bunched_min_improvement: float = 1e-12
+    check_ends: bool = True
 
 
 @dataclass(frozen=True)
@@ -135,16 +145,19 @@ def approach_angles(mask: np.ndarray, points_px: np.ndarray, contour_px: np.ndar
     d = np.linalg.norm(contour_px[None, :, :] - points_px[:, None, :], axis=2)
     edge = contour_px[np.argmin(d, axis=1)]
     h, w = mask.shape
-    x0 = int(max(0, np.floor(edge[:, 0].min()) - 12))
-    x1 = int(min(w, np.ceil(edge[:, 0].max()) + 13))
-    y0 = int(max(0, np.floor(edge[:, 1].min()) - 12))
-    y1 = int(min(h, np.ceil(edge[:, 1].max()) + 13))
-    crop = cv2.GaussianBlur(mask[y0:y1, x0:x1].astype(np.float32), (11, 11), 0)
-    dx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
-    dy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
-    ix = np.clip(np.round(edge[:, 0]).astype(int) - x0, 0, crop.shape[1] - 1)
-    iy = np.clip(np.round(edge[:, 1]).astype(int) - y0, 0, crop.shape[0] - 1)
-    return np.arctan2(-dy[iy, ix], dx[iy, ix]).astype(np.float64)
+    out = np.empty(len(edge))
+    # a window of 12 px about each edge point: the blur (5 px) and Scharr (1 px) reach 6 px, so
+    # the gradient there equals the one on the whole mask, at a few hundred pixels per point
+    for i, (ex, ey) in enumerate(edge):
+        x0, x1 = int(max(0, np.floor(ex) - 12)), int(min(w, np.ceil(ex) + 13))
+        y0, y1 = int(max(0, np.floor(ey) - 12)), int(min(h, np.ceil(ey) + 13))
+        crop = cv2.GaussianBlur(mask[y0:y1, x0:x1].astype(np.float32), (11, 11), 0)
+        ix = min(max(int(np.round(ex)) - x0, 0), crop.shape[1] - 1)
+        iy = min(max(int(np.round(ey)) - y0, 0), crop.shape[0] - 1)
+        dx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)[iy, ix]
+        dy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)[iy, ix]
+        out[i] = np.arctan2(-dy, dx)
+    return out
 
 
 class SockModelFitter:
@@ -298,10 +311,9 @@ class SockModelFitter:
     def to_sock_fit(self, fits: list[ModelFit], obs: sf.SockObservation, rgb: np.ndarray,
                     region: SockRegion, *, mode: str | None) -> SockFit:
         """Pick the best start and turn it into a :class:`SockFit` with angles and confidences."""
-        finite = [f for f in fits if np.isfinite(f.cost)]
-        if not finite:
+        best = self.choose_fit(fits, region)
+        if best is None:
             return SockFit(ok=False, mode=None, reason="no legal configuration of the sock model")
-        best = min(finite, key=lambda f: f.cost)
         if best.shape_mm > self.settings.max_shape_residual_mm:
             return SockFit(ok=False, mode=None, cost=best.cost, reason=(
                 f"contour does not fit the {best.model} model (mean distance {best.shape_mm:.1f} mm"
@@ -320,6 +332,32 @@ class SockModelFitter:
                      for n, p, t, c in zip(names, pts, thetas, conf)}
         return SockFit(ok=True, mode=out_mode, landmarks=landmarks, polygon_px=best.polygon_px,
                        cost=best.cost)
+
+    def choose_fit(self, fits: list[ModelFit], region: SockRegion, *,
+                   model: str | None = None) -> ModelFit | None:
+        """The fit to report among every start's ``fits`` (from :meth:`fit_models`), or None
+        when none is legal.
+
+        In each model family the least cost wins; with ``settings.check_ends`` a heel up / down
+        start whose ends the mask contradicts (the opening's corners emptier than the toe's)
+        wins only when every legal heel start does. The family of least cost then
+        wins; ``model`` ("side", "heel" or "bunched") picks one family (the model known).
+        """
+        if model is not None and model not in ("side", "heel", "bunched"):
+            raise ValueError(f"model must be 'side', 'heel', 'bunched' or None, got {model!r}")
+        chosen = []
+        for family in ("side", "heel", "bunched"):
+            if model is not None and family != model:
+                continue
+            legal = [f for f in fits if f.model == family and np.isfinite(f.cost)]
+            if not legal:
+                continue
+            if self.settings.check_ends and family == "heel":
+                fills = sf.tube_end_corner_fills(region.mask, np.array([f.params for f in legal]))
+                agree = [f for f, (at_opening, at_toe) in zip(legal, fills) if at_opening > at_toe]
+                legal = agree or legal
+            chosen.append(min(legal, key=lambda f: f.cost))
+        return min(chosen, key=lambda f: f.cost) if chosen else None
 
     def heel_up_or_down(self, obs: sf.SockObservation, fit: ModelFit) -> str:
         """heel_up or heel_down: the heel up / down classifier on the fitted opening and toe

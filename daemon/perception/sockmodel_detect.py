@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from daemon.perception.distance import chi2_distances
+from daemon.perception.distance import ReferenceHistograms, chi2_distances
 from daemon.perception.modelio import load_model, save_model
 from daemon.perception.svm import SvmModel, svm_arrays, svm_from_arrays
 from daemon.perception.color import N_BINS as N_COLOUR_BINS
@@ -131,9 +131,14 @@ def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int) -> SockCrop:
 
 def patch_crop(rgb: np.ndarray, mask: np.ndarray, *, px_per_mm: float,
                patches: PatchSettings = DEFAULT_PATCHES) -> SockCrop:
-    """The crop every patch of this sock fits in (padded by the larger patch radius)."""
-    pad = int(np.ceil(max(patches.contour_radius_mm, patches.interior_radius_mm) * px_per_mm)) + 2
-    return sock_crop(rgb, mask, pad_px=pad)
+    """The crop every patch statistic of this sock reads from.
+
+    Patch statistics count sock pixels only, so the crop is the mask's bounding box padded by
+    one pixel (the LBP neighbours of its edge pixels): the same features as a crop padded by the
+    patch radius, with a fifth to a third fewer pixels for the LBP, hue and grey passes.
+    ``px_per_mm`` and ``patches`` are kept for the callers' signature.
+    """
+    return sock_crop(rgb, mask, pad_px=1)
 
 
 def _gather(crop: SockCrop, centres_px: np.ndarray, radius_px: float):
@@ -329,6 +334,8 @@ class LandmarkDetectors:
         self.patches = patches
         self.meta = dict(meta or {})
         self.heel_side = heel_side
+        #: names -> the support vectors of those detectors, prepared once for fast distances
+        self._references: dict[tuple[str, ...], ReferenceHistograms] = {}
 
     def feature_params(self) -> dict:
         """The feature settings a stored model must have been trained with."""
@@ -389,15 +396,22 @@ class LandmarkDetectors:
 
     def _probabilities(self, names: list[str], features: np.ndarray) -> list[np.ndarray]:
         """Platt probabilities of several chi2 detectors on the same features, with one
-        chi-squared distance pass over all their support vectors (same values as
-        ``SvmModel.predict_proba``, fewer passes)."""
+        chi-squared distance pass over all their support vectors (``ReferenceHistograms`` in
+        float32, prepared once per set of detectors: decision values within ~1e-5 of
+        ``SvmModel.predict_proba``'s float64 ones, about twice as fast)."""
+        key = tuple(names)
         svms = [self.svms[n] for n in names]
-        dist = chi2_distances(features, np.vstack([m.support_vectors for m in svms]))
+        reference = self._references.get(key)
+        if reference is None:
+            reference = self._references[key] = ReferenceHistograms(
+                np.vstack([m.support_vectors for m in svms]))
+        dist = reference.chi2_distances(features)
         out, start = [], 0
         for m in svms:
             stop = start + len(m.dual_coef)
-            decision = np.exp(-m.gamma * dist[:, start:stop]) @ m.dual_coef + m.intercept
-            out.append(m.probability(decision))
+            kernel = np.exp(-np.float32(m.gamma) * dist[:, start:stop])
+            decision = kernel @ m.dual_coef.astype(np.float32) + m.intercept
+            out.append(m.probability(decision.astype(np.float64)))
             start = stop
         return out
 

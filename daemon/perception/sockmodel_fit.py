@@ -730,6 +730,61 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
 
 
 # ---------------------------------------------------------------------------------------------
+# which end is the toe: the corners of the two ends
+
+
+def tube_end_corner_fills(mask: np.ndarray, params: np.ndarray, *, depth: float = 0.35,
+                          lateral: float = 0.35, n_samples: int = 7) -> np.ndarray:
+    """How much of the two corners at each end of side / heel tubes the sock mask fills.
+
+    At each end the corners are the squares reaching ``depth`` half widths back from the tip
+    and ``lateral`` half widths in from either side, read on an ``n_samples`` x ``n_samples``
+    grid each (nearest pixel; points off the image count empty). A sock's opening is cut square,
+    so the mask fills its corners; its toe is rounded with a corner radius of more than half
+    the half width, which leaves most of the corner squares empty (a toe of radius 0.6 half
+    widths fills about half of them, a round one about a tenth).
+
+    Parameters
+    ----------
+    mask : (H, W) bool, the sock
+    params : (K, 8) float64 side / heel parameters (pixels, ``SIDE_PARAMS``)
+
+    Returns
+    -------
+    (K, 2) float64 in [0, 1]: the fill at the opening end, at the toe end
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or mask.dtype != np.bool_:
+        raise ValueError(f"mask needs shape (H, W) and dtype bool, got {mask.shape} {mask.dtype}")
+    params = np.asarray(params, dtype=np.float64)
+    if params.ndim != 2 or params.shape[1] != len(geo.SIDE_PARAMS):
+        raise ValueError(f"params need shape (K, {len(geo.SIDE_PARAMS)}), got {params.shape}")
+    if n_samples < 2:
+        raise ValueError(f"n_samples needs at least 2, got {n_samples}")
+    fr = geo.tube_frames(params)
+    half = 0.5 * params[:, 7]
+    back = np.linspace(0.0, depth, n_samples)
+    side = np.linspace(1.0 - lateral, 1.0, n_samples)
+    b, t = (v.ravel() for v in np.meshgrid(back, side))
+    t = np.concatenate([t, -t])                                  # both corners
+    b = np.concatenate([b, b])
+    h, w = mask.shape
+    out = np.empty((len(params), 2))
+    # the opening end points out along -u_leg, the toe end along +u_foot
+    for col, (tip, out_dir) in enumerate(((params[:, 4:6], -fr["u_leg"]),
+                                          (params[:, 0:2], fr["u_foot"]))):
+        normal = np.stack([-out_dir[:, 1], out_dir[:, 0]], axis=1)
+        pts = (tip[:, None, :] - (b[None, :, None] * half[:, None, None]) * out_dir[:, None, :]
+               + (t[None, :, None] * half[:, None, None]) * normal[:, None, :])
+        ix = np.round(pts[..., 0]).astype(np.intp)
+        iy = np.round(pts[..., 1]).astype(np.intp)
+        on = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        filled = np.where(on, mask[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)], False)
+        out[:, col] = filled.mean(axis=1)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # initialisation from the principal axes of the contour
 
 
