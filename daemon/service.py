@@ -437,10 +437,12 @@ class Daemon:
             s = socks[a.id]
             table = s["centroid_table_m"]
             try:
+                # seen when the frame arrived, however long the inventory thread took to get here
                 self.inventory.add(a.signature, camera=camera, px=s["centroid_px"],
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
-                                   flat=None if s["mode"] is None else s["mode"] != "bunched")
+                                   flat=None if s["mode"] is None else s["mode"] != "bunched",
+                                   seen_s=message["received_ns"] / 1e9)
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
                 self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")

@@ -55,9 +55,12 @@ def test_threaded_sightings_equal_the_inline_ones():
         worker.join(5)
     assert not worker.is_alive()
     assert len(inline_inv.added) == len(threaded_inv.added) == 3
+    received_s = transport.on(PERCEPTION)[0]["received_ns"] / 1e9
     for a, b in zip(inline_inv.added, threaded_inv.added):
-        assert {k: v for k, v in a.items() if k not in ("signature", "thread")} == \
-               {k: v for k, v in b.items() if k not in ("signature", "thread")}
+        # the sighting's time is the frame's arrival, not when the inventory thread got to it
+        assert b["seen_s"] == received_s
+        assert {k: v for k, v in a.items() if k not in ("signature", "thread", "seen_s")} == \
+               {k: v for k, v in b.items() if k not in ("signature", "thread", "seen_s")}
         np.testing.assert_array_equal(a["signature"], b["signature"])
         assert b["thread"] == "inv-test"
     status = threaded.status()

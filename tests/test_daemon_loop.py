@@ -25,8 +25,10 @@ class FakeInventory:
         self.added = []
         self.closed = False
 
-    def add(self, signature, *, camera, table_m=None, px=None, inside_out=None, bunched=None, flat=None):
-        self.added.append({"camera": camera, "table_m": table_m, "inside_out": inside_out, "bunched": bunched})
+    def add(self, signature, *, camera, table_m=None, px=None, inside_out=None, bunched=None, flat=None,
+            seen_s=None):
+        self.added.append({"camera": camera, "table_m": table_m, "inside_out": inside_out, "bunched": bunched,
+                           "seen_s": seen_s})
 
     def list_socks(self, *, waiting_only=False):
         return []
