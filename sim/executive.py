@@ -363,10 +363,13 @@ class Executive:
         self.request_timeout_s = request_timeout_s
         #: (primitive, where the sock was) of every try; tries carried to where a moved sock went
         self._attempts: list[tuple[str, np.ndarray]] = []
-        self._carried: list[tuple[str, np.ndarray]] = []
+        #: (index into ``_attempts``, where that sock lies now) of the tries that moved with a sock
+        self._carried: list[tuple[int, np.ndarray]] = []
         #: (where the sock was, grasp point minus that) of every flatten try; moved and turned
         #: with the sock (a failed flatten drags a bunch aside, a relay turns it)
         self._flatten_grasps: list[tuple[np.ndarray, np.ndarray]] = []
+        #: (grasp on A, placement on B) table points of every pair try
+        self._pair_tries: list[tuple[np.ndarray, np.ndarray]] = []
         self.report = LoopReport(n_socks=len(table.socks))
         self._stamp_ns = 0
         self._look_ids: dict = {}
@@ -437,14 +440,13 @@ class Executive:
                 continue
             used_g.add(i)
             used_n.add(j)
-            # a try already counted at the new place (the perceived centroid jittered by a few
-            # cm) is not carried again, and a carried try moves rather than doubles: on seed 0
-            # a pair's tries were counted twice, so its retries skipped the end choices that held
-            self._carried = [(p, new[j] if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M else at)
-                             for p, at in self._carried]
-            self._carried += [(p, new[j]) for p, at in self._attempts
-                              if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M and p != "relay"
-                              and np.linalg.norm(at - new[j]) >= SAME_SOCK_RADIUS_M]
+            # carried tries keep their identity (each counts once, however often the sock moves
+            # or wanders back near where it was tried: on seed 0 a pair's tries were counted
+            # twice, so its retries skipped the end choice that would have held)
+            self._carried = [(k, new[j] if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M else at)
+                             for k, at in self._carried]
+            self._carried += [(k, new[j]) for k, (p, at) in enumerate(self._attempts)
+                              if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M and p != "relay"]
             self._flatten_grasps = [(new[j] if np.linalg.norm(at - gone[i]) < SAME_SOCK_RADIUS_M else at, off)
                                     for at, off in self._flatten_grasps]
 
@@ -452,8 +454,11 @@ class Executive:
     def _tries_near(self, primitive: str, xy) -> int:
         if xy is None:
             return 0
-        return sum(1 for p, at in self._attempts + self._carried
-                   if p == primitive and np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M)
+        near = {k for k, (p, at) in enumerate(self._attempts)
+                if p == primitive and np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M}
+        near |= {k for k, at in self._carried
+                 if self._attempts[k][0] == primitive and np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M}
+        return len(near)
 
     def _allowed(self, primitive: str, sock: dict) -> bool:
         xy = _sock_xy(sock)
@@ -707,12 +712,8 @@ class Executive:
             # names them in, so the retries below go through the four end choices of one pair
             if tuple(_sock_xy(b)) < tuple(_sock_xy(a)):
                 a, b = b, a
-            # tries so far: as perceived, A's ends swapped, B's swapped, both swapped
-            n = max(self._tries_near("pair", _sock_xy(a)), self._tries_near("pair", _sock_xy(b)))
-            a_use = (swapped_ends(a) if n % 2 == 1 else None) or a
-            b_use = (swapped_ends(b) if (n // 2) % 2 == 1 else None) or b
             try:
-                batch.append(("pair", primitives.plan_pair(a_use, b_use), [_sock_xy(a), _sock_xy(b)]))
+                batch.append(("pair", self._plan_pair_untried(a, b), [_sock_xy(a), _sock_xy(b)]))
                 used |= set(ids[:2])
             except primitives.PlanError as exc:
                 log.info("pair %s-%s not planned: %s", a["id"], b["id"], exc)
@@ -724,6 +725,27 @@ class Executive:
                      frame.get("seq"), len(by_id), sorted(str(s.get("mode")) for s in by_id.values()),
                      len(pairs), ("; unusable: " + "; ".join(skipped)) if skipped else "")
         return batch
+
+    def _plan_pair_untried(self, a: dict, b: dict) -> primitives.Plan:
+        """The pair plan for the first end choice (as perceived, A's ends swapped, B's, both)
+        whose grasp on A and placement on B have not been tried together (each within
+        ``REGRASP_CLEARANCE_M``). Kept as table points, not as choices relative to the
+        perception: the daemon's opening of a flat sock can flip to its toe between looks, and a
+        retry counted from the perception then went back to a combination that had failed."""
+        choices = [(a, b), (swapped_ends(a), b), (a, swapped_ends(b)),
+                   (swapped_ends(a), swapped_ends(b))]
+        plans = []
+        for a_use, b_use in choices:
+            if a_use is None or b_use is None:
+                continue
+            plan = primitives.plan_pair(a_use, b_use)
+            grasp = np.asarray(plan.find("grasp").xyz_m[:2])
+            place = np.asarray(plan.find("place_on_mate").xyz_m[:2])
+            if not any(np.linalg.norm(grasp - g) < REGRASP_CLEARANCE_M
+                       and np.linalg.norm(place - q) < REGRASP_CLEARANCE_M for g, q in self._pair_tries):
+                return plan
+            plans.append(plan)
+        return plans[0]
 
     def _smooth_strays(self, reply: dict, by_id: dict) -> list[tuple[str, primitives.Plan, list]]:
         """When no pair is left to bin, lay the refused flat socks out sideways by their opening
@@ -798,6 +820,9 @@ class Executive:
             rot = np.array([[c, -s_], [s_, c]])
             self._flatten_grasps = [(places[1], rot @ off) if np.linalg.norm(at - places[0]) < STUCK_RADIUS_M
                                     else (at, off) for at, off in self._flatten_grasps]
+        if primitive == "pair":
+            self._pair_tries.append((np.asarray(points["grasp"][:2], dtype=np.float64),
+                                     np.asarray(points["place_on_mate"][:2], dtype=np.float64)))
         if primitive == "flatten" and places and places[0] is not None:
             at = np.asarray(places[0], dtype=np.float64)
             self._flatten_grasps.append((at, np.asarray(points["grasp"][:2], dtype=np.float64) - at))

@@ -205,20 +205,31 @@ def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
 def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_names_the_socks():
     from tests.test_primitives_plans import make_sock
 
-    a = make_sock("a", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
-    b = make_sock("b", opening=(0.2, -0.1), toe=(0.4, -0.1))
-    a["centroid_table_m"], b["centroid_table_m"] = [-0.2, 0.1, 0.0], [0.3, -0.1, 0.0]
-    msg = {"seq": 3, "socks": [a, b]}
-    session = _ScriptedSession([{"frame_seq": 3, "pairs": [{"sock_ids": ["a", "b"], "cost": 0.1}]},
-                                {"frame_seq": 3, "pairs": [{"sock_ids": ["b", "a"], "cost": 0.1}]}])
-    exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
-    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
-    first = exe._pairs(msg)[0]
-    np.testing.assert_allclose(first[1].find("grasp").xyz_m[:2], (-0.3, 0.1))
-    exe._attempts += [("pair", np.asarray(p)) for p in first[2]]   # the try failed: still there
-    second = exe._pairs(msg)[0]
-    assert second[1].sock_ids == ("a", "b")
-    np.testing.assert_allclose(second[1].find("grasp").xyz_m[:2], (-0.1, 0.1))   # A's other end
+    def looks(b_flipped):
+        a = make_sock("a", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
+        # the daemon's opening of B flips to its toe between looks (seed 0 of the benchmark)
+        b = make_sock("b", opening=(0.4, -0.1), toe=(0.2, -0.1)) if b_flipped else \
+            make_sock("b", opening=(0.2, -0.1), toe=(0.4, -0.1))
+        a["centroid_table_m"], b["centroid_table_m"] = [-0.2, 0.1, 0.0], [0.3, -0.1, 0.0]
+        return {"seq": 3, "socks": [a, b]}
+
+    replies = [{"frame_seq": 3, "pairs": [{"sock_ids": ids, "cost": 0.1}]}
+               for ids in (["a", "b"], ["b", "a"], ["a", "b"], ["b", "a"])]
+    exe = Executive(_ScriptedSession(replies), scene=None, table=type("T", (), {"socks": []})())
+    tried = set()
+    for n, b_flipped in enumerate((True, False, True, True)):
+        msg = looks(b_flipped)
+        exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq, m=msg: m})()
+        (_, plan, places), = exe._pairs(msg)
+        assert plan.sock_ids == ("a", "b")                  # A: the sock further left
+        choice = (tuple(plan.find("grasp").xyz_m[:2]), tuple(plan.find("place_on_mate").xyz_m[:2]))
+        assert choice not in tried, (n, choice)
+        tried.add(choice)
+        # the try failed (as execute records it): the socks are still there
+        exe._attempts += [("pair", np.asarray(p)) for p in places]
+        exe._pair_tries.append(tuple(np.asarray(c) for c in choice))
+    assert {g for g, _ in tried} == {(-0.3, 0.1), (-0.1, 0.1)}
+    assert {q for _, q in tried} == {(0.2, -0.1), (0.4, -0.1)}
 
 
 def _scene_k():
@@ -294,7 +305,8 @@ def test_failed_flattens_of_a_dragged_bunch_walk_through_points_not_tried_yet():
     exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
     for n_tries in range(1, 4):
         # each try dragged the sock (so it is not stuck); its tries came along to this place
-        exe._carried.append(("flatten", np.array([-0.2, 0.1])))
+        exe._attempts.append(("flatten", np.array([0.3, -0.3 + 0.1 * n_tries])))   # far away
+        exe._carried.append((len(exe._attempts) - 1, np.array([-0.2, 0.1])))
         held = np.asarray(grasps[-1] if grasps else (-0.28, 0.1))
         exe._flatten_grasps.append((np.array([-0.2, 0.1]), held - (-0.2, 0.1)))
         (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
@@ -360,8 +372,8 @@ def test_a_try_is_counted_once_when_the_perceived_centroid_jitters():
     for x in (0.03, 0.0, 0.03, 0.055, 0.03):
         exe._track({"seq": 2, "socks": [{"id": "a", "centroid_table_m": [x, 0.0, 0.0]}]})
         assert exe._tries_near("pair", np.array([x, 0.0])) == 1, x
-    # dragged 10 cm, then 10 cm more: the one try goes along, once
-    for x in (0.13, 0.23):
+    # dragged 10 cm, 10 cm more, and back near where it was tried: the one try goes along, once
+    for x in (0.13, 0.23, 0.13, 0.04):
         exe._track({"seq": 3, "socks": [{"id": "a", "centroid_table_m": [x, 0.0, 0.0]}]})
         assert exe._tries_near("pair", np.array([x, 0.0])) == 1, x
 
@@ -408,7 +420,8 @@ def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_wh
     (primitive, plan, places), = exe._pairs(msg)
     assert primitive == "smooth" and plan.sock_ids == ("s",)
     # smoothed and moved (its try carried to where it lies): never again; a lone stray is left alone
-    exe._carried += [("smooth", np.asarray(p)) for p in places]
+    exe._attempts.append(("smooth", np.array([0.5, 0.4])))                    # where it was
+    exe._carried += [(len(exe._attempts) - 1, np.asarray(p)) for p in places]
     session.bodies.append({"frame_seq": 4, "pairs": [], "strays": ["u", "s"]})
     assert exe._pairs(msg) == []
     lone = Executive(_ScriptedSession([{"frame_seq": 4, "pairs": [], "strays": ["s"]}]), scene=None,
