@@ -36,10 +36,13 @@ log = logging.getLogger("sockd.sim")
 SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
-#: a failed flatten is regrasped at the bunch's far end, its middle and its near end, this far
-#: (m) inside the perceived region (world 1.5: bunched openings perceived 30-100 mm off the rim,
-#: often at the other end)
-BUNCH_END_INSET_M = 0.015
+#: a failed flatten is regrasped across the bunch at these shares of its length, from the end
+#: nearer the perceived opening (world 1.5: bunches 160-280 mm long, the rolled-back rim across
+#: them 0.2-0.5 of the length from one end; the perceived opening 30-100 mm off it on a third of
+#: the looks): with the 35 mm tolerance the three cover the rim wherever it lies in that range
+BUNCH_REGRASP_SHARES = (0.3, 0.5, 0.7)
+#: regrasp points lie at least this far (m) inside the perceived region
+BUNCH_INSET_M = 0.015
 #: a regrasp point is new when it lies this far (m) from every point tried on the same sock
 REGRASP_CLEARANCE_M = 0.03
 #: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
@@ -288,21 +291,24 @@ def polygon_centroid(points) -> np.ndarray:
     return ((p + q) * cross[:, None]).sum(axis=0) / (6.0 * area)
 
 
-def bunch_regrasp_points(region_m, opening_xy, *, inset_m: float = BUNCH_END_INSET_M) -> list:
-    """Where to regrasp a bunch whose flatten failed: its far end (from the perceived opening),
-    its middle and its near end, on its principal axis, each at least ``inset_m`` inside.
+def bunch_regrasp_points(region_m, opening_xy, *, shares=BUNCH_REGRASP_SHARES,
+                         inset_m: float = BUNCH_INSET_M) -> list:
+    """Where to regrasp a bunch whose flatten failed: points on its principal axis at ``shares``
+    of its length from the end nearer the perceived opening, each at least ``inset_m`` inside
+    the outline (a point of the axis off the cloth moves to the nearest place on it).
 
     Parameters
     ----------
     region_m : (N, 2) float64, the perceived outline on the table (m), N >= 3
     opening_xy : (2,) the perceived opening (m)
+    shares : fractions of the length, in the order to try
     inset_m : how far inside the outline a point must lie (m)
 
     Returns
     -------
-    list of ``(xy (2,) float64, approach (2,) float64 unit)``, the approach pointing into the
-    bunch (the far and near ends: towards its middle; the middle: from the near end to the far).
-    Empty when the outline has no extent.
+    list of ``(xy (2,) float64, approach (2,) float64 unit)``, one per share; the approach points
+    along the bunch, from the near end towards the far one (a pull draws the cloth back over the
+    near end).
     """
     region = np.asarray(region_m, dtype=np.float64).reshape(-1, 2)
     if len(region) < 3:
@@ -311,16 +317,12 @@ def bunch_regrasp_points(region_m, opening_xy, *, inset_m: float = BUNCH_END_INS
     centre = polygon_centroid(region)
     t = (region - centre) @ axis
     t_open = float((np.asarray(opening_xy, dtype=np.float64).reshape(2) - centre) @ axis)
-    t_lo, t_hi = float(t.min()) + inset_m, float(t.max()) - inset_m
-    if not t_hi > t_lo:
-        return []
-    far, near = (t_hi, t_lo) if abs(t_hi - t_open) >= abs(t_lo - t_open) else (t_lo, t_hi)
+    t_min, t_max = float(t.min()), float(t.max())
+    near, far = (t_min, t_max) if abs(t_open - t_min) <= abs(t_open - t_max) else (t_max, t_min)
     along = axis if far > near else -axis          # from the near end to the far end
-    spots = [(far, -along), (0.5 * (far + near), along), (near, along)]
-    on_axis = np.array([centre + t_at * axis for t_at, _ in spots])
-    # a bent bunch: a point of the axis off the cloth moves to the nearest place on it
+    on_axis = np.array([centre + (near + share * (far - near)) * axis for share in shares])
     inside = nearest_inside(region, on_axis, depth=inset_m, cell=0.002)
-    return [(xy, approach) for xy, (_, approach) in zip(inside, spots)]
+    return [(xy, along.copy()) for xy in inside]
 
 
 def principal_axis(points) -> np.ndarray | None:
@@ -568,10 +570,12 @@ class Executive:
         return diagnosis.pixel_to_table(contour, k=cam.k, height_m=cam.height_m)
 
     def _flatten_regrasp(self, sock: dict, xy) -> dict:
-        """The sock with its opening moved to where a flatten has not tried yet: the perceived
-        opening, else the bunch's far end, middle or near end (:func:`bunch_regrasp_points`),
-        the first one at least ``REGRASP_CLEARANCE_M`` from every point tried on this sock
-        (failing that, the one farthest from them)."""
+        """The sock with its opening moved to where a flatten has not tried yet: across the
+        bunch at 0.3, 0.5 and 0.7 of its length from the end nearer the perceived opening
+        (:func:`bunch_regrasp_points`), the first at least ``REGRASP_CLEARANCE_M`` from every
+        point tried on this sock (failing that, the one farthest from them). The perceived
+        opening itself is not tried again: the first try held it, and a new look's opening of
+        a bunch is as often off as the first."""
         opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
         if opening.get("table_m") is None or region is None:
@@ -579,8 +583,8 @@ class Executive:
         perceived = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)[:2]
         tried = [np.asarray(xy) + off for at, off in self._flatten_grasps
                  if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
-        candidates = [(perceived, None), *bunch_regrasp_points(region, perceived)]
-        if not tried:
+        candidates = bunch_regrasp_points(region, perceived)
+        if not tried or not candidates:
             return sock
 
         def clearance(point):
@@ -591,7 +595,7 @@ class Executive:
                 break
         else:
             point, approach = max(candidates, key=lambda c: clearance(c[0]))
-        return sock if approach is None else with_opening(sock, point, approach)
+        return with_opening(sock, point, approach)
 
     def _plan_relay(self, sock: dict) -> tuple[primitives.Plan, list] | None:
         """Turn the sock half round in place: ``(plan, places)``, places being where the sock is

@@ -260,34 +260,38 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_then_regrasped_where_
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
         assert [primitive for primitive, _, _ in batch] == [expected]
-    # relayed where it was stuck and still called bunched: flattened again, at the far end of
-    # the bunch from the point the first try held (at the perceived opening, turned with it)
+    # relayed where it was stuck and still called bunched: flattened again, across the bunch at
+    # 0.3 of its length from the end nearer the opening it is now seen with (the point the first
+    # try held turned with the sock, to the other end)
     exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
     exe._attempts += [("flatten", np.array([-0.2, 0.1])), ("relay", np.array([-0.2, 0.1]))]
     exe._flatten_grasps.append((np.array([-0.2, 0.1]), np.array([0.085, 0.0])))  # at x = -0.115
     (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
     assert primitive == "flatten"
-    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.285, 0.1), atol=1e-6)
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.24, 0.1), atol=1e-6)
 
 
-def test_bunch_regrasp_points_lie_inside_at_the_far_end_middle_and_near_end():
+def test_bunch_regrasp_points_lie_across_the_bunch_at_shares_of_its_length():
     from sim.executive import bunch_regrasp_points, polygon_centroid, principal_axis
 
     outline = np.array([[-0.3, 0.08], [-0.1, 0.08], [-0.1, 0.12], [-0.3, 0.12]])
     np.testing.assert_allclose(np.abs(principal_axis(outline)), (1.0, 0.0), atol=1e-9)
     np.testing.assert_allclose(polygon_centroid(outline), (-0.2, 0.1), atol=1e-12)
-    (far, a_far), (mid, a_mid), (near, a_near) = bunch_regrasp_points(outline, (-0.28, 0.1))
-    np.testing.assert_allclose(far, (-0.115, 0.1), atol=1e-9)
+    (near, a_near), (mid, a_mid), (far, a_far) = bunch_regrasp_points(outline, (-0.28, 0.1))
+    np.testing.assert_allclose(near, (-0.24, 0.1), atol=1e-9)   # 0.3 of 0.2 m from the near end
     np.testing.assert_allclose(mid, (-0.2, 0.1), atol=1e-9)
-    np.testing.assert_allclose(near, (-0.285, 0.1), atol=1e-9)
-    np.testing.assert_allclose(a_far, (-1.0, 0.0), atol=1e-9)     # into the bunch from its end
-    np.testing.assert_allclose(a_near, (1.0, 0.0), atol=1e-9)
+    np.testing.assert_allclose(far, (-0.16, 0.1), atol=1e-9)
+    for a in (a_near, a_mid, a_far):
+        np.testing.assert_allclose(a, (1.0, 0.0), atol=1e-9)   # from the near end to the far one
+    # the opening seen at the other end: the same points, from that end
+    got = [p for p, _ in bunch_regrasp_points(outline, (-0.11, 0.1))]
+    np.testing.assert_allclose(got, [(-0.16, 0.1), (-0.2, 0.1), (-0.24, 0.1)], atol=1e-9)
     # the same bunch turned and moved: the points turn and move with it
     c, s_ = np.cos(0.7), np.sin(0.7)
     rot = np.array([[c, -s_], [s_, c]])
     moved = outline @ rot.T + (0.3, -0.2)
     got = bunch_regrasp_points(moved, rot @ (-0.28, 0.1) + (0.3, -0.2))
-    for (p, _), q in zip(got, (far, mid, near)):
+    for (p, _), q in zip(got, (near, mid, far)):
         np.testing.assert_allclose(p, rot @ q + (0.3, -0.2), atol=1e-9)
     # an L-shaped bunch: its middle on the axis falls outside, and is moved inside
     ell = np.array([[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.17, 0.2], [0.17, 0.03], [0.0, 0.03]])
@@ -312,10 +316,8 @@ def test_failed_flattens_of_a_dragged_bunch_walk_through_points_not_tried_yet():
         (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
         assert primitive == "flatten"
         grasps.append(plan.find("grasp").xyz_m[:2])
-    # far end, middle, then (the near end lies within 3 cm of the first try) the farthest again
-    np.testing.assert_allclose(grasps[0], (-0.115, 0.1), atol=1e-6)
-    np.testing.assert_allclose(grasps[1], (-0.2, 0.1), atol=1e-6)
-    np.testing.assert_allclose(grasps[2], (-0.285, 0.1), atol=1e-6)
+    # across the bunch at 0.3, 0.5 and 0.7 of its length from the end nearer the opening
+    np.testing.assert_allclose(grasps, [(-0.24, 0.1), (-0.2, 0.1), (-0.16, 0.1)], atol=1e-6)
 
 
 def test_flatten_grasps_turn_with_a_relayed_sock_and_follow_a_dragged_one():
