@@ -34,6 +34,7 @@ from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
 from daemon.perception.pairing import (
     COST_POWER,
     CUES,
+    FLAT_MODES,
     PAPER_CUES,
     SIGNATURE_VERSION,
     default_layout,
@@ -46,6 +47,7 @@ from daemon.perception.pairing import (
 )
 from daemon.perception.pairing_learn import (
     learn_cue_weights_logistic,
+    learn_mode_cue_weights,
     learn_stray_threshold,
     mate_probability,
     precision_recall,
@@ -82,7 +84,8 @@ def _render_scene(task: dict) -> tuple[np.ndarray, np.ndarray]:
     spec = SockSpec.from_json(task["spec"])
     difficulty = WorldDifficulty.from_json(task["difficulty"])
     rng = np.random.default_rng(task["seed"])
-    sock = render_sock(spec, mode="sideways", inside_out=False, px_per_mm=PX_PER_MM,
+    sock = render_sock(spec, mode=task.get("mode", "sideways"), inside_out=False,
+                       px_per_mm=PX_PER_MM,
                        rotation_rad=float(rng.uniform(-np.pi, np.pi)),
                        reflect=bool(rng.random() < difficulty.reflect_share), rng=rng,
                        difficulty=difficulty)
@@ -109,18 +112,23 @@ def _signature_of_scene(item) -> np.ndarray:
 
 
 def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                     workers: int = 2) -> tuple[list, list]:
+                     workers: int = 2, mode: str = "sideways") -> tuple[list, list]:
     """Rendered pool scenes ``[(jpeg, mask_png)]`` and pair ids (None for strays), cached on disk
     (keyed by the generator version, the world's knobs and the pool parameters, not by the
-    signature, so a signature change does not re-render)."""
+    signature, so a signature change does not re-render). ``mode``: the flat mode every sock of
+    the pool is rendered in ("sideways", "heel_up", "heel_down"; the same socks, rotations and
+    mirrors in each, so pools of one seed in two modes show each sock twice)."""
     from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION, sample_sock_specs
 
     difficulty = DEFAULT_DIFFICULTY if difficulty is None else difficulty
     dj = difficulty.to_json()
-    key = json.dumps({"v": GENERATOR_VERSION, "d": dj, "pairs": n_pairs, "strays": n_strays,
-                      "seed": seed, "ppm": PX_PER_MM, "images": 1}, sort_keys=True)
+    params = {"v": GENERATOR_VERSION, "d": dj, "pairs": n_pairs, "strays": n_strays,
+              "seed": seed, "ppm": PX_PER_MM, "images": 1}
+    if mode != "sideways":
+        params["mode"] = mode
+    key = json.dumps(params, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    path = CACHE / f"{name}_images_{digest}.npz"
+    path = CACHE / f"{name}{'' if mode == 'sideways' else '_' + mode}_images_{digest}.npz"
     if path.exists():
         with np.load(path, allow_pickle=False) as z:
             ids = [None if p < 0 else int(p) for p in z["pair_ids"]]
@@ -128,7 +136,7 @@ def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, diffi
             return [(z[f"jpeg_{i}"], z[f"mask_{i}"]) for i in range(n)], ids
     specs = sample_sock_specs(2 * n_pairs + n_strays, rng=np.random.default_rng([seed, 7]),
                               n_strays=n_strays, difficulty=difficulty)
-    tasks = [{"spec": s.to_json(), "difficulty": dj, "seed": [seed, 11, i]}
+    tasks = [{"spec": s.to_json(), "difficulty": dj, "seed": [seed, 11, i], "mode": mode}
              for i, s in enumerate(specs)]
     t0 = time.perf_counter()
     items = _map(_render_scene, tasks, workers=workers)
@@ -159,11 +167,12 @@ def _signature_code_digest() -> str:
 
 
 def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                   workers: int = 2) -> tuple[np.ndarray, list]:
-    """Signatures (n, D) and pair ids (None for strays) of a rendered pool; the signatures are
-    cached beside the images, keyed by the images and the signature's source code."""
+                   workers: int = 2, mode: str = "sideways") -> tuple[np.ndarray, list]:
+    """Signatures (n, D) and pair ids (None for strays) of a rendered pool (every sock flat in
+    ``mode``); the signatures are cached beside the images, keyed by the images and the
+    signature's source code."""
     items, ids = synthetic_images(name, n_pairs=n_pairs, n_strays=n_strays, seed=seed,
-                                  difficulty=difficulty, workers=workers)
+                                  difficulty=difficulty, workers=workers, mode=mode)
     h = hashlib.sha256(_signature_code_digest().encode())
     for jpeg, mask in items:
         h.update(hashlib.sha256(jpeg.tobytes() + mask.tobytes()).digest())
@@ -270,42 +279,141 @@ def _real_inputs(pattern: str):
     return files, segment_socks
 
 
+#: hand-marked point inside each sock of the pile photographs, socks numbered 1..10 from the top
+#: as the README does (its true pairs are (1, 2), (3, 4), ...), in pixels (x, y) of the
+#: photograph resized to ``REAL_LONG_SIDE_PX`` on its long side. For SCORING only: the pairing
+#: sees the segmented regions' pixels, never these points or any position.
+REAL_PILE_SOCK_POINTS_PX = {
+    "piles-straight_line-20260101_090737.jpg": [
+        (410, 175), (391, 258), (409, 364), (373, 444), (356, 560), (391, 684), (427, 836),
+        (409, 996), (373, 1156), (373, 1333)],
+    "piles-straight_line-20260101_090807.jpg": [
+        (409, 142), (409, 222), (409, 302), (373, 418), (356, 533), (356, 667), (409, 827),
+        (373, 1004), (320, 1227), (302, 1422)],
+    "piles-straight_line-20260101_091152.jpg": [
+        (409, 133), (391, 258), (356, 382), (391, 533), (409, 667), (409, 809), (409, 951),
+        (391, 1084), (409, 1244), (409, 1413)],
+    "piles-straight_line-20260101_091201.jpg": [
+        (391, 160), (373, 267), (391, 373), (391, 471), (356, 604), (356, 738), (356, 889),
+        (356, 1031), (356, 1227), (356, 1404)],
+}
+#: the all-white piles (README)
+REAL_WHITE_PILES = ("piles-straight_line-20260101_091152.jpg",
+                    "piles-straight_line-20260101_091201.jpg")
+#: a sock's marked point may lie this far outside its region and still name it (marks near edges)
+REAL_POINT_TOLERANCE_PX = 15.0
+
+
+def regions_of_points(masks, points_px, *, tolerance_px: float) -> list:
+    """For each point (x, y), the index of the region (mask) that contains it, else of the
+    nearest region within ``tolerance_px``, else None."""
+    out = []
+    dists = [cv2.distanceTransform((~m).view(np.uint8), cv2.DIST_L2, 3) for m in masks]
+    for x, y in points_px:
+        d = [float(t[int(y), int(x)]) for t in dists]
+        k = int(np.argmin(d)) if d else -1
+        out.append(k if k >= 0 and d[k] <= tolerance_px else None)
+    return out
+
+
+def score_pile(matching, sock_regions: list) -> dict:
+    """Score a matching of a pile's regions against the true pairs (1, 2), (3, 4), ...
+
+    ``sock_regions[s]``: the region that sock s + 1 lies in (None: no region). A region holding
+    several socks counts as one found sock; a true pair is right when its two socks lie in two
+    different regions and the matching paired exactly those two. An accepted pair is wrong when
+    its two regions hold socks that are not mates, or when either holds no sock (a fragment of
+    the background or of a sock already named).
+    """
+    found = {r for r in sock_regions if r is not None}
+    partner = matching.partner_of()
+    correct = 0
+    for a in range(0, len(sock_regions) - 1, 2):
+        ra, rb = sock_regions[a], sock_regions[a + 1]
+        if ra is not None and rb is not None and ra != rb and partner.get(ra) == rb:
+            correct += 1
+    socks_in = {}
+    for s, r in enumerate(sock_regions):
+        if r is not None:
+            socks_in.setdefault(r, set()).add(s // 2)
+    wrong = 0
+    for p in matching.pairs:
+        pa, pb = socks_in.get(p.i, set()), socks_in.get(p.j, set())
+        if not (len(pa) == 1 and pa == pb):
+            wrong += 1
+    return {"socks_found": len(found), "pairs_correct": correct, "pairs_wrong": wrong,
+            "regions_with_two_socks": sum(1 for r in found if sock_regions.count(r) > 1)}
+
+
 def real_piles(model: dict, layout) -> dict:
-    """Segment, pair and score each pile photograph (pairs (1,2), (3,4)... top to bottom)."""
+    """Segment, pair and score each pile photograph (true pairs (1,2), (3,4)... from the top).
+
+    The socks are segmented with ``segment_socks``; every region gets a signature and the
+    perfect matching pairs all regions with the shipped model (no positions). The score maps
+    regions to socks by the hand-marked points (:data:`REAL_PILE_SOCK_POINTS_PX`, see
+    :func:`score_pile`). Besides the shipped model, the same without the scale cues (the
+    photographs have no scale; each one's is set from its socks' median length), and with the
+    cross-mode weights (what ``match_socks`` uses when the socks' modes are unknown).
+    """
     files, segment_socks = _real_inputs("piles-*.jpg")
     if files is None:
         return {"skipped": segment_socks}
-    white = {"piles-straight_line-20260101_091152.jpg", "piles-straight_line-20260101_091201.jpg"}
     per = {}
+    scale_free = dict(model["cue_weights"], size=0.0, shape=0.0)
     for f in files:
         rgb, _ = load_real_photo(f)
         regions, ppm = _real_regions(rgb, segment_socks)
-        entry = {"socks_found": len(regions), "all_white": f.name in white, "pairs_total": 5}
-        if len(regions) == 10:
-            sigs = np.stack([sock_signature(rgb, r.mask, px_per_mm=ppm) for r in regions])
-            # ground truth only for scoring: number the socks by their centroid's image row
-            rows = [float(np.mean(np.nonzero(r.mask)[0])) for r in regions]
-            rank = np.argsort(np.argsort(rows))
-            truth = [int(k) // 2 for k in rank]
-            m = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"],
+        points = REAL_PILE_SOCK_POINTS_PX.get(f.name)
+        entry = {"regions": len(regions), "all_white": f.name in REAL_WHITE_PILES,
+                 "pairs_total": 5, "px_per_mm_estimated": round(ppm, 3)}
+        if points is None:
+            entry.update(socks_found=0, pairs_correct=0, pairs_wrong=0,
+                         note="no hand-marked sock points for this photograph: not scored")
+            per[f.name] = entry
+            continue
+        masks = [r.mask for r in regions]
+        sock_regions = regions_of_points(masks, points, tolerance_px=REAL_POINT_TOLERANCE_PX)
+        entry["sock_regions"] = sock_regions
+        usable = [k for k, r in enumerate(regions) if int(r.mask.sum()) > 0]
+        sigs, kept = [], []
+        for k in usable:
+            try:
+                sigs.append(sock_signature(rgb, regions[k].mask, px_per_mm=ppm))
+                kept.append(k)
+            except ValueError as exc:  # a tiny fragment: no signature, left out of the pairing
+                log.info("%s region %d: %s", f.name, k, exc)
+        entry["regions_without_signature"] = len(regions) - len(kept)
+        local = {k: i for i, k in enumerate(kept)}
+        sock_local = [None if r is None or r not in local else local[r] for r in sock_regions]
+        for name, weights in (("learned", model["cue_weights"]),
+                              ("learned_without_scale_cues", scale_free),
+                              ("cross_mode_weights", model["cross_mode_cue_weights"])):
+            m = match_socks(np.stack(sigs), method="optimal", cue_weights=weights,
                             layout=layout, confidence_intercept=model["confidence_intercept"])
-            entry["confidences"] = sorted(round(p.confidence, 3) for p in m.pairs)
-            entry["pairs_correct"] = sum(1 for p in m.pairs if truth[p.i] == truth[p.j])
-            entry["pairs"] = sorted(sorted([int(rank[p.i]) + 1, int(rank[p.j]) + 1])
-                                    for p in m.pairs)
-        else:
-            # with merged or split regions the top-to-bottom numbering no longer names the socks
-            entry["pairs_correct"] = 0
-            entry["note"] = (f"segmentation found {len(regions)} regions, not 10: pairing not "
-                             "scored (counted as 0 correct)")
+            sc = score_pile(m, sock_local)
+            sc["pairs"] = sorted([int(kept[p.i]), int(kept[p.j])] for p in m.pairs)
+            entry[name] = sc
+        entry.update({k: entry["learned"][k] for k in ("socks_found", "pairs_correct",
+                                                        "pairs_wrong")})
         per[f.name] = entry
+    keys = ("socks_found", "pairs_correct", "pairs_wrong", "pairs_total")
     return {"per_photo": per,
-            "socks_found": sum(e["socks_found"] for e in per.values()),
-            "pairs_correct": sum(e["pairs_correct"] for e in per.values()),
-            "pairs_total": sum(e["pairs_total"] for e in per.values()),
+            **{k: sum(e[k] for e in per.values()) for k in keys},
+            "without_scale_cues": {k: sum(e.get("learned_without_scale_cues", {}).get(k, 0)
+                                          for e in per.values()) for k in keys[:3]},
+            "cross_mode_weights": {k: sum(e.get("cross_mode_weights", {}).get(k, 0)
+                                          for e in per.values()) for k in keys[:3]},
             "non_white": {k: sum(e[k] for e in per.values() if not e["all_white"])
-                          for k in ("socks_found", "pairs_correct", "pairs_total")},
-            "scale": f"px_per_mm from the median sock length assumed {REAL_SOCK_LENGTH_MM} mm; "
+                          for k in keys},
+            "scoring": "regions from segment_socks, all paired by the optimal perfect matching "
+                       "(no positions); socks 1..10 named by hand-marked points "
+                       "(REAL_PILE_SOCK_POINTS_PX, a point within "
+                       f"{REAL_POINT_TOLERANCE_PX} px of a region names it); socks_found = "
+                       "regions that hold at least one sock (a region with two socks counts "
+                       "once); a true pair is correct when its socks lie in two regions paired "
+                       "with each other; a pair is wrong unless both regions hold only the same "
+                       "one true pair's socks",
+            "scale": f"px_per_mm from the median region length assumed {REAL_SOCK_LENGTH_MM} mm; "
                      f"photos resized to {REAL_LONG_SIDE_PX} px on the long side"}
 
 
@@ -452,11 +560,14 @@ def _plot_pr(curves: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0) -> dict:
+def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0,
+                random_modes: bool = False, before: dict | None = None) -> dict:
     """Pairing on the simulator's camera: the default scenario's socks (pairs + stray) laid flat,
     sideways and rightside-out on the green cloth, rendered by pybullet at the camera's 2 px/mm
     (``sim.looks`` textures), segmented by the daemon's ``segment_socks`` and paired with the
-    learned model (stray threshold included). Scene k uses the scenario seed ``seed + k``."""
+    learned model (stray threshold included). Scene k uses the scenario seed ``seed + k``.
+    ``random_modes``: each sock lies in a random flat mode instead (paired with the true modes
+    given, and, when ``before`` is given, also by that model without modes)."""
     from daemon.perception.segmentation import segment_socks
     from sim.bullet import BulletScene, CameraSpec
     from sim.looks import world_looks
@@ -473,7 +584,10 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0) -> dict:
         rng = np.random.default_rng(scenario.seed)
         specs = sample_sock_specs(scenario.n_socks, rng=rng, n_strays=scenario.strays)
         view_x, view_y = scenario.view_bounds_m()
-        table = make_layout(specs, modes=["sideways"] * len(specs), inside_out=[False] * len(specs),
+        modes = (["sideways"] * len(specs) if not random_modes else
+                 [FLAT_MODES[int(q)] for q in np.random.default_rng([seed + k, 5]).integers(
+                     len(FLAT_MODES), size=len(specs))])
+        table = make_layout(specs, modes=modes, inside_out=[False] * len(specs),
                             looks=looks, view_x_m=view_x, view_y_m=view_y, rng=rng)
         with BulletScene(camera=camera, seed=int(rng.integers(1 << 30))) as scene:
             scene.sync(table)
@@ -485,13 +599,23 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0) -> dict:
         matched = _regions_to_socks(regions, outlines)
         sigs = np.stack([sock_signature(rgb, r.mask, px_per_mm=ppm) for r, _ in matched])
         pid = [table.socks[t].pair_id for _, t in matched]
+        sock_modes = [modes[t] for _, t in matched]
+        mode_opts = dict(modes=sock_modes,
+                         cross_mode_weights=model.get("cross_mode_cue_weights"))
         m = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"], layout=layout,
                         stray_cost=model["stray_cost"],
-                        confidence_intercept=model["confidence_intercept"])
+                        confidence_intercept=model["confidence_intercept"], **mode_opts)
+        extra = {}
+        if before is not None:
+            mb = match_socks(sigs, method="optimal", cue_weights=before["cue_weights"],
+                             layout=layout, stray_cost=before["stray_cost"])
+            extra["before_pairs_correct"] = sum(1 for p in mb.pairs if pid[p.i] is not None
+                                                and pid[p.i] == pid[p.j])
+            extra["before_pairs_wrong"] = len(mb.pairs) - extra["before_pairs_correct"]
         good = sum(1 for p in m.pairs if pid[p.i] is not None and pid[p.i] == pid[p.j])
         stray_idx = [i for i, q in enumerate(pid) if q is None]
         perfect = match_socks(sigs, method="optimal", cue_weights=model["cue_weights"],
-                              layout=layout)
+                              layout=layout, **mode_opts)
         scenes.append({
             "scenario_seed": scenario.seed, "socks": len(specs), "regions": len(regions),
             "socks_matched_to_regions": len(matched),
@@ -501,17 +625,25 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0) -> dict:
             "perfect_matching_correct": sum(1 for p in perfect.pairs
                                             if pid[p.i] is not None and pid[p.i] == pid[p.j]),
             "pair_costs": [round(p.cost, 2) for p in m.pairs],
-            "confidences": [round(p.confidence, 3) for p in m.pairs]})
+            "confidences": [round(p.confidence, 3) for p in m.pairs],
+            "modes": sock_modes, **extra})
         log.info("sim scene %d: %d/%d pairs right, %d wrong", k, good, scenario.pairs,
                  len(m.pairs) - good)
-    return {"scenes": scenes,
-            "pairs_correct": sum(e["pairs_correct"] for e in scenes),
-            "pairs_total": sum(e["true_pairs"] for e in scenes),
-            "pairs_wrong": sum(e["pairs_wrong"] for e in scenes),
-            "strays_left_alone": sum(e["stray_left_alone"] for e in scenes),
-            "data": f"pybullet renders at {ppm} px/mm of the default scenario (seeds {seed}.."
-                    f"{seed + n_scenes - 1}), every sock flat sideways rightside-out on the green "
-                    "cloth; masks from the daemon's segment_socks (auto background)"}
+    out = {"scenes": scenes,
+           "pairs_correct": sum(e["pairs_correct"] for e in scenes),
+           "pairs_total": sum(e["true_pairs"] for e in scenes),
+           "pairs_wrong": sum(e["pairs_wrong"] for e in scenes),
+           "strays_left_alone": sum(e["stray_left_alone"] for e in scenes),
+           "data": f"pybullet renders at {ppm} px/mm of the default scenario (seeds {seed}.."
+                   f"{seed + n_scenes - 1}), every sock flat "
+                   + ("in a random flat mode (true modes given to the matching)" if random_modes
+                      else "sideways") + " rightside-out on the green cloth; masks from the "
+                   "daemon's segment_socks (auto background)"}
+    if before is not None:
+        out["before"] = {k: sum(e[f"before_{k}"] for e in scenes)
+                         for k in ("pairs_correct", "pairs_wrong")}
+        out["before"]["model"] = "sideways-only model, no modes"
+    return out
 
 
 def _regions_to_socks(regions, outlines_px) -> list[tuple]:
@@ -543,6 +675,112 @@ def learn_model(x, ids, *, layout, cues, precision_target: float, seed: int) -> 
             "stray_threshold": stray}
 
 
+def mode_pool(by_mode: dict, ids: list, *, rng, cross_pairs: bool) -> tuple[np.ndarray, list]:
+    """One pool of signatures whose socks lie in different flat modes.
+
+    ``by_mode[mode]``: (n, D) signatures of the same n socks rendered in that mode. With
+    ``cross_pairs`` the two socks of each pair take two different modes (strays a random one);
+    else every sock takes a random mode of its own. Returns ``(signatures, modes)``.
+    """
+    modes = [m for m in FLAT_MODES if m in by_mode]
+    n = len(ids)
+    pick = [modes[int(k)] for k in rng.integers(len(modes), size=n)]
+    if cross_pairs:
+        first = {}
+        for i, p in enumerate(ids):
+            if p is None:
+                continue
+            if p in first:
+                a, b = rng.choice(len(modes), size=2, replace=False)
+                pick[first[p]], pick[i] = modes[int(a)], modes[int(b)]
+            else:
+                first[p] = i
+    x = np.stack([by_mode[m][i] for i, m in enumerate(pick)])
+    return x, pick
+
+
+def learn_mode_model(train_by_mode: dict, ids: list, *, layout, precision_target: float,
+                     seed: int) -> dict:
+    """The mode-aware pairing model from the training pool rendered in every flat mode.
+
+    Weights: one logistic model (``learn_mode_cue_weights``) on the mate / non-mate pairs of the
+    pool all sideways (same mode) and of the pool with each pair's socks in two different modes
+    (cross mode). Stray threshold: on the pool with every sock in a random mode of its own
+    (a third of the pairs share a mode), matched with the modes known."""
+    rng = np.random.default_rng(seed)
+    n = len(ids)
+    x_cross, m_cross = mode_pool(train_by_mode, ids, rng=rng, cross_pairs=True)
+    fit = learn_mode_cue_weights([(train_by_mode["sideways"], ids, ["sideways"] * n),
+                                  (x_cross, ids, m_cross)], layout=layout, rng=rng)
+    x_mix, m_mix = mode_pool(train_by_mode, ids, rng=rng, cross_pairs=False)
+    stray = learn_stray_threshold(x_mix, ids, cue_weights=fit["cue_weights"], layout=layout,
+                                  precision_target=precision_target, modes=m_mix,
+                                  cross_mode_weights=fit["cross_mode_cue_weights"])
+    return {"signature_version": SIGNATURE_VERSION, "cost_power": fit["cost_power"],
+            "cue_weights": fit["cue_weights"],
+            "cross_mode_cue_weights": fit["cross_mode_cue_weights"],
+            "confidence_intercept": fit["confidence_intercept"],
+            "stray_cost": stray["stray_cost"],
+            "cue_weight_fit": {k: v for k, v in fit.items()
+                               if k not in ("cue_weights", "cross_mode_cue_weights",
+                                            "confidence_intercept", "cost_power")},
+            "stray_threshold": dict(stray, pool="training pool, every sock in a random flat "
+                                                "mode of its own, modes known")}
+
+
+def _matching_scores(x, ids, *, model, modes, use_modes: bool) -> dict:
+    """Perfect matching accuracy and, at the model's stray threshold, recall and precision."""
+    layout = default_layout()
+    opts = dict(cue_weights=model["cue_weights"], layout=layout)
+    if use_modes:
+        opts.update(modes=modes, cross_mode_weights=model["cross_mode_cue_weights"])
+    perfect = match_socks(x, method="optimal", **opts)
+    strays = match_socks(x, method="optimal", stray_cost=model["stray_cost"], **opts)
+    prec, rec = precision_recall(strays, ids)
+    return {"perfect_matching_accuracy": pair_accuracy(perfect, ids),
+            "recall_at_stray_threshold": rec, "precision_at_stray_threshold": prec,
+            "pairs_accepted": len(strays.pairs),
+            "wrong_pairs_accepted": sum(1 for p in strays.pairs if ids[p.i] != ids[p.j])}
+
+
+def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
+               seed: int = 2, mode_error_rate: float = 0.105) -> dict:
+    """The test pool with each pair's two socks in two different flat modes (world renders of
+    the same socks in sideways / heel_up / heel_down): pairing before (the sideways-trained
+    model, no modes, as the loop pairs today) and after (the mode-aware model with the modes),
+    also with modes unknown and with a share ``mode_error_rate`` of the modes wrong (the
+    closed loop's mode error: 137 of 1302 sock looks in bench/out/loop.json)."""
+    rng = np.random.default_rng(seed)
+    x, modes = mode_pool(test_by_mode, ids, rng=rng, cross_pairs=True)
+    noisy = list(modes)
+    for i in np.flatnonzero(rng.random(len(ids)) < mode_error_rate):
+        noisy[i] = str(rng.choice([m for m in FLAT_MODES if m != modes[i]]))
+    same_x = test_by_mode["sideways"]
+    same_m = ["sideways"] * len(ids)
+    out = {
+        "n_pairs": len({p for p in ids if p is not None}),
+        "before": {"cross_mode": _matching_scores(x, ids, model=before, modes=None,
+                                                  use_modes=False),
+                   "same_mode_sideways": _matching_scores(same_x, ids, model=before,
+                                                          modes=None, use_modes=False)},
+        "after": {"cross_mode": _matching_scores(x, ids, model=after, modes=modes,
+                                                 use_modes=True),
+                  "cross_mode_modes_unknown": _matching_scores(x, ids, model=after, modes=None,
+                                                               use_modes=True),
+                  f"cross_mode_{mode_error_rate:.1%}_modes_wrong": _matching_scores(
+                      x, ids, model=after, modes=noisy, use_modes=True),
+                  "same_mode_sideways": _matching_scores(same_x, ids, model=after,
+                                                         modes=same_m, use_modes=True),
+                  "same_mode_sideways_modes_unknown": _matching_scores(
+                      same_x, ids, model=after, modes=None, use_modes=True)},
+        "stray_cost": {"before": before["stray_cost"], "after": after["stray_cost"]},
+        "data": "synthetic test pool (seed 2000), each sock rendered by the world in all three "
+                "flat modes; each pair's socks in two different random modes "
+                f"(seed {seed}); no strays",
+    }
+    return out
+
+
 #: training precision target of the stray threshold
 STRAY_PRECISION_TARGET = 0.99
 
@@ -564,12 +802,26 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     xte, idte = synthetic_pool("test", n_pairs=n_test_pairs, n_strays=0, seed=2000,
                                workers=workers)
     xst, _ = synthetic_pool("strays", n_pairs=0, n_strays=n_strays, seed=3000, workers=workers)
+    # the same train and test socks in the other flat modes (cross-mode learning and test)
+    train_by_mode = {"sideways": xtr}
+    test_by_mode = {"sideways": xte}
+    for mode in FLAT_MODES[1:]:
+        train_by_mode[mode] = synthetic_pool("train", n_pairs=n_train_pairs,
+                                             n_strays=n_train_strays, seed=1000,
+                                             workers=workers, mode=mode)[0]
+        test_by_mode[mode] = synthetic_pool("test", n_pairs=n_test_pairs, n_strays=0, seed=2000,
+                                            workers=workers, mode=mode)[0]
 
     stage("pools")
-    model = learn_model(xtr, idtr, layout=layout, cues=None,
-                        precision_target=STRAY_PRECISION_TARGET, seed=0)
+    model = learn_mode_model(train_by_mode, idtr, layout=layout,
+                             precision_target=STRAY_PRECISION_TARGET, seed=0)
     model["learned_from"] = (f"synthetic train pool ({GENERATOR_VERSION}): {n_train_pairs} pairs + "
-                             f"{n_train_strays} strays, seed 1000 (disjoint from the test pools)")
+                             f"{n_train_strays} strays, seed 1000 (disjoint from the test pools), "
+                             "rendered in each flat mode (sideways, heel_up, heel_down)")
+    # the sideways-only model (how the shipped model was learned before the modes): the
+    # cross-mode experiment's "before"
+    sideways_model = learn_model(xtr, idtr, layout=layout, cues=None,
+                                 precision_target=STRAY_PRECISION_TARGET, seed=0)
     paper_model = learn_model(xtr, idtr, layout=layout, cues=PAPER_CUES,
                               precision_target=STRAY_PRECISION_TARGET, seed=0)
     if not quick:
@@ -580,6 +832,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     weightings = {c: single_cue_weights(c) for c in CUES}
     weightings["paper_all"] = paper_model["cue_weights"]
     weightings["all"] = model["cue_weights"]
+    weightings["all_cross_mode_weights"] = model["cross_mode_cue_weights"]
     t4 = table4(xte, idte, weightings, sizes=sizes, n_subsets=N_SUBSETS)
     calib = calibration(xte, idte) if 2 * n_test_pairs >= 100 else {"skipped": "quick"}
 
@@ -613,10 +866,14 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     _plot_pr(curves, out_dir / "pairing_strays_pr.png")
 
     stage("strays")
+    xmode = cross_mode(test_by_mode, idte, before=sideways_model, after=model)
+    stage("cross_mode")
     piles = real_piles(model, layout)
     singles = real_singles(model, layout)
     stage("real")
     sim = sim_renders(model, layout, n_scenes=1 if quick else 3)
+    sim_modes = sim_renders(model, layout, n_scenes=1 if quick else 3, seed=10,
+                            random_modes=True, before=sideways_model)
     stage("sim")
     tim = timing((100, 1000) if quick else (100, 200, 1000, 10000), model["cue_weights"],
                  networkx_max=200)
@@ -628,7 +885,9 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                          "rightside-out, random rotation and mirror, on green cloth with the "
                          "world's camera effects (compose_scene), ground-truth masks; pools: "
                          f"train seed 1000 ({n_train_pairs} pairs + {n_train_strays} strays), "
-                         f"test seed 2000 ({n_test_pairs} pairs), strays seed 3000 ({n_strays})",
+                         f"test seed 2000 ({n_test_pairs} pairs), strays seed 3000 ({n_strays}); "
+                         "train and test also rendered heel_up and heel_down (same socks, "
+                         "rotations, mirrors) for the mode-aware model and cross_mode",
             "generator_version": GENERATOR_VERSION,
             "real": f"{REAL_PHOTOS_DIR} piles-* (4 photos) and socks-colorful-* (6 photos)",
             "sim": sim["data"],
@@ -641,12 +900,17 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "table4": t4,
         "calibration": calib,
         "strays": strays_out,
+        "cross_mode": xmode,
+        "sideways_only_model": sideways_model,
         "sim_renders": sim,
+        "sim_renders_random_modes": sim_modes,
         "real_piles": piles,
         "real_singles": singles,
         "timing_s": {n: r["optimal_s"] for n, r in tim.items()},
         "timing": tim,
         "wall_s": round(time.perf_counter() - t_start, 1),
+        "cpu_s_this_process": round(time.process_time(), 1),
+        "load_average_at_end": [round(v, 2) for v in os.getloadavg()],
         "stage_s": stage.times,
     }
     (out_dir / "pairing.json").write_text(json.dumps(result, indent=1, default=_json_default))

@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from daemon.perception.pairing import (
+    FLAT_MODES,
     chi2_rows,
     default_layout,
     load_pairing_model,
@@ -59,8 +60,11 @@ from daemon.perception.pairing import (
 #: schema version written by this code; files with a higher one are refused. Version 2: the
 #: signatures follow ``pairing.SIGNATURE_VERSION`` 2 (the paper's cues + the design cues);
 #: a version-1 file holds paper-only signatures that no new sighting can be compared with, so it
-#: is refused with a message saying so (never silently emptied or overwritten)
-SCHEMA_VERSION = 2
+#: is refused with a message saying so (never silently emptied or overwritten). Version 3 adds
+#: ``signature_mode``, the flat mode (sideways / heel_up / heel_down) the stored signature was
+#: taken in, which the matching uses to cost socks seen in different modes (a version-2 file is
+#: migrated in place when opened for writing: its signatures are unchanged, their modes unknown)
+SCHEMA_VERSION = 3
 #: SQLite application_id marking a sockd inventory ("SOCK")
 APPLICATION_ID = 0x534F434B
 
@@ -80,7 +84,8 @@ CREATE TABLE socks (
     inside_out INTEGER, bunched INTEGER, flat INTEGER,
     mate_id INTEGER REFERENCES socks(id),
     pair_cost REAL, pair_confidence REAL, matched_s REAL,
-    removed INTEGER NOT NULL DEFAULT 0
+    removed INTEGER NOT NULL DEFAULT 0,
+    signature_mode TEXT
 );
 CREATE INDEX socks_waiting ON socks(removed, mate_id);
 """
@@ -122,6 +127,7 @@ class SockRecord:
     pair_cost: float | None
     pair_confidence: float | None
     matched_s: float | None
+    mode: str | None = None  # flat mode of the stored signature (None: unknown)
 
     @property
     def waiting(self) -> bool:
@@ -233,6 +239,20 @@ class Inventory:
                                  "the paper-only layout (534 values), which this sockd no longer "
                                  "computes, so its socks cannot be paired with new sightings; "
                                  "move the file away and let the socks be seen again")
+        if version == 2 and "socks" in tables:
+            if self.read_only:
+                raise InventoryError(f"inventory {self.path} has schema version 2 (no signature "
+                                     "modes); open it once for writing (the daemon does) to "
+                                     f"migrate it to version {SCHEMA_VERSION}")
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                db.execute("ALTER TABLE socks ADD COLUMN signature_mode TEXT")
+                db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+            version = SCHEMA_VERSION
         if version < SCHEMA_VERSION or "socks" not in tables:
             raise InventoryError(f"inventory {self.path} has schema version {version} without a "
                                  f"migration to {SCHEMA_VERSION}")
@@ -271,14 +291,14 @@ class Inventory:
     @staticmethod
     def _record(row) -> SockRecord:
         (sid, blob, n, _pairable, camera, tx, ty, px, py, first, last, n_seen, inside_out,
-         bunched, flat, mate, cost, conf, matched, _removed) = row
+         bunched, flat, mate, cost, conf, matched, _removed, mode) = row
         sig = np.frombuffer(blob, dtype="<f8", count=n).copy()
         return SockRecord(id=sid, signature=sig, camera=camera,
                           table_m=None if tx is None else (tx, ty),
                           px=None if px is None else (px, py), first_seen_s=first,
                           last_seen_s=last, n_sightings=n_seen, inside_out=_opt_bool(inside_out),
                           bunched=_opt_bool(bunched), flat=_opt_bool(flat), mate_id=mate,
-                          pair_cost=cost, pair_confidence=conf, matched_s=matched)
+                          pair_cost=cost, pair_confidence=conf, matched_s=matched, mode=mode)
 
     def _resight_max_cost(self) -> float:
         if self.resight.max_cost is not None:
@@ -292,7 +312,7 @@ class Inventory:
 
     def add(self, signature, *, camera: str, table_m=None, px=None, inside_out: bool | None = None,
             bunched: bool | None = None, flat: bool | None = None, seen_s: float | None = None,
-            sock_id: int | None = None) -> Sighting:
+            sock_id: int | None = None, mode: str | None = None) -> Sighting:
         """Record a sighting of a sock: a new entry, or a re-sighting of an old one.
 
         Parameters
@@ -305,6 +325,8 @@ class Inventory:
         inside_out, bunched, flat : state, None when unknown
         seen_s : UNIX time of the sighting (default: now)
         sock_id : the entry this sighting is known to be (skips recognition)
+        mode : the sock's flat mode ("sideways", "heel_up", "heel_down"; the perception's
+            ``mode``), "bunched" or None (unknown); kept with the signature for the matching
         """
         sig = validate_signatures(np.asarray(signature, dtype=np.float64).reshape(1, -1))[0]
         if not camera or not isinstance(camera, str):
@@ -314,7 +336,10 @@ class Inventory:
         now = time.time() if seen_s is None else float(seen_s)
         if not math.isfinite(now):
             raise ValueError(f"seen_s must be finite, got {seen_s}")
-        pairable = inside_out is not True and bunched is not True
+        if mode not in FLAT_MODES + ("bunched", None):
+            raise ValueError(f"mode must be one of {FLAT_MODES}, 'bunched' or None, got {mode!r}")
+        pairable = inside_out is not True and bunched is not True and mode != "bunched"
+        flat_mode = mode if mode in FLAT_MODES else None
         with self._write() as db:
             stored_len = self._meta("signature_len")
             if stored_len is None:
@@ -337,15 +362,17 @@ class Inventory:
                 cur = db.execute(
                     "INSERT INTO socks (signature, signature_len, signature_pairable, camera, "
                     "table_x_m, table_y_m, px_x, px_y, first_seen_s, last_seen_s, inside_out, "
-                    "bunched, flat) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "bunched, flat, signature_mode) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (blob, len(sig), int(pairable), camera, *(tm or (None, None)),
-                     *(pp or (None, None)), now, now, _int(inside_out), _int(bunched), _int(flat)))
+                     *(pp or (None, None)), now, now, _int(inside_out), _int(bunched), _int(flat),
+                     flat_mode))
                 return Sighting(int(cur.lastrowid), True, "new")
             old_pairable = db.execute("SELECT signature_pairable FROM socks WHERE id = ?",
                                       (target,)).fetchone()[0]
             if pairable or not old_pairable:
-                db.execute("UPDATE socks SET signature = ?, signature_pairable = ? WHERE id = ?",
-                           (blob, int(pairable), target))
+                db.execute("UPDATE socks SET signature = ?, signature_pairable = ?, "
+                           "signature_mode = ? WHERE id = ?",
+                           (blob, int(pairable), flat_mode, target))
             db.execute(
                 "UPDATE socks SET camera = ?, table_x_m = COALESCE(?, table_x_m), "
                 "table_y_m = COALESCE(?, table_y_m), px_x = COALESCE(?, px_x), "
@@ -391,12 +418,15 @@ class Inventory:
         return None, "new"
 
     def match(self, *, method: str = "optimal", stray_cost: float | None = None,
-              cue_weights: dict | None = None, matched_s: float | None = None) -> list[PairRecord]:
+              cue_weights: dict | None = None, matched_s: float | None = None,
+              cross_mode_weights: dict | None = None) -> list[PairRecord]:
         """Pair the waiting socks (from this load and earlier ones); returns the new pairs.
 
         Only socks whose stored signature was taken flat and rightside-out take part. Pairs
         costing more than ``stray_cost`` are not made: those socks keep waiting.
-        ``stray_cost``/``cue_weights`` None: the learned values (``daemon/models/pairing.json``).
+        ``stray_cost``/``cue_weights`` None: the learned values (``daemon/models/pairing.json``),
+        with its cross-mode weights for socks whose stored signatures were taken in different
+        (or unknown) flat modes; ``cross_mode_weights`` gives those with explicit weights.
         """
         intercept = None
         if stray_cost is None or cue_weights is None:
@@ -405,11 +435,13 @@ class Inventory:
             if cue_weights is None:
                 # the learned weights come with their calibrated mate probability
                 cue_weights = model["cue_weights"]
+                cross_mode_weights = model.get("cross_mode_cue_weights")
                 intercept = model.get("confidence_intercept")
         when = time.time() if matched_s is None else float(matched_s)
         with self._write() as db:
-            rows = db.execute("SELECT id, signature, signature_len FROM socks WHERE removed = 0 "
-                              "AND mate_id IS NULL AND signature_pairable = 1 ORDER BY id").fetchall()
+            rows = db.execute("SELECT id, signature, signature_len, signature_mode FROM socks "
+                              "WHERE removed = 0 AND mate_id IS NULL AND signature_pairable = 1 "
+                              "ORDER BY id").fetchall()
             if len(rows) < 2:
                 return []
             ids = [r[0] for r in rows]
@@ -417,9 +449,12 @@ class Inventory:
             layout = None
             if sigs.shape[1] == default_layout().length:
                 layout = default_layout()
+            cross = cross_mode_weights if layout is not None else None
             m = match_socks(sigs, method=method, stray_cost=stray_cost,
                             cue_weights=cue_weights if layout is not None else None, layout=layout,
-                            confidence_intercept=intercept if layout is not None else None)
+                            confidence_intercept=intercept if layout is not None else None,
+                            modes=[r[3] for r in rows] if cross is not None else None,
+                            cross_mode_weights=cross)
             out = []
             for p in m.pairs:
                 a, b = sorted((ids[p.i], ids[p.j]))

@@ -130,3 +130,35 @@ def test_shipped_model_matches_the_signature(tmp_path):
     save_pairing_model(path, old)
     with pytest.raises(ValueError, match="signature version 1"):
         load_pairing_model(path)
+
+
+def test_mode_weights_drop_a_cue_that_a_mode_change_scrambles():
+    # two renders of one pool: in the second, cue micro_lbp of every sock is redrawn (what a
+    # change of flat mode does to an orientation-bound cue); colour keeps identifying mates
+    from daemon.perception.pairing_learn import learn_mode_cue_weights
+
+    rng = np.random.default_rng(4)
+    x, ids = _pool(rng, n_pairs=40, n_strays=10)
+    other = x.copy()
+    s = SMALL.slices["micro_lbp"]
+    other[:, s] = rng.dirichlet(np.full(s.stop - s.start, 0.7), size=len(x))
+    # cross pool: the first sock of each pair as it was, the second in the "other mode"
+    cross = x.copy()
+    cross[1::2][: 40] = other[1::2][: 40]
+    modes_cross = ["sideways" if k % 2 == 0 or k >= 80 else "heel_up" for k in range(len(x))]
+    fit = learn_mode_cue_weights([(x, ids, ["sideways"] * len(x)), (cross, ids, modes_cross)],
+                                 layout=SMALL, rng=np.random.default_rng(0))
+    same, across = fit["cue_weights"], fit["cross_mode_cue_weights"]
+    assert same["micro_lbp"] > 5 * max(same["macro_lbp"], 1e-9)
+    assert across["micro_lbp"] < 0.2 * same["micro_lbp"]
+    assert across["color"] > 0
+    assert fit["train_pairs"]["mates_cross_mode"] == 40
+    assert fit["train_pairs"]["mates_same_mode"] == 40
+    # with the modes known the cross-mode pool pairs better than with the same-mode weights
+    m = match_socks(cross, cue_weights=same, layout=SMALL, modes=modes_cross,
+                    cross_mode_weights=across, confidence_intercept=fit["confidence_intercept"])
+    blind = match_socks(cross, cue_weights=same, layout=SMALL)
+    assert precision_recall(m, ids)[1] >= precision_recall(blind, ids)[1] + 0.2
+    with pytest.raises(ValueError, match="same mode and in different modes"):
+        learn_mode_cue_weights([(x, ids, ["sideways"] * len(x))], layout=SMALL,
+                               rng=np.random.default_rng(0))

@@ -248,3 +248,55 @@ def test_solver_failure_falls_back_to_blossom(monkeypatch):
     pm = min_cost_perfect_matching(cost_matrix=cost, k=1)
     assert pm.stats.get("blossom_fallbacks", 0) >= 1
     assert _matched_cost(cost, pm.mates) == pytest.approx(_reference_cost(cost), rel=1e-9)
+
+
+# ---- modes: same-mode and cross-mode weightings ---------------------------------------------
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 30), seed=st.integers(0, 2**32 - 1), k=st.integers(1, 5),
+       cap_quantile=st.sampled_from([None, 0.3]), method=st.sampled_from(["optimal", "greedy"]))
+def test_cross_mode_matching_equals_exact_on_the_mixed_cost(n, seed, k, cap_quantile, method):
+    from daemon.perception.pairing import FLAT_MODES, mode_labels
+
+    rng = np.random.default_rng(seed)
+    x = _pairs_instance(n, dim=8, noise=0.4, rng=rng)
+    xc = x * rng.uniform(0.2, 2.0, size=8)[None, :]   # another weighting of the same socks
+    modes = [FLAT_MODES[int(q)] if q < 3 else None for q in rng.integers(0, 4, size=n)]
+    lab = mode_labels(modes, n)
+    same = (lab[:, None] == lab[None, :]) & (lab[:, None] >= 0)
+    cost = np.where(same, pairwise_chi2(x), pairwise_chi2(xc)) ** COST_POWER
+    cap = None
+    if cap_quantile is not None and n > 1:
+        cap = float(np.quantile(cost[np.triu_indices(n, 1)], cap_quantile)) + 1e-6
+    wx = {f"c{i}": 1.0 for i in range(8)}
+    if method == "optimal":
+        pm = min_cost_perfect_matching(x, k=k, cap=cap, power=COST_POWER, cross=(xc, lab))
+        capped = cost if cap is None else np.minimum(cost, cap)
+        ref = _reference_cost(capped)
+        assert pm.certified
+        if cap is None:
+            assert _matched_cost(cost, pm.mates) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+        else:
+            assert pm.total_cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
+    else:
+        from daemon.perception.pairing import SignatureLayout
+
+        layout = SignatureLayout({f"c{i}": slice(i, i + 1) for i in range(8)})
+        ratio = {f"c{i}": float(xc[0, i] / x[0, i]) for i in range(8)}
+        m = match_socks(x, method="greedy", cue_weights=wx, layout=layout, modes=modes,
+                        cross_mode_weights=ratio, stray_cost=cap)
+        assert [(p.i, p.j) for p in sorted(m.pairs, key=lambda p: (p.cost, p.i, p.j))] == [
+            tuple(ij) for ij in greedy_matching(cost, stray_cost=cap)]
+
+
+def test_mode_labels_validation():
+    from daemon.perception.pairing import mode_labels
+
+    assert mode_labels(["sideways", "heel_up", "heel_down", None, "bunched"], 5).tolist() == [
+        0, 1, 2, -1, -1]
+    assert mode_labels(None, 3).tolist() == [-1, -1, -1]
+    with pytest.raises(ValueError, match="one entry per signature"):
+        mode_labels(["sideways"], 2)
+    with pytest.raises(ValueError, match="mode of sock 0"):
+        mode_labels(["flat"], 1)

@@ -302,30 +302,63 @@ def pairwise_chi2(x: np.ndarray, *, block_rows: int = 64) -> np.ndarray:
 class _Chi2Oracle:
     """Costs ``chi2(x_i, x_j) ** power`` of weighted signatures, capped at ``cap``; their lower
     bound ``h ** power`` from the Hellinger distance by GEMM (valid: ``t -> t ** power`` is
-    increasing)."""
+    increasing).
 
-    def __init__(self, x: np.ndarray, cap: float | None, power: float = 1.0):
+    With ``cross`` = ``(x_cross, labels)``, a pair whose labels differ (or either is negative)
+    is costed on ``x_cross`` instead (the same socks under the cross-mode cue weights): two
+    weightings, two GEMMs per block, each pair's bound taken from its own weighting.
+    """
+
+    def __init__(self, x: np.ndarray, cap: float | None, power: float = 1.0, cross=None):
         self.x = x
         self.n = len(x)
         self.cap = cap
         self.power = float(power)
         self.root = np.sqrt(x)
         self.sq = x.sum(axis=1)  # = ||sqrt x||^2
+        self.cross = None
+        if cross is not None:
+            xc, labels = cross
+            self.cross = (xc, np.sqrt(xc), xc.sum(axis=1), np.asarray(labels, dtype=np.int64))
+
+    def _same(self, rows, cols):
+        labels = self.cross[3]
+        a, b = labels[rows], labels[cols]
+        return (a == b) & (a >= 0)
 
     def exact(self, rows, cols):
-        c = _edge_costs(self.x, rows, cols)
+        rows = np.asarray(rows)
+        cols = np.asarray(cols)
+        if self.cross is None:
+            c = _edge_costs(self.x, rows, cols)
+        else:
+            same = self._same(rows, cols)
+            c = np.empty(len(rows), dtype=np.float64)
+            c[same] = _edge_costs(self.x, rows[same], cols[same])
+            c[~same] = _edge_costs(self.cross[0], rows[~same], cols[~same])
         if self.power != 1.0:
             c = c ** self.power
         return c if self.cap is None else np.minimum(c, self.cap)
 
-    def lower_bound_block(self, start: int, stop: int) -> np.ndarray:
+    def _hellinger_block(self, root, sq, start, stop):
         # ||sqrt a - sqrt b||^2 = sum a + sum b - 2 sqrt(a).sqrt(b)
-        g = self.root[start:stop] @ self.root.T
-        lb = self.sq[start:stop, None] + self.sq[None, :] - 2.0 * g
+        g = root[start:stop] @ root.T
+        lb = sq[start:stop, None] + sq[None, :] - 2.0 * g
         np.maximum(lb, 0.0, out=lb)
         # the GEMM loses a little precision: shrink so it stays a valid lower bound
         lb *= (1.0 - 1e-9)
-        lb -= 1e-12 * (self.sq[start:stop, None] + self.sq[None, :])
+        lb -= 1e-12 * (sq[start:stop, None] + sq[None, :])
+        return lb
+
+    def lower_bound_block(self, start: int, stop: int) -> np.ndarray:
+        lb = self._hellinger_block(self.root, self.sq, start, stop)
+        if self.cross is not None:
+            labels = self.cross[3]
+            a = labels[start:stop, None]
+            same = (a == labels[None, :]) & (a >= 0)
+            if not same.all():
+                lbc = self._hellinger_block(self.cross[1], self.cross[2], start, stop)
+                np.copyto(lb, lbc, where=~same)
         if self.power != 1.0:
             np.maximum(lb, 0.0, out=lb)
             lb **= self.power
@@ -691,7 +724,7 @@ def _solve_components(n, gr, gc, gw, mates0, stats) -> np.ndarray:
 
 def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float | None = None,
                               k: int = DEFAULT_K, block_rows: int = 1024,
-                              power: float = 1.0) -> PerfectMatching:
+                              power: float = 1.0, cross=None) -> PerfectMatching:
     """Certified minimum-cost perfect matching of chi2 signatures (or of a dense cost matrix).
 
     Parameters
@@ -702,6 +735,9 @@ def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float |
     cap : float or None, cap every cost at this value (stray handling)
     k : candidate neighbours per node (only speed depends on it, not the result)
     block_rows : rows per block in the all-pairs sweeps (memory ~ block_rows * n * 8 bytes)
+    cross : None or ``(cross_signatures, labels)``: (n, D) float64 signatures under a second
+        weighting and (n,) int labels; a pair whose labels differ, or either label is negative,
+        costs chi2 on ``cross_signatures`` (the cross-mode weights of :func:`match_socks`)
 
     Returns
     -------
@@ -717,13 +753,22 @@ def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float |
     if signatures is not None:
         x = validate_signatures(signatures)
         n = len(x)
+        if cross is not None:
+            xc = validate_signatures(cross[0], length=x.shape[1])
+            labels = np.asarray(cross[1], dtype=np.int64)
+            if len(xc) != n or labels.shape != (n,):
+                raise ValueError(f"cross needs {n} signatures and {n} labels, got {len(xc)} "
+                                 f"and {labels.shape}")
+            cross = (xc, labels)
         if cap is not None:
-            return _capped_matching(_Chi2Oracle(x, None, power), cap, block_rows=block_rows)
+            return _capped_matching(_Chi2Oracle(x, None, power, cross), cap,
+                                    block_rows=block_rows)
         if n % 2:
             # fake sock: a zero row plus a constant cost to all is handled by the dense wrapper
             # below only for small n; for chi2 we add a zero signature and compensate
-            return _odd_with_fake(x, cap=cap, k=k, block_rows=block_rows, power=power)
-        oracle = _Chi2Oracle(x, cap, power)
+            return _odd_with_fake(x, cap=cap, k=k, block_rows=block_rows, power=power,
+                                  cross=cross)
+        oracle = _Chi2Oracle(x, cap, power, cross)
     else:
         cm = np.asarray(cost_matrix, dtype=np.float64)
         if cm.ndim != 2 or cm.shape[0] != cm.shape[1]:
@@ -837,9 +882,9 @@ class _FakeOracle:
         return out
 
 
-def _odd_with_fake(x, *, cap, k, block_rows, power=1.0) -> PerfectMatching:
+def _odd_with_fake(x, *, cap, k, block_rows, power=1.0, cross=None) -> PerfectMatching:
     n = len(x)
-    pm = _perfect_matching_core(_FakeOracle(_Chi2Oracle(x, cap, power)), k=k,
+    pm = _perfect_matching_core(_FakeOracle(_Chi2Oracle(x, cap, power, cross)), k=k,
                                 block_rows=block_rows)
     return _drop_fake(pm, n)
 
@@ -855,6 +900,28 @@ def _drop_fake(pm: PerfectMatching, n: int) -> PerfectMatching:
 # --------------------------------------------------------------------------------------------
 
 
+#: the flat modes a sock lies in (the sock model's ``SockFit.mode`` for a flat sock)
+FLAT_MODES = ("sideways", "heel_up", "heel_down")
+
+
+def mode_labels(modes, n: int) -> np.ndarray:
+    """(n,) int64 index of each sock's flat mode in :data:`FLAT_MODES`, -1 where unknown
+    (None, "bunched", or ``modes`` None altogether). Other strings raise ValueError."""
+    if modes is None:
+        return np.full(n, -1, dtype=np.int64)
+    modes = list(modes)
+    if len(modes) != n:
+        raise ValueError(f"modes needs one entry per signature ({n}), got {len(modes)}")
+    out = np.full(n, -1, dtype=np.int64)
+    for i, m in enumerate(modes):
+        if m in FLAT_MODES:
+            out[i] = FLAT_MODES.index(m)
+        elif m not in (None, "bunched"):
+            raise ValueError(f"mode of sock {i} must be one of {FLAT_MODES}, 'bunched' or None, "
+                             f"got {m!r}")
+    return out
+
+
 def weighted_signatures(signatures, *, layout: SignatureLayout | None = None,
                         cue_weights: dict | None = None) -> np.ndarray:
     """Signatures with each cue block scaled by its weight (chi2 then equals the weighted sum)."""
@@ -865,12 +932,12 @@ def weighted_signatures(signatures, *, layout: SignatureLayout | None = None,
 
 
 def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int = DEFAULT_K,
-                 power: float = 1.0):
+                 power: float = 1.0, cross=None):
     """Ratio-margin confidence of each pair against each sock's cheapest rival (k candidates)."""
     n = len(x)
     if n < 3 or not pairs:
         return [1.0 for _ in pairs]
-    oracle = _Chi2Oracle(x, None, power)
+    oracle = _Chi2Oracle(x, None, power, cross)
     kk = min(k + 1, n - 1)
     rows, cols = _knn_candidates(oracle, kk, 1024)
     costs = oracle.exact(rows, cols)
@@ -894,7 +961,8 @@ def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int =
 def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None = None,
                 cue_weights: dict | None = None, layout: SignatureLayout | None = None,
                 k: int = DEFAULT_K, confidence_intercept: float | None = None,
-                cost_power: float | None = None) -> Matching:
+                cost_power: float | None = None, modes=None,
+                cross_mode_weights: dict | None = None) -> Matching:
     """Pair socks by their signatures.
 
     The cost of a pair is ``chi2_w(x_i, x_j) ** cost_power``, the weighted chi2 raised to
@@ -919,6 +987,13 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
         confidence is then its mate probability ``sigmoid(b - cost)``. None: the ratio margin.
     cost_power : float in (0, 1] or None (None: :data:`COST_POWER`); 1 is the plain chi2 sum.
         ``stray_cost``, ``Pair.cost`` and ``total_cost`` are in these units.
+    modes : None or one flat mode per sock (:data:`FLAT_MODES`: "sideways", "heel_up",
+        "heel_down"; None for unknown), the perception's ``mode``. With ``cross_mode_weights``,
+        two socks of the same known mode are costed with ``cue_weights`` and every other pair
+        (different or unknown modes) with ``cross_mode_weights``.
+    cross_mode_weights : {cue: weight} or None, the learned model's ``cross_mode_cue_weights``
+        (cues that survive a change of silhouette, calibrated with the same intercept). None:
+        ``cue_weights`` for every pair, ``modes`` ignored.
 
     Returns
     -------
@@ -937,15 +1012,27 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
                              f"(the sock_signature layout), got {raw.shape[1]}; pass layout=")
     x = weighted_signatures(raw, layout=layout, cue_weights=cue_weights)
     n = len(x)
+    cross = None
+    if cross_mode_weights is not None:
+        if layout is None:
+            layout = default_layout()
+        labels = mode_labels(modes, n)
+        cross = (weighted_signatures(raw, layout=layout, cue_weights=cross_mode_weights), labels)
     if method == "greedy":
-        dense = pairwise_chi2(x) ** power
+        dense = pairwise_chi2(x)
+        if cross is not None:
+            lab = cross[1]
+            same = (lab[:, None] == lab[None, :]) & (lab[:, None] >= 0)
+            dense = np.where(same, dense, pairwise_chi2(cross[0]))
+        dense = dense ** power
         ij = greedy_matching(dense, stray_cost=stray_cost)
         trip = [(i, j, float(dense[i, j])) for i, j in ij]
         certified, lower, stats = False, float("nan"), {}
     else:
-        pm = min_cost_perfect_matching(x, cap=stray_cost, k=k, power=power)
+        pm = min_cost_perfect_matching(x, cap=stray_cost, k=k, power=power, cross=cross)
         h = half_of(pm.mates)
-        cst = _edge_costs(x, h, pm.mates[h]) ** power if len(h) else np.empty(0)
+        cst = (_Chi2Oracle(x, None, power, cross).exact(h, pm.mates[h]) if len(h)
+               else np.empty(0))
         trip = [(int(i), int(pm.mates[i]), float(c)) for i, c in zip(h, cst)
                 if stray_cost is None or c <= stray_cost]
         certified, lower, stats = pm.certified, pm.lower_bound, pm.stats
@@ -955,7 +1042,7 @@ def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None
             raise ValueError(f"confidence_intercept must be finite, got {confidence_intercept}")
         conf = [float(1.0 / (1.0 + np.exp(-(confidence_intercept - c)))) for _, _, c in trip]
     else:
-        conf = _confidences(x, trip, k=k, power=power)
+        conf = _confidences(x, trip, k=k, power=power, cross=cross)
     pairs = tuple(Pair(i, j, c, f) for (i, j, c), f in zip(trip, conf))
     used = {p.i for p in pairs} | {p.j for p in pairs}
     strays = tuple(i for i in range(n) if i not in used)

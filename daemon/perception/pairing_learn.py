@@ -36,6 +36,7 @@ from daemon.perception.pairing import (
     COST_POWER,
     SignatureLayout,
     check_cost_power,
+    mode_labels,
     chi2_rows,
     match_socks,
     pairwise_chi2,
@@ -138,8 +139,9 @@ def fit_nonnegative_logistic(features: np.ndarray, is_mate: np.ndarray, *,
         raise ValueError(f"features must be (E, C) with one label each, got {f.shape} and {y.shape}")
     if y.all() or not y.any():
         raise ValueError("the logistic fit needs both mate and non-mate pairs")
-    scale = np.median(f[~y], axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
+    # per-feature scale: the median non-mate distance (over the pairs where the feature is in
+    # use: blocked features, e.g. same-mode / cross-mode, are 0 on the other block's pairs)
+    scale = np.array([np.median(col[col > 0]) if (col > 0).any() else 1.0 for col in f[~y].T])
     z = f / scale
     sw = np.where(y, 0.5 / y.sum(), 0.5 / (~y).sum())
     sign = np.where(y, 1.0, -1.0)
@@ -208,6 +210,63 @@ def learn_cue_weights_logistic(signatures, pair_ids, *, layout: SignatureLayout,
                     f"{power} calibrated by a one-feature logistic model on the same pairs"}
 
 
+def learn_mode_cue_weights(pools, *, layout: SignatureLayout, rng,
+                           cost_power: float | None = None) -> dict:
+    """Same-mode and cross-mode cue weights with one calibrated mate probability.
+
+    Parameters
+    ----------
+    pools : list of ``(signatures (n, D), pair_ids, modes)``: training pools (mates share an id,
+        strays None; ``modes`` one flat mode per sock, see ``pairing.FLAT_MODES``). The mate and
+        non-mate pairs of each pool (:func:`training_pairs`) are costed with the same-mode
+        weights when both socks lie in the same mode, else with the cross-mode weights.
+    layout, rng, cost_power : as :func:`learn_cue_weights_logistic`
+
+    Returns
+    -------
+    dict: ``cue_weights`` (same mode), ``cross_mode_cue_weights``, ``confidence_intercept``,
+    ``cost_power`` and training statistics. One logistic model on the per-cue distances put in
+    the same-mode or the cross-mode block (one intercept), then the cost calibration of
+    :func:`learn_cue_weights_logistic`.
+    """
+    power = check_cost_power(COST_POWER if cost_power is None else cost_power)
+    cues = tuple(layout.slices)
+    feats, ys, sames = [], [], []
+    for x, ids, modes in pools:
+        labels = mode_labels(modes, len(x))
+        rows, cols, y = training_pairs(x, ids, layout=layout, rng=rng)
+        feats.append(cue_distances(x, rows, cols, layout=layout))
+        ys.append(y)
+        sames.append((labels[rows] == labels[cols]) & (labels[rows] >= 0))
+    f, y, same = np.vstack(feats), np.concatenate(ys), np.concatenate(sames)
+    if not (same & y).any() or not (~same & y).any():
+        raise ValueError("learning mode weights needs mates in the same mode and in different "
+                         "modes")
+    blocked = np.hstack([f * same[:, None], f * ~same[:, None]])
+    w, _ = fit_nonnegative_logistic(blocked, y)
+    raw_cost = blocked @ w
+    (a,), b = fit_nonnegative_logistic(raw_cost[:, None] ** power, y)
+    if a <= 0:
+        raise RuntimeError("the cost calibration found no relation between cost and mates")
+    w = w * a ** (1.0 / power)
+    c = len(cues)
+    cost = (blocked @ w) ** power
+    p = 1.0 / (1.0 + np.exp(-(b - cost)))
+    return {"cue_weights": {cue: float(v) for cue, v in zip(cues, w[:c])},
+            "cross_mode_cue_weights": {cue: float(v) for cue, v in zip(cues, w[c:])},
+            "confidence_intercept": b, "cost_power": power,
+            "train_pairs": {"mates_same_mode": int((y & same).sum()),
+                            "mates_cross_mode": int((y & ~same).sum()),
+                            "non_mates": int((~y).sum())},
+            "train_pair_accuracy": float(np.mean((p > 0.5) == y)),
+            "rule": "one non-negative class-balanced logistic regression of mate vs non-mate on "
+                    "the per-cue chi2 distances, put in a same-mode or a cross-mode block by the "
+                    "two socks' flat modes (shared intercept; per training sock its "
+                    f"{HARD_NEGATIVES} nearest non-mates and {HARD_NEGATIVES} random ones), "
+                    f"L2 {L2_PENALTY} on median-scaled weights; then the cost ** {power} "
+                    "calibrated by a one-feature logistic model on the same pairs"}
+
+
 def mate_probability(cost, intercept: float) -> np.ndarray:
     """``sigmoid(intercept - cost)``: a pair's mate probability from its (logit-unit) cost."""
     c = np.asarray(cost, dtype=np.float64)
@@ -225,7 +284,8 @@ def precision_recall(matching, pair_ids) -> tuple[float, float]:
 
 def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: SignatureLayout,
                           precision_target: float = 0.99, max_coarse: int = 30,
-                          cost_power: float | None = None) -> dict:
+                          cost_power: float | None = None, modes=None,
+                          cross_mode_weights: dict | None = None) -> dict:
     """The stray cost with the most training recall at a precision of ``precision_target`` or more.
 
     Returns a dict with ``stray_cost`` and the training precision / recall it gives.
@@ -233,8 +293,9 @@ def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: Si
     if not 0.0 < precision_target <= 1.0:
         raise ValueError(f"precision_target must be in (0, 1], got {precision_target}")
     ids = list(pair_ids)
-    full = match_socks(signatures, method="optimal", cue_weights=cue_weights, layout=layout,
-                       cost_power=cost_power)
+    opts = dict(cue_weights=cue_weights, layout=layout, cost_power=cost_power, modes=modes,
+                cross_mode_weights=cross_mode_weights)
+    full = match_socks(signatures, method="optimal", **opts)
     costs = np.unique([p.cost for p in full.pairs])
     if len(costs) == 0:
         raise ValueError("learn_stray_threshold needs at least two socks")
@@ -244,8 +305,7 @@ def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: Si
     def evaluate(idx):
         for i in idx:
             if int(i) not in points:
-                m = match_socks(signatures, method="optimal", stray_cost=float(cand[i]),
-                                cue_weights=cue_weights, layout=layout, cost_power=cost_power)
+                m = match_socks(signatures, method="optimal", stray_cost=float(cand[i]), **opts)
                 points[int(i)] = precision_recall(m, ids)
 
     def best_point():
