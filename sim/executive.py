@@ -575,7 +575,11 @@ class Executive:
         (:func:`bunch_regrasp_points`), the first at least ``REGRASP_CLEARANCE_M`` from every
         point tried on this sock (failing that, the one farthest from them). The perceived
         opening itself is not tried again: the first try held it, and a new look's opening of
-        a bunch is as often off as the first."""
+        a bunch is as often off as the first. A sock a flatten left where it was (a bunch
+        grasped off its rim is dragged; a flat sock the daemon takes for a bunch slips and stays)
+        is tried at its two ends first, the far one from the perceived opening first: most
+        likely a flat sock whose opening was seen at its toe (world 1.5: every flat sock called
+        bunched lay heel up or heel down)."""
         opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
         if opening.get("table_m") is None or region is None:
@@ -583,7 +587,10 @@ class Executive:
         perceived = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)[:2]
         tried = [np.asarray(xy) + off for at, off in self._flatten_grasps
                  if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
-        candidates = bunch_regrasp_points(region, perceived)
+        shares = BUNCH_REGRASP_SHARES
+        if self._stuck(xy):
+            shares = (1.0, 0.0, *shares)
+        candidates = bunch_regrasp_points(region, perceived, shares=shares)
         if not tried or not candidates:
             return sock
 

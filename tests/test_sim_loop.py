@@ -260,14 +260,32 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_then_regrasped_where_
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
         assert [primitive for primitive, _, _ in batch] == [expected]
-    # relayed where it was stuck and still called bunched: flattened again, across the bunch at
-    # 0.3 of its length from the end nearer the opening it is now seen with (the point the first
-    # try held turned with the sock, to the other end)
+    # relayed where it was stuck and still called bunched: flattened again, at the end the first
+    # try did not hold (that point turned with the sock, to the far end from the opening now seen)
     exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
     exe._attempts += [("flatten", np.array([-0.2, 0.1])), ("relay", np.array([-0.2, 0.1]))]
     exe._flatten_grasps.append((np.array([-0.2, 0.1]), np.array([0.085, 0.0])))  # at x = -0.115
     (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
     assert primitive == "flatten"
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.29, 0.1), atol=1e-6)  # 1 cm in
+
+
+def test_a_bunch_a_flatten_left_in_place_is_regrasped_at_its_far_end_first():
+    # a flatten slipped off it (it did not move), it was relayed and still looks bunched: most
+    # likely a flat sock whose opening the daemon saw at its toe; the far end is tried next
+    sock = _bunch(opening=(-0.28, 0.1))
+    exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
+    exe._attempts += [("flatten", np.array([-0.2, 0.1])), ("relay", np.array([-0.2, 0.1]))]
+    exe._flatten_grasps.append((np.array([-0.2, 0.1]), np.array([-0.08, 0.0])))
+    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+    assert primitive == "flatten"
+    grasp = np.asarray(plan.find("grasp").xyz_m[:2])
+    # the bunch is 4 cm wide: its ends are taken half its depth (1 cm) inside
+    np.testing.assert_allclose(grasp, (-0.11, 0.1), atol=0.003)
+    # that slipped too: the near end is 2 cm from the first try, so across the bunch next
+    exe._attempts.append(("flatten", np.array([-0.2, 0.1])))
+    exe._flatten_grasps.append((np.array([-0.2, 0.1]), grasp - (-0.2, 0.1)))
+    (_, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
     np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.24, 0.1), atol=1e-6)
 
 
