@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from daemon.perception.segmentation import (
+    PHOTO_OPTIONS,
     bright_sock_cores,
     estimate_px_per_mm,
     fill_holes,
@@ -200,17 +201,21 @@ def test_region_from_mask_bad_masks():
         region_from_mask(np.zeros((4, 4), bool))
 
 
+#: pile photographs that are not all white (README of the photographs): the goal is 10 of 10
+COLOURED_PILES = ("piles-straight_line-20260101_090737.jpg", "piles-straight_line-20260101_090807.jpg")
+
+
 def _real_piles():
+    from bench.common import load_real_photo
+
     files = sorted(REAL.glob("piles-*.jpg"))
     if not files:
         pytest.skip(f"real pile photographs not found at {REAL}")
-    out = []
+    out = {}
     for path in files:
-        bgr = cv2.imread(str(path))
-        s = 1600 / max(bgr.shape[:2])
-        rgb = cv2.cvtColor(cv2.resize(bgr, None, fx=s, fy=s, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
-        ppm = estimate_px_per_mm(rgb)
-        out.append((path.name, segment_socks(rgb, px_per_mm=ppm), ppm))
+        rgb, _ = load_real_photo(path)
+        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        out[path.name] = (rgb, segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm)
     return out
 
 
@@ -219,19 +224,53 @@ def real_piles():
     return _real_piles()
 
 
-def test_real_piles_give_about_ten_socks(real_piles):
-    # 10 socks per photograph; what the segmentation reaches today (bench/out/segmentation.json)
-    for name, regions, ppm in real_piles:
-        assert 0.7 < ppm < 2.5, (name, ppm)
-        assert 5 <= len(regions) <= 15, (name, len(regions))
-        sock_sized = [r for r in regions if 9000 <= r.area_px / ppm ** 2 <= 45000]
-        assert len(sock_sized) >= 4, (name, [round(r.area_px / ppm ** 2) for r in regions])
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [
+    COLOURED_PILES[0],
+    pytest.param(COLOURED_PILES[1], marks=pytest.mark.xfail(
+        strict=True, reason="10 regions, but one white sock at the bottom is found in part only")),
+])
+def test_real_coloured_piles_give_ten_socks_one_each(real_piles, name):
+    # 10 socks in 5 pairs, mates touching; each region must be one sock: 10 regions whose
+    # centroids, top to bottom, fall one in each sock's band of rows (the socks lie in one
+    # column, so a merge or a split shows as two regions in one band or a band left empty;
+    # the method itself knows nothing of the arrangement)
+    if name not in real_piles:
+        pytest.skip(f"{name} not found at {REAL}")
+    rgb, regions, ppm = real_piles[name]
+    assert 0.85 < ppm < 1.15, ppm  # the socks' ~90 mm width at 1600 px (stable, see the bench)
+    assert len(regions) == 10, sorted(round(r.area_px / ppm ** 2) for r in regions)
+    areas_mm2 = [r.area_px / ppm ** 2 for r in regions]
+    assert min(areas_mm2) > 9000 and max(areas_mm2) < 50000, sorted(round(a) for a in areas_mm2)
+    rows = sorted(float(np.mean(np.nonzero(r.mask)[0])) for r in regions)
+    gaps = np.diff(rows)
+    # one sock per band: consecutive centroids at least half a sock's width apart
+    assert gaps.min() > 0.5 * 90 * ppm, np.round(gaps)
 
 
-@pytest.mark.xfail(strict=True, reason="not reached yet: side-by-side and white socks still merge "
-                                       "or fragment on some photos (see bench/out/segmentation.json)")
-def test_real_piles_give_exactly_ten_socks(real_piles):
-    assert [len(regions) for _, regions, _ in real_piles] == [10] * len(real_piles)
+@pytest.mark.slow
+def test_real_piles_scale_does_not_depend_on_the_rough_guess():
+    from bench.common import load_real_photo
+
+    for name in COLOURED_PILES:
+        path = REAL / name
+        if not path.exists():
+            pytest.skip(f"{name} not found at {REAL}")
+        rgb, _ = load_real_photo(path)
+        estimates = [estimate_px_per_mm(rgb, rough_px_per_mm=r, segment_options=PHOTO_OPTIONS)
+                     for r in (0.8, 1.3)]
+        assert max(estimates) / min(estimates) < 1.05, (name, estimates)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="not reached yet: on the two all-white piles the white socks "
+                                       "are found partly (their outlines), the scale estimate is "
+                                       "low and mates merge or split (bench/out/segmentation.json)")
+def test_real_white_piles_give_ten_socks(real_piles):
+    white = [name for name in real_piles if name not in COLOURED_PILES]
+    if not white:
+        pytest.skip(f"white pile photographs not found at {REAL}")
+    assert [len(real_piles[name][1]) for name in white] == [10] * len(white)
 
 
 def test_green_striped_sock_on_the_green_cloth_is_one_region():

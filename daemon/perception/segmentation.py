@@ -66,11 +66,20 @@ from scipy import ndimage as ndi
 from skimage.segmentation import watershed
 
 from daemon.perception.checks import check_positive, check_rgb
+from daemon.perception.segment_sheet import complete_outlines, local_sheet_score
 from daemon.perception.types import SockRegion
 
 BACKGROUNDS = ("auto", "green", "uniform")
 #: nominal length of a sock lying flat (opening to toe), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_LENGTH_MM = 240.0
+#: options of :func:`segment_socks` for photographs of socks on a sheet or floor (no latency
+#: budget, ~1600 px on the long side): worked at the input's resolution (the gaps between socks
+#: lying close are a few mm), the sheet modelled locally (white socks on a light-grey sheet,
+#: :mod:`daemon.perception.segment_sheet`), and a region cut side by side only when its medial
+#: ridge is wider than one sock
+PHOTO_OPTIONS = {"work_max_px": 1600, "local_sheet": True, "ridge_width_share": 1.0}
+#: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
+NOMINAL_SOCK_WIDTH_MM = 90.0
 
 
 def green_cloth_mask(rgb: np.ndarray, *, hue_range_deg=(70.0, 170.0),
@@ -98,7 +107,7 @@ def _quadratic_design(h: int, w: int, ys: np.ndarray, xs: np.ndarray) -> np.ndar
 
 
 def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float,
-                      use_lightness: bool, n_samples: int = 6000) -> np.ndarray:
+                      use_lightness: bool, n_samples: int = 6000, return_spread: bool = False):
     """:func:`uniform_background_score` on a smoothed float32 Lab image."""
     h, w = lab.shape[:2]
     step = max(1, int(np.sqrt(h * w / n_samples)))
@@ -148,6 +157,8 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
         local_sd = np.sqrt(np.maximum(cv2.blur(gray * gray, (7, 7)) - mean * mean, 0))
         bg_sd = float(np.median(local_sd[::2, ::2]))  # the background is the majority of pixels
         score += (texture_weight / (bg_sd + 1.0)) * np.maximum(local_sd - bg_sd, 0)
+    if return_spread:
+        return score.astype(np.float32, copy=False), spread
     return score.astype(np.float32, copy=False)
 
 
@@ -577,7 +588,8 @@ def _best_concavity_cut(part: np.ndarray, *, min_depth_px: float, min_piece_px: 
 
 def split_side_by_side(labels: np.ndarray, n: int, split: set, *, px_per_mm: float,
                        max_area_mm2: float, max_radius_px: float, min_piece_mm2: float = 9000.0,
-                       min_depth_mm: float = 8.0, max_rounds: int = 3) -> tuple[np.ndarray, int, set]:
+                       min_depth_mm: float = 8.0, max_rounds: int = 3,
+                       max_ridge_width_px: float | None = None) -> tuple[np.ndarray, int, set]:
     """Split regions too big or too wide for one sock by straight concavity cuts.
 
     Two socks lying side by side along their length meet in a seam that ends in a notch of the
@@ -601,6 +613,11 @@ def split_side_by_side(labels: np.ndarray, n: int, split: set, *, px_per_mm: flo
             part = out[box] == lab_id
             area = np.count_nonzero(part)
             if area <= max_area_px and _inscribed_radius(part) <= max_radius_px:
+                continue
+            # two socks side by side are twice as wide along their whole length; one long sock
+            # (or one with a wide heel) is not: its medial ridge keeps a sock's width
+            if (max_ridge_width_px is not None and area <= 2 * max_area_px
+                    and sock_width_px(part) <= max_ridge_width_px):
                 continue
             cut = _best_concavity_cut(part, min_depth_px=min_depth_mm * px_per_mm,
                                       min_piece_px=min_piece_px, max_radius_px=max_radius_px * 1.5,
@@ -760,8 +777,12 @@ def _refine_labels(labels: np.ndarray, score: np.ndarray, threshold: float, *, c
     return np.maximum(inner_up, grown_up)
 
 
-def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int) -> float:
-    return min(1.0, work_px_per_mm / px_per_mm, work_max_px / max(shape[:2]))
+def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int,
+                work_max_pixels: int | None = None) -> float:
+    scale = min(1.0, work_px_per_mm / px_per_mm, work_max_px / max(shape[:2]))
+    if work_max_pixels is not None:
+        scale = min(scale, float(np.sqrt(work_max_pixels / (shape[0] * shape[1]))))
+    return scale
 
 
 def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold: float = 4.0,
@@ -769,9 +790,14 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
                   max_sock_width_mm: float = 130.0, split_h: float = 0.35,
                   max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
                   bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
-                  edge_splits: bool = False,
+                  edge_splits: bool = False, local_sheet: bool = False,
+                  bright_sigma: float = 3.0, bright_body_mm: float = 10.0,
+                  bright_smooth_mm: float = 5.0,
                   work_px_per_mm: float = 1.0,
-                  work_max_px: int = 640) -> list[SockRegion]:
+                  work_max_px: int = 640,
+                  work_max_pixels: int | None = None,
+                  split_socks: bool = True, max_cleanup_mm: float = 1e9,
+                  ridge_width_share: float | None = None) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
 
     Parameters
@@ -813,7 +839,8 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     if int(work_max_px) < 16:
         raise ValueError(f"work_max_px must be at least 16, got {work_max_px}")
     h, w = rgb.shape[:2]
-    scale = _work_scale(rgb.shape, px_per_mm, work_px_per_mm, int(work_max_px))
+    scale = _work_scale(rgb.shape, px_per_mm, work_px_per_mm, int(work_max_px),
+                        None if work_max_pixels is None else int(work_max_pixels))
     if scale < 1.0:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -823,8 +850,24 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     ppm = px_per_mm * sw / w  # the working copy's scale
     kind = _auto_background(small) if background == "auto" else background
     lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
-    score = _background_score(lab, iterations=4, texture_weight=1.0, use_lightness=kind != "green")
-    fg = (score > threshold).view(np.uint8)
+    score, spread = _background_score(lab, iterations=4, texture_weight=1.0,
+                                      use_lightness=kind != "green", return_spread=True)
+    if kind == "uniform" and local_sheet:
+        score, _ = local_sheet_score(lab, score < 2.0, px_per_mm=ppm, min_spread=spread)
+        fg = score > threshold
+        # white socks on a light sheet: lighter than the sheet around them (in the sheet's own
+        # local spread, smaller than the whole photo's) over a body wider than the sheet's
+        # bright speckle and thin veins
+        # on a copy smoothed over a few mm, where the sheet's mottle averages out and a sock's
+        # body does not
+        blurred = cv2.GaussianBlur(lab, (0, 0), bright_smooth_mm * ppm)
+        _, lighter = local_sheet_score(blurred, ~fg, px_per_mm=ppm, texture_weight=0.0)
+        body = cv2.morphologyEx((lighter > bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
+                                _disk(bright_body_mm * ppm)).view(bool)
+        fg = (fg | body).view(np.uint8)
+        score = np.maximum(score, np.where(body, lighter * (threshold / bright_sigma), 0)).astype(np.float32)
+    else:
+        fg = (score > threshold).view(np.uint8)
     if kind == "uniform" and bright_socks:
         # white socks on a light sheet: their colour is the sheet's, their lightness above the
         # sheet around them and their outlines are not; their bodies join the colour model's
@@ -838,10 +881,14 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
             score = np.maximum(score, np.where(grown, bright_sigma * (threshold / 2.5), 0)).astype(np.float32)
     # clean-up: close small gaps in the knit, remove thin background texture (veins, wrinkles)
     k = max(3, int(round(2.0 * ppm)) | 1)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
-    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
+    if k <= max_cleanup_mm * ppm:
+        # below ~1.5 px/mm a 3 px disk would be wider than the gaps between socks lying close
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
+        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
     fg = fill_holes(fg.view(bool))
+    if kind == "uniform" and local_sheet:
+        fg = complete_outlines(fg, lighter, min_area_px=0.2 * min_area_mm2 * ppm ** 2)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.view(np.uint8), connectivity=8)
     if n <= 1:
         return []
@@ -854,27 +901,33 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
     fg = keep[comp]
-    labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
-                                      max_radius_px=max_sock_width_mm * ppm / 2)
-    if n:
-        labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
+    if split_socks:
+        labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
+                                          max_radius_px=max_sock_width_mm * ppm / 2)
+        if n:
+            labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
+                                                  max_area_mm2=max_sock_area_mm2,
+                                                  max_radius_px=max_sock_width_mm * ppm / 2,
+                                                  max_ridge_width_px=(ridge_width_share * max_sock_width_mm * ppm
+                                                                      if ridge_width_share else None))
+        if kind == "uniform" and edge_splits and n:
+            labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
                                               max_area_mm2=max_sock_area_mm2,
                                               max_radius_px=max_sock_width_mm * ppm / 2)
-    if kind == "uniform" and edge_splits and n:
-        labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
-                                          max_area_mm2=max_sock_area_mm2,
-                                          max_radius_px=max_sock_width_mm * ppm / 2)
-    if len(split) > 1:
-        labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=max_sock_width_mm * ppm / 2,
-                                         max_area_px=max_sock_area_mm2 * ppm ** 2)
-    if kind == "green" and n:
-        # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
-        # on a sheet, fragments are more often parts of different white socks, left apart
-        # merging renumbers; split flags follow the pixels of the regions they were set on
-        flagged = np.isin(labels, list(split)) if split else np.zeros(labels.shape, bool)
-        labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=max_sock_area_mm2,
-                                    max_radius_px=max_sock_width_mm * ppm / 2)
-        split = set(np.unique(labels[flagged & (labels > 0)]).tolist()) if split else set()
+        if len(split) > 1:
+            labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=max_sock_width_mm * ppm / 2,
+                                             max_area_px=max_sock_area_mm2 * ppm ** 2)
+        if kind == "green" and n:
+            # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
+            # on a sheet, fragments are more often parts of different white socks, left apart
+            # merging renumbers; split flags follow the pixels of the regions they were set on
+            flagged = np.isin(labels, list(split)) if split else np.zeros(labels.shape, bool)
+            labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=max_sock_area_mm2,
+                                        max_radius_px=max_sock_width_mm * ppm / 2)
+            split = set(np.unique(labels[flagged & (labels > 0)]).tolist()) if split else set()
+    else:
+        n, labels = cv2.connectedComponents(fg.view(np.uint8), connectivity=8)
+        labels, n, split = labels.astype(np.int32), n - 1, set()
     if n == 0:
         return []
     if n >= np.iinfo(np.uint16).max:
@@ -912,19 +965,52 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     return sorted(regions, key=lambda r: -r.area_px)
 
 
+def sock_width_px(mask: np.ndarray, *, min_width_px: float = 4.0) -> float:
+    """Typical width (px) of the socks of a foreground mask: twice the median distance-transform
+    value on the mask's medial ridge (the pixels that are a local maximum of the distance to the
+    background), or NaN for an empty mask.
+
+    A sock is a flat tube: along its medial axis the distance to its outline is half its width,
+    nearly everywhere (the heel and toe are a small share of the ridge). Socks that touch at a
+    point, or are split wrongly, keep their ridges, so this does not depend on how a pile is cut
+    into socks; socks lying side by side along their length widen it (the median is robust to a
+    few). ``min_width_px`` drops the ridges of thin specks.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if mask.ndim != 2:
+        raise ValueError(f"sock_width_px needs a 2-D (H, W) mask, got shape {mask.shape}")
+    dist = cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    ridge = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (dist >= min_width_px / 2)
+    if not ridge.any():
+        return float("nan")
+    return 2.0 * float(np.median(dist[ridge]))
+
+
+def _hull_area(contour_px: np.ndarray) -> float:
+    return float(cv2.contourArea(cv2.convexHull(contour_px.astype(np.float32))))
+
+
 def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOCK_LENGTH_MM,
                        rough_px_per_mm: float | None = None,
-                       min_sock_area_mm2: float = 9000.0, rounds: int = 1,
-                       length_percentile: float = 75.0) -> float:
-    """Estimate the scale of a photograph of flat socks from the socks' own lengths.
+                       min_sock_area_mm2: float = 9000.0, rounds: int = 2,
+                       length_percentile: float = 75.0, method: str = "width",
+                       sock_width_mm: float = NOMINAL_SOCK_WIDTH_MM,
+                       segment_options: dict | None = None, min_solidity: float = 0.6) -> float:
+    """Estimate the scale of a photograph of flat socks from the socks' own widths (or lengths).
 
     The image is segmented at a rough scale (``rough_px_per_mm``; default: the long side is taken
-    to span 1.6 m, a bed or a stretch of floor), and the ``length_percentile`` percentile (75:
-    fragments are shorter than a sock, and more common than merged socks) of the long sides of
-    the socks' minimum-area rectangles (of the regions of at least ``min_sock_area_mm2`` at the rough scale,
-    when there are any) is taken to be ``sock_length_mm``; this is repeated ``rounds`` times, each
-    segmenting at the previous estimate. For photographs without a ruler
-    (the real piles); a camera with calibration knows its scale instead.
+    to span 1.6 m, a bed or a stretch of floor). With ``method="width"`` (default) the socks'
+    typical width in pixels (:func:`sock_width_px` of the union of the regions: the medial
+    ridge of the foreground, which does not depend on how touching socks were split or merged)
+    is taken to be ``sock_width_mm``; only regions at least ``min_solidity`` of their convex
+    hull count (a white sock found as its outline only is a thin ring). With ``method="length"``, the ``length_percentile``
+    percentile of the long sides of the regions' minimum-area rectangles (of the regions of at
+    least ``min_sock_area_mm2``, when there are any) is taken to be ``sock_length_mm`` (a count
+    of merged or split regions moves it: the width is the steadier cue). This is repeated
+    ``rounds`` times, each segmenting at the previous estimate (the segmentation's size limits
+    depend on the scale). ``segment_options`` go to :func:`segment_socks` (e.g.
+    :data:`PHOTO_OPTIONS`). For photographs without a ruler (the real piles); a camera with
+    calibration knows its scale instead.
 
     Returns
     -------
@@ -932,15 +1018,36 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
     """
     rgb = check_rgb(rgb)
     check_positive(sock_length_mm, "sock_length_mm")
+    check_positive(sock_width_mm, "sock_width_mm")
+    if method not in ("width", "length"):
+        raise ValueError(f"method must be 'width' or 'length', got {method!r}")
+    if int(rounds) < 1:
+        raise ValueError(f"rounds must be at least 1, got {rounds}")
     rough = (max(rgb.shape[:2]) / 1600.0 if rough_px_per_mm is None
              else check_positive(rough_px_per_mm, "rough_px_per_mm"))
-    segment = segment_socks if segment is None else segment
+    options = dict(segment_options or {})
+    if segment is None:
+        # the width needs the foreground only, not how it is cut into socks
+        def segment(image, *, px_per_mm):
+            return segment_socks(image, px_per_mm=px_per_mm, split_socks=method != "width", **options)
+    elif options:
+        raise ValueError("segment_options go to segment_socks; pass them inside a custom segment")
     scale = rough
-    # the segmentation's size limits depend on the scale: estimate again at the first estimate
-    for _ in range(rounds):
+    for _ in range(int(rounds)):
         regions = segment(rgb, px_per_mm=scale)
         if not regions:
             return scale
+        if method == "width":
+            # solid regions only: a white sock seen as its outline only is a thin ring
+            solid = [r for r in regions if r.area_px >= min_solidity * _hull_area(r.contour_px)] or regions
+            union = np.zeros(rgb.shape[:2], bool)
+            for r in solid:
+                union |= r.mask
+            width_px = sock_width_px(union, min_width_px=0.3 * sock_width_mm * scale)
+            if not np.isfinite(width_px):
+                return scale
+            scale = width_px / sock_width_mm
+            continue
         # fragments (a heel, a shadow) would pull the median down: prefer sock-sized regions
         sized = [r for r in regions if r.area_px >= min_sock_area_mm2 * scale ** 2] or regions
         longs = [max(cv2.minAreaRect(r.contour_px.astype(np.float32))[1]) for r in sized]
