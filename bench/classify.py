@@ -376,13 +376,61 @@ def calibration_probe(knobs: dict, *, out_dir: Path, n_socks: int = 30, seed: in
     return entry
 
 
+def linear_probe(knobs: dict, *, out_dir: Path, n_socks: int = 100, seed: int = 0,
+                 data_root: Path = Path("data"), n_splits: int = 5, note: str = "") -> dict:
+    """The calibration's check on the full set: the paper set of ``n_socks`` socks (the default
+    800-image set's own images: same seeds) with ``knobs`` changed, its flat socks only (the ones
+    Table I measures), MR8 and LBP with the linear kernel only, ``n_splits`` splits as Table I;
+    recorded in the calibration file. About 10 min of one core for 100 socks."""
+    import hashlib
+    from dataclasses import replace
+
+    from daemon.classify_training import FLAT_MODES
+    from daemon.perception.features import FeatureParams
+    from sim.world.dataset import GENERATOR_VERSION, make_dataset
+    from sim.world.difficulty import DEFAULT_DIFFICULTY
+
+    knobs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in knobs.items()}
+    difficulty = replace(DEFAULT_DIFFICULTY, **knobs)
+    tag = hashlib.sha256(json.dumps(difficulty.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+    root = Path(data_root) / f"probe_flat_{n_socks}_{seed}_{tag}"
+    manifest = root / "manifest.json"
+    if not (manifest.exists() and json.loads(manifest.read_text())["generator_version"] == GENERATOR_VERSION):
+        make_dataset(root, n_socks=n_socks, seed=seed, difficulty=difficulty, pairing_set=False,
+                     n_piles=0, workers=1, paper_modes=FLAT_MODES)
+    t0, c0 = time.perf_counter(), time.process_time()
+    params = FeatureParams()
+    textons = dataset_textons(root, params=params, n_images=120)
+    samples = load_samples(root, params=params, textons=textons)
+    res = baselines(samples, n_splits=n_splits, kernels=("linear",))
+    entry = {"knobs_changed": {k: list(v) if isinstance(v, tuple) else v for k, v in knobs.items()},
+             "note": note or "linear_probe: the full set's flat images, linear kernels only",
+             "data": {"kind": "synthetic", "root": str(root), "n_socks": n_socks, "seed": seed,
+                      "generator": GENERATOR_VERSION, "flat_images": len(samples),
+                      "splits": n_splits, "same_images_as_full_set": True},
+             "baselines": {f"{f}.{k}": v["mean"] for f, d in res.items() for k, v in d.items()},
+             "baselines_std": {f"{f}.{k}": v["std"] for f, d in res.items() for k, v in d.items()},
+             "features_and_svm_wall_s": time.perf_counter() - t0,
+             "features_and_svm_cpu_s": time.process_time() - c0}
+    record_calibration(out_dir, entry)
+    return entry
+
+
 if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description="inside-out calibration probe of the world's knobs")
     parser.add_argument("--knobs", required=True, help="JSON dict of WorldDifficulty knobs to change")
-    parser.add_argument("--socks", type=int, default=30)
+    parser.add_argument("--socks", type=int, default=None,
+                        help="socks in the probe set (default 30; 100 with --only-linear)")
+    parser.add_argument("--only-linear", action="store_true",
+                        help="the full set's flat images, MR8 and LBP with linear kernels, 5 splits")
+    parser.add_argument("--note", default="")
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     a = parser.parse_args()
     logging.basicConfig(level=logging.INFO)
-    print(json.dumps(calibration_probe(json.loads(a.knobs), out_dir=a.out, n_socks=a.socks), indent=2))
+    if a.only_linear:
+        result = linear_probe(json.loads(a.knobs), out_dir=a.out, n_socks=a.socks or 100, note=a.note)
+    else:
+        result = calibration_probe(json.loads(a.knobs), out_dir=a.out, n_socks=a.socks or 30)
+    print(json.dumps(result, indent=2))

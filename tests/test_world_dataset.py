@@ -104,3 +104,17 @@ def test_small_dataset_writes_documented_files_and_is_deterministic(tmp_path):
     assert n == len(index["images"]) == len(dataset_index(a)["images"])
     with pytest.raises(ValueError, match="subset"):
         next(load_dataset(a, subset="train"))
+
+
+def test_paper_modes_subset_writes_the_full_sets_images(tmp_path):
+    # calibration probes generate only the flat socks: those images must be the full set's own
+    kw = dict(n_socks=2, seed=4, px_per_mm=0.8, size_wh=(320, 240), pairing_set=False, n_piles=0,
+              workers=1)
+    make_dataset(tmp_path / "full", **kw)
+    index = make_dataset(tmp_path / "flat", paper_modes=("heel_up",), **kw)
+    assert index["counts"]["paper"] == 4 and index["params"]["paper_modes"] == ["heel_up"]
+    for entry in index["images"]:
+        assert (tmp_path / "flat" / entry["image"]).read_bytes() == \
+            (tmp_path / "full" / entry["image"]).read_bytes(), entry["image"]
+    with pytest.raises(ValueError, match="paper_modes"):
+        make_dataset(tmp_path / "bad", paper_modes=("upside_down",), **kw)

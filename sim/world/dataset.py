@@ -105,15 +105,19 @@ def _make_image(task: dict) -> tuple[dict, np.ndarray]:
 
 def _tasks(specs: list[SockSpec], *, out_dir: Path, seed: int, px_per_mm: float,
            size_wh: tuple[int, int], difficulty: WorldDifficulty, pairing_set: bool,
-           n_piles: int, piles_px_per_mm: float, pile_socks: int) -> list[dict]:
+           n_piles: int, piles_px_per_mm: float, pile_socks: int,
+           paper_modes: tuple[str, ...] = MODES) -> list[dict]:
     dj = difficulty.to_json()
     spec_json = [s.to_json() for s in specs]
     base = dict(out_dir=str(out_dir), size_wh=list(size_wh), difficulty=dj)
     tasks = []
+    idx = -1
     for spec in specs:
         for mode in MODES:
             for io in (False, True):
-                idx = len(tasks)
+                idx += 1     # an image's seed is its place in the full set, also when modes are left out
+                if mode not in paper_modes:
+                    continue
                 tasks.append(dict(base, set="paper", seed=[seed, 0, idx], px_per_mm=px_per_mm,
                                   stem=f"sock{spec.sock_id:03d}_{mode}_{'in' if io else 'out'}",
                                   specs=[spec_json[spec.sock_id]], modes=[mode], inside_out=[io],
@@ -141,7 +145,8 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
                  n_strays: int = 0, size_wh: tuple[int, int] = (1280, 960),
                  difficulty: WorldDifficulty = DEFAULT_DIFFICULTY, pairing_set: bool = True,
                  n_piles: int = 10, piles_px_per_mm: float = 1.0, pile_socks: int = 10,
-                 workers: int = 2, progress: Callable[[int, int], None] | None = None) -> dict:
+                 workers: int = 2, progress: Callable[[int, int], None] | None = None,
+                 paper_modes: tuple[str, ...] = MODES) -> dict:
     """Generate the data set into ``out_dir`` (see the module docstring for the files).
 
     Parameters
@@ -157,6 +162,8 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     n_piles, piles_px_per_mm, pile_socks : images with ``pile_socks`` socks (whole pairs) each.
     workers : processes (1 = in this process).
     progress : called as ``progress(done, total)`` after each image.
+    paper_modes : the modes of the paper set to write (default all four); the images written are
+        the same as in the full set (calibration probes on the flat socks only).
 
     Returns
     -------
@@ -170,6 +177,9 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
         raise ValueError(f"px_per_mm must be a positive number, got {px_per_mm}")
     if not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    unknown_modes = set(paper_modes) - set(MODES)
+    if not paper_modes or unknown_modes:
+        raise ValueError(f"paper_modes must be a non-empty subset of {MODES}, got {paper_modes!r}")
     if n_piles < 0 or pile_socks < 2:
         raise ValueError(f"n_piles must be >= 0 and pile_socks >= 2, got {n_piles} and {pile_socks}")
     out_dir = Path(out_dir)
@@ -183,7 +193,7 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     tasks = _tasks(specs, out_dir=out_dir, seed=int(seed), px_per_mm=float(px_per_mm),
                    size_wh=tuple(size_wh), difficulty=difficulty, pairing_set=pairing_set,
                    n_piles=int(n_piles), piles_px_per_mm=float(piles_px_per_mm),
-                   pile_socks=int(pile_socks))
+                   pile_socks=int(pile_socks), paper_modes=tuple(paper_modes))
     results: list[tuple[dict, np.ndarray]] = []
     if workers == 1:
         for k, task in enumerate(tasks):
@@ -208,6 +218,8 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     params = dataset_params(n_socks=n_socks, seed=seed, px_per_mm=px_per_mm, n_strays=n_strays,
                             size_wh=size_wh, difficulty=difficulty, pairing_set=pairing_set,
                             n_piles=n_piles, piles_px_per_mm=piles_px_per_mm, pile_socks=pile_socks)
+    if tuple(paper_modes) != MODES:
+        params["paper_modes"] = list(paper_modes)
     index = {"generator_version": GENERATOR_VERSION, "params": params,
              "counts": {name: sum(e["set"] == name for e in entries) for name in SETS},
              "images": entries}
