@@ -203,3 +203,43 @@ def test_bunched_starts_put_the_opening_at_each_fraction_from_either_end():
     assert np.allclose(x0[:, 8] / length, [0.25, 0.5, 0.25, 0.5])
     assert np.allclose(x0[0, 0:2], x0[2, 2:4])                 # end A of one is end B of the other
     assert geo.bunched_legal(x0, px_per_mm=1.0).all()
+
+
+def test_early_prune_stops_only_the_starts_far_behind():
+    # a bowl per start, minimum 0 at the origin of the point coordinates; start 2 is far off
+    target = np.zeros(8)
+
+    def cost_fn(p, k, segments=None):
+        return 1e-4 * np.sum((p - target) ** 2, axis=1)
+
+    x0 = np.array([[5.0] * 6 + [20.0, 40.0], [-8.0] * 6 + [20.0, 40.0],
+                   [400.0] * 6 + [20.0, 40.0]])
+    kinds = np.zeros(3)
+    coords = sf.coordinates_for(sf.TUBE_LAYOUT, size_px=100.0, width_px=40.0,
+                                free_points=(0, 1, 2), free_lengths=(7,), late_lengths=(6,))
+    plain = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.TUBE_LAYOUT, max_sweeps_per_phase=8)
+    pruned = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.TUBE_LAYOUT,
+                                   max_sweeps_per_phase=8, early_prune=(2, 1.0))
+    history = np.array(pruned.history)
+    assert history[2, 2] > history[2, :2].min() + 1.0        # far behind after 2 sweeps ...
+    assert np.all(history[3:, 2] == history[2, 2])           # ... so it stops there
+    np.testing.assert_array_equal(pruned.params[:2], plain.params[:2])   # the others run on
+    assert pruned.n_evaluations < plain.n_evaluations
+    assert np.all(np.diff(history, axis=0) <= 0)
+
+
+def test_tube_anchors_trace_the_same_outline_as_the_polygon():
+    rng = np.random.default_rng(5)
+    k = 40
+    params = np.column_stack([rng.uniform(0, 600, (k, 6)), rng.uniform(10, 30, k),
+                              rng.uniform(60, 100, k)])
+    signs = rng.choice([-1.0, 0.0, 1.0], k)
+    anchors, lms = geo.tube_anchors(params, heel_sign=signs, inset_px=6.0)
+    poly, weights, lms2 = geo.tube_polygon(params, heel_sign=signs, inset_px=6.0)
+    assert anchors.shape == (k, 18, 2)
+    np.testing.assert_allclose(geo.outline_from_anchors(anchors), poly)
+    points = rng.uniform(-50, 650, (64, 2))
+    np.testing.assert_allclose(sf.points_to_polygon_distance(points, anchors),
+                               sf.points_to_polygon_distance(points, poly), atol=1e-9)
+    for name in lms:
+        np.testing.assert_array_equal(lms[name], lms2[name])

@@ -45,6 +45,12 @@ class FitSettings:
     max_shape_residual_mm : a best fit whose mean contour distance exceeds this is refused
     max_sweeps_per_phase : coordinate-descent sweeps per phase at most (one number or per phase)
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
+    early_prune : ``(n, margin)``: side / heel starts costlier than the best by ``margin`` after
+        the first ``n`` sweeps stop there (None: never). (2, 1.0): on 180 images of the
+        development socks the start finally chosen (model unknown, and the true model's) was
+        never more than 0.27 behind the best after 2 sweeps, while a margin of 1.0 stops 3.3 of
+        the 6 starts there (a side model with its heel on the wrong side, ...): 901 -> 748
+        cost evaluations per fit, the same landmarks (36 fits of 6 development socks)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
     min_improvement : a trial move must lower the cost by more than this to count (3e-3: about
@@ -77,6 +83,7 @@ class FitSettings:
     landmark_inset_mm: float = LANDMARK_INSET_MM
     max_sweeps_per_phase: int | tuple[int, ...] = (12, 12, 6)
     prune_margin: float | None = 0.2
+    early_prune: tuple[int, float] | None = (2, 1.0)
     distance_cell_mm: float = 0.5
     min_improvement: float = 3e-3
     bunched_opening_fractions: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
@@ -223,7 +230,7 @@ class SockModelFitter:
         res = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.TUBE_LAYOUT,
                                     exact_fn=exact_fn,
                                     max_sweeps_per_phase=st.max_sweeps_per_phase,
-                                    prune_margin=st.prune_margin,
+                                    prune_margin=st.prune_margin, early_prune=st.early_prune,
                                     min_improvement=st.min_improvement)
         detail = sf.tube_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.tube_polygon(res.params, heel_sign=kinds, inset_px=inset)

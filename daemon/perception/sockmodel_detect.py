@@ -124,7 +124,9 @@ def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int) -> SockCrop:
     gray = cv2.cvtColor(sub, cv2.COLOR_RGB2GRAY)          # 0.299 R + 0.587 G + 0.114 B, rounded
     m = mask[y0:y1, x0:x1]
     hue = _hue_bins(sub)
-    sock_hue = np.bincount(hue[m], minlength=N_COLOUR_BINS).astype(np.float64)
+    # counts of the sock's pixels per bin (exact integers in float32 up to 2^24 pixels)
+    sock_hue = cv2.calcHist([hue], [0], m.view(np.uint8), [N_COLOUR_BINS],
+                            [0, N_COLOUR_BINS])[:, 0].astype(np.float64)
     return SockCrop(local_binary_pattern(gray, method=LBP_METHOD), hue, gray, m,
                     (int(x0), int(y0)), sock_hue / sock_hue.sum(), float(gray[m].mean()))
 

@@ -31,7 +31,7 @@ class Grid:
 
     Attributes
     ----------
-    values : (GH, GW) float64
+    values : (GH, GW) float32 or float64
     origin_px : (x0, y0) of cell (0, 0)
     cell_px : grid spacing in pixels
     outside : value of the points beyond the grid: "edge" repeats the border, "distance" adds
@@ -140,7 +140,8 @@ def contour_distance_grid(contour_px: np.ndarray, *, margin_px: float,
     canvas = np.full((h, w), 255, np.uint8)
     pts = np.round((contour_px - (x0, y0)) / cell_px).astype(np.int32)
     cv2.polylines(canvas, [pts], isClosed=True, color=0, thickness=1)
-    dist = cv2.distanceTransform(canvas, cv2.DIST_L2, 5).astype(np.float64) * cell_px
+    dist = cv2.distanceTransform(canvas, cv2.DIST_L2, 5)
+    dist *= np.float32(cell_px)          # float32 (read by bilinear interpolation in float64)
     return Grid(dist, (float(x0), float(y0)), float(cell_px), outside="distance")
 
 
@@ -180,24 +181,37 @@ def _squared_edge_distances(points: np.ndarray, polygons: np.ndarray, *,
                             segments: np.ndarray | None = None) -> np.ndarray:
     """Squared distance of each point to each edge: (K, N, M), or (K, N, J) with ``segments``."""
     px, py = points[:, 0], points[:, 1]
-    edges = np.empty(polygons.shape[:2] + (4,))              # (K, M, [ax, ay, ex, ey])
+    edges = np.empty(polygons.shape[:2] + (5,))              # (K, M, [ax, ay, ex, ey, 1/|e|^2])
     edges[..., :2] = polygons
-    edges[:, :-1, 2:] = polygons[:, 1:] - polygons[:, :-1]
-    edges[:, -1, 2:] = polygons[:, 0] - polygons[:, -1]
+    np.subtract(polygons[:, 1:], polygons[:, :-1], out=edges[:, :-1, 2:4])
+    np.subtract(polygons[:, 0], polygons[:, -1], out=edges[:, -1, 2:4])
+    ex2 = edges[..., 2] * edges[..., 2]
+    ex2 += edges[..., 3] * edges[..., 3]
+    np.divide(1.0, np.maximum(ex2, 1e-12, out=ex2), out=edges[..., 4])
     if segments is None:
-        ax, ay, ex, ey = (edges[:, None, :, i] for i in range(4))         # (K, 1, M)
+        ax, ay, ex, ey, inv = (edges[:, None, :, i] for i in range(5))    # (K, 1, M)
     else:
         # one flat take: much faster than a broadcast (K, N, J) fancy index
         flat = segments + (np.arange(len(polygons)) * polygons.shape[1])[:, None, None]
-        picked = np.take(edges.reshape(-1, 4), flat.ravel(), axis=0).reshape(flat.shape + (4,))
-        ax, ay, ex, ey = (picked[..., i] for i in range(4))                # (K, N, J)
+        picked = np.take(edges.reshape(-1, 5), flat.ravel(), axis=0).reshape(flat.shape + (5,))
+        ax, ay, ex, ey, inv = (picked[..., i] for i in range(5))           # (K, N, J)
+    # in place where possible: these (K, N, M) arrays are the fit's largest temporaries
     rx = px[None, :, None] - ax
     ry = py[None, :, None] - ay
-    ee = np.maximum(ex * ex + ey * ey, 1e-12)
-    t = np.minimum(np.maximum((rx * ex + ry * ey) / ee, 0.0), 1.0)
-    dx = rx - t * ex
-    dy = ry - t * ey
-    return dx * dx + dy * dy
+    t = rx * ex
+    tmp = ry * ey
+    t += tmp
+    t *= inv
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    np.multiply(t, ex, out=tmp)
+    rx -= tmp
+    np.multiply(t, ey, out=tmp)
+    ry -= tmp
+    rx *= rx
+    ry *= ry
+    rx += ry
+    return rx
 
 
 def polygon_distances(points: np.ndarray, polygons: np.ndarray, *,
@@ -281,6 +295,7 @@ class SockObservation:
     crop: object = None          # the detectors' LBP crop, reused after the fit
     patches: dict = field(default_factory=dict)   # raw responses: name -> (centres, values)
     _stacks: tuple = field(default=(), repr=False, compare=False)
+    _tube_plan: tuple = field(default=(), repr=False, compare=False)
 
     def stacks(self) -> dict[tuple, GridStack]:
         """The response grids stacked by geometry (rebuilt when the set of grids changes)."""
@@ -306,12 +321,15 @@ class SockObservation:
 
 def shape_cost_mm(obs: SockObservation, polygons: np.ndarray, weights: np.ndarray, *,
                   alpha: float, segments: np.ndarray | None = None,
-                  n_nearest: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                  n_nearest: int = 0,
+                  edge_polygons: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Symmetric mean nearest-neighbour distance (mm) of candidate polygons to the contour.
 
     ``segments`` (K, N, J): restrict contour -> model to these edges (see
     :func:`points_to_polygon_distance`); ``n_nearest`` > 0 (exact distances only): also return
     each contour point's ``n_nearest`` nearest model edges, for later restricted reads.
+    ``edge_polygons`` (K, A, 2): the same outlines with fewer vertices (the corners only) for
+    contour -> model; ``segments`` and the edges returned then index their edges.
 
     Returns
     -------
@@ -321,12 +339,13 @@ def shape_cost_mm(obs: SockObservation, polygons: np.ndarray, weights: np.ndarra
     """
     model_to_contour = np.sum(obs.distance.sample(polygons) * weights, axis=1)
     nearest = None
+    edges = polygons if edge_polygons is None else edge_polygons
     if n_nearest > 0:
         if segments is not None:
             raise ValueError("n_nearest needs exact distances (segments=None)")
-        c2m, nearest = polygon_distances(obs.contour_px, polygons, n_nearest=n_nearest)
+        c2m, nearest = polygon_distances(obs.contour_px, edges, n_nearest=n_nearest)
     else:
-        c2m = points_to_polygon_distance(obs.contour_px, polygons, segments=segments)
+        c2m = points_to_polygon_distance(obs.contour_px, edges, segments=segments)
     cost = alpha * model_to_contour + (1.0 - alpha) * c2m.mean(axis=1)
     return cost / obs.px_per_mm, c2m / obs.px_per_mm, nearest
 
@@ -379,21 +398,37 @@ _TUBE_CONFIGS = (("heel", HEEL_APPEARANCE_WEIGHTS), ("sideways", SIDE_APPEARANCE
 _TUBE_TERMS = ("opening", "heel", "toe", "generic")
 
 
+def _tube_read_plan(obs: SockObservation):
+    """(stack, channel (2, 4), weight (2, 4)) of the tube appearance terms per configuration
+    (rows of ``_TUBE_CONFIGS``), or None when their grids are not in one stack; worked out once
+    per set of grids."""
+    names = tuple(obs.responses)
+    if obs._tube_plan and obs._tube_plan[0] == names:
+        return obs._tube_plan[1]
+    needed = [f"{c}.{n}" for c, table in _TUBE_CONFIGS for n in _TUBE_TERMS if table[n] > 0]
+    stack = next((st for st in obs.stacks().values() if all(n in st.names for n in needed)), None)
+    plan = None
+    if stack is not None:
+        # a term of weight 0 (the heel model's heel) reads any channel and counts nothing
+        chan = np.array([[stack.names.index(f"{c}.{n}") if table[n] > 0 else 0
+                          for n in _TUBE_TERMS] for c, table in _TUBE_CONFIGS])
+        weight = np.array([[table[n] for n in _TUBE_TERMS] for _, table in _TUBE_CONFIGS])
+        plan = (stack, chan, weight)
+    obs._tube_plan = (names, plan)
+    return plan
+
+
 def _tube_appearance_one_stack(obs: SockObservation, polygons: np.ndarray,
                                landmarks: dict[str, np.ndarray],
                                heel_signs: np.ndarray) -> np.ndarray | None:
     """:func:`tube_appearance_cost` when every grid it reads sits in one stack: one gather and
     one weighted sum for all candidates (None otherwise: the general path handles it)."""
-    needed = [f"{c}.{n}" for c, table in _TUBE_CONFIGS for n in _TUBE_TERMS if table[n] > 0]
-    stack = next((st for st in obs.stacks().values() if all(n in st.names for n in needed)), None)
-    if stack is None:
+    plan = _tube_read_plan(obs)
+    if plan is None:
         return None
+    stack, chan, weight = plan
     k = len(polygons)
     cfg = (heel_signs != 0.0).astype(np.intp)            # 0 heel, 1 side (row of _TUBE_CONFIGS)
-    # a term of weight 0 (the heel model's heel) reads any channel and counts nothing
-    chan = np.array([[stack.names.index(f"{c}.{n}") if table[n] > 0 else 0 for n in _TUBE_TERMS]
-                     for c, table in _TUBE_CONFIGS])
-    weight = np.array([[table[n] for n in _TUBE_TERMS] for _, table in _TUBE_CONFIGS])
     generic = polygons[:, ::3]
     n_gen = generic.shape[1]
     pts = np.concatenate([landmarks["opening"], landmarks["heel"], landmarks["toe"],
@@ -472,9 +507,11 @@ def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, 
     frames = geo.tube_frames(params)
     legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds,
                            frames=frames)
-    polys, pw, lms = geo.tube_polygon(params, heel_sign=heel_signs, frames=frames)
-    shape, _, nearest = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments,
-                                      n_nearest=n_nearest)
+    anchors, lms = geo.tube_anchors(params, heel_sign=heel_signs, frames=frames)
+    polys = geo.outline_from_anchors(anchors)
+    shape, _, nearest = shape_cost_mm(obs, polys, geo.polygon_weights(polys), alpha=weights.alpha,
+                                      segments=segments, n_nearest=n_nearest,
+                                      edge_polygons=anchors)
     app = tube_appearance_cost(obs, polys, lms, heel_signs)
     total = weights.beta * shape / weights.shape_scale_mm + (1.0 - weights.beta) * app
     return CandidateCost(np.where(legal, total, np.inf), shape, app, legal, nearest)
@@ -563,9 +600,13 @@ def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
         out[:, ys] = cy + pose.get("ty", zero)[:, None] + s * dx + c * dy
         if "scale" in pose:
             out[:, list(layout.length_indices)] *= f
-    for i, c in enumerate(coords):
-        if c.kind == "param":
-            out[:, c.index] += deltas[:, i]
+    cols = [i for i, c in enumerate(coords) if c.kind == "param"]
+    index = [coords[i].index for i in cols]
+    if len(set(index)) == len(index):
+        out[:, index] += deltas[:, cols]          # each parameter once: one fancy add
+    else:
+        for i, j in zip(cols, index):
+            out[:, j] += deltas[:, i]
     return out
 
 
@@ -606,6 +647,7 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
                        exact_fn: ExactFn | None = None, n_phases: int = 3,
                        max_sweeps_per_phase: int | tuple[int, ...] = 30,
                        prune_margin: float | None = None,
+                       early_prune: tuple[int, float] | None = None,
                        min_improvement: float = 1e-12) -> DescentResult:
     """Minimise ``cost_fn`` from several starts at once by coordinate descent in phases.
 
@@ -619,6 +661,10 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
 
     With ``prune_margin``, a start whose cost after a phase exceeds the best start's by more than
     the margin stops there (it keeps its result; only the hopeless starts are cut short).
+    With ``early_prune = (n, margin)`` the same cut is made once already after the first ``n``
+    sweeps of the first phase, with its own (wider) margin: starts far behind after the first
+    few pose moves (a side model with its heel on the wrong side, a tube the wrong way round on
+    a bent sock) stop before the rest of the pose phase.
     A trial move counts as improving when it lowers the cost by more than ``min_improvement``
     (gains far below the fit's resolution then halve the step instead of holding it).
 
@@ -662,7 +708,9 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
         trial_deltas[np.arange(n_c), 1, np.arange(n_c)] = -1.0
         sweeps = (max_sweeps_per_phase if np.isscalar(max_sweeps_per_phase)
                   else max_sweeps_per_phase[min(phase, len(max_sweeps_per_phase) - 1)])
-        for _ in range(int(sweeps)):
+        for sweep in range(int(sweeps)):
+            if early_prune is not None and phase == 0 and sweep == early_prune[0] and np.any(alive):
+                alive &= cost <= np.min(cost[alive]) + early_prune[1]
             running = np.any(steps >= min_steps[None, :], axis=1) & alive
             if not np.any(running):
                 break

@@ -105,7 +105,7 @@ def _rounded_end(tip: np.ndarray, axis: np.ndarray, side: np.ndarray, half_width
     return np.concatenate([arc_plus, front, arc_minus], axis=1)
 
 
-def _polygon_weights(poly: np.ndarray) -> np.ndarray:
+def polygon_weights(poly: np.ndarray) -> np.ndarray:
     """Length each vertex stands for (half of each adjacent edge), normalised to sum 1."""
     d = np.empty_like(poly)
     d[:, :-1] = poly[:, 1:] - poly[:, :-1]
@@ -155,7 +155,33 @@ def _heel_signs(heel_sign, k: int) -> np.ndarray:
 
 def tube_polygon(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
                  frames: dict | None = None) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Outline of the side / heel model.
+    """Outline of the side / heel model (see :func:`tube_anchors`).
+
+    Returns
+    -------
+    polygon : (K, M, 2) float64 vertices (x, y), closed implicitly
+    weights : (K, M) float64 length weights summing to 1 per polygon
+    landmarks : dict ``opening``, ``heel``, ``toe`` -> (K, 2) float64
+    """
+    anchors, landmarks = tube_anchors(params, heel_sign=heel_sign, inset_px=inset_px,
+                                      frames=frames)
+    poly = outline_from_anchors(anchors)
+    return poly, polygon_weights(poly), landmarks
+
+
+def outline_from_anchors(anchors: np.ndarray) -> np.ndarray:
+    """The side / heel outline (K, M, 2) from its anchors (K, 18, 2): the straight runs
+    between them filled in at once."""
+    return np.matmul(_TUBE_OUTLINE, anchors)
+
+
+def tube_anchors(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
+                 frames: dict | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Corners and arc points of the side / heel model's outline.
+
+    The outline (:func:`tube_polygon`) adds evenly spaced points on the straight runs between
+    consecutive anchors, so the anchors alone, as a closed polygon, are the same curve: a
+    point's distance to the outline needs only them (18 edges instead of 44).
 
     The tube bends about its inner corner at the joint (the pivot), so the outer side runs round
     the pivot on a circular arc of radius ``width``: the rounded heel of a sideways sock.
@@ -171,52 +197,51 @@ def tube_polygon(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
 
     Returns
     -------
-    polygon : (K, M, 2) float64 vertices (x, y), closed implicitly
-    weights : (K, M) float64 length weights summing to 1 per polygon
+    anchors : (K, 18, 2) float64 (outer opening corner, heel arc, toe arcs, pivot, inner
+        opening corner), closed implicitly
     landmarks : dict ``opening``, ``heel``, ``toe`` -> (K, 2) float64
     """
     params = _check_batch(params, len(SIDE_PARAMS), "tube")
     k = len(params)
     signs = _heel_signs(heel_sign, k)
     toe, joint, opening = params[:, 0:2], params[:, 2:4], params[:, 4:6]
-    r = params[:, 6]
-    w = params[:, 7]
+    r = params[:, 6:7]
+    w = params[:, 7:8]
     h = 0.5 * w
     fr = tube_frames(params) if frames is None else frames
+    u_leg, u_foot, bend = fr["u_leg"], fr["u_foot"], fr["bend_rad"]
     # heel model: the rounded side is the outside of the bend
-    s = np.where(signs == 0.0, np.where(fr["bend_rad"] > 0, -1.0, 1.0), signs)
-    s2 = s[:, None]
-    n_leg = _perp(fr["u_leg"])
-    n_foot = _perp(fr["u_foot"])
+    s = np.where(signs == 0.0, np.where(bend > 0, -1.0, 1.0), signs)[:, None]
+    n_leg = _perp(u_leg)
+    n_foot = _perp(u_foot)
+    # (one preallocated array filled in place: this runs for every candidate of the descent)
+    out = np.empty((k, 18, 2))
+    sh_leg = (s * h) * n_leg
+    np.add(opening, sh_leg, out=out[:, 0])                          # outer opening corner
+    np.subtract(opening, sh_leg, out=out[:, 17])                    # inner opening corner
     # miter at the joint: (n1 + n2) / (1 + n1.n2) has length 1 / cos(bend / 2)
-    miter = (n_leg + n_foot) / np.maximum(1.0 + np.sum(n_leg * n_foot, axis=1), 1e-6)[:, None]
-    outer_open = opening + s2 * h[:, None] * n_leg
-    inner_open = opening - s2 * h[:, None] * n_leg
-    pivot = joint - s2 * h[:, None] * miter
-    # heel arc about the pivot, radius w, from the leg's outer normal to the foot's
-    phi_leg = np.arctan2(s2[:, 0] * n_leg[:, 1], s2[:, 0] * n_leg[:, 0])
-    turn = np.arctan2(n_leg[:, 0] * n_foot[:, 1] - n_leg[:, 1] * n_foot[:, 0],
-                      np.sum(n_leg * n_foot, axis=1))
-    phi = phi_leg[:, None] + turn[:, None] * _ARC_T
-    heel_arc = pivot[:, None, :] + w[:, None, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    dot = n_leg[:, 0] * n_foot[:, 0] + n_leg[:, 1] * n_foot[:, 1]
+    miter = (n_leg + n_foot) / np.maximum(1.0 + dot, 1e-6)[:, None]
+    pivot = np.subtract(joint, (s * h) * miter, out=out[:, 16])
+    # heel arc about the pivot, radius w, from the leg's outer normal to the foot's (the
+    # normals turn by the bend, as the directions do)
+    phi = np.arctan2(s[:, 0] * n_leg[:, 1], s[:, 0] * n_leg[:, 0])[:, None] + bend[:, None] * _ARC_T
+    heel_arc = out[:, 1:1 + _N_ARC]
+    np.multiply(w, np.cos(phi), out=heel_arc[..., 0])
+    np.multiply(w, np.sin(phi), out=heel_arc[..., 1])
+    heel_arc += pivot[:, None, :]
     bis = heel_arc[:, _N_ARC // 2] - pivot
-    bis = bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-9)
-    heel = pivot + (w - inset_px)[:, None] * bis
-    side = s2 * n_foot
+    bis = bis / np.maximum(np.sqrt(bis[:, 0] * bis[:, 0] + bis[:, 1] * bis[:, 1]), 1e-9)[:, None]
+    heel = pivot + (w - inset_px) * bis
+    side = s * n_foot
     # toe cap (as _rounded_end): quarter arcs about two centres set back from the tip
-    u_foot = fr["u_foot"]
-    inset_c = toe - r[:, None] * u_foot
-    c_plus = inset_c + (h - r)[:, None] * side
-    c_minus = inset_c - (h - r)[:, None] * side
-    rs, ru = r[:, None, None] * side[:, None, :], r[:, None, None] * u_foot[:, None, :]
-    anchors = np.concatenate([outer_open[:, None], heel_arc,
-                              c_plus[:, None] + rs * _ARC_COS + ru * _ARC_SIN,
-                              c_minus[:, None] + ru * _ARC_COS - rs * _ARC_SIN,
-                              pivot[:, None], inner_open[:, None]], axis=1)
-    poly = np.matmul(_TUBE_OUTLINE, anchors)    # the straight runs between the anchors at once
-    return poly, _polygon_weights(poly), {
-        "opening": opening + inset_px * fr["u_leg"], "heel": heel,
-        "toe": toe - inset_px * fr["u_foot"]}
+    inset_c = toe - r * u_foot
+    off = (h - r) * side
+    rs, ru = (r * side)[:, None, :], (r * u_foot)[:, None, :]
+    np.add((inset_c + off)[:, None], rs * _ARC_COS + ru * _ARC_SIN, out=out[:, 6:11])
+    np.add((inset_c - off)[:, None], ru * _ARC_COS - rs * _ARC_SIN, out=out[:, 11:16])
+    return out, {"opening": opening + inset_px * u_leg, "heel": heel,
+                 "toe": toe - inset_px * u_foot}
 
 
 def _outline_matrix(sequence: list[tuple], n_anchors: int) -> np.ndarray:
@@ -278,7 +303,7 @@ def bunched_polygon(params: np.ndarray, *,
     poly = np.concatenate(parts, axis=1)
     mid_plus = 0.5 * (qa_plus + qb_plus)
     mid_minus = 0.5 * (qa_minus + qb_minus)
-    return poly, _polygon_weights(poly), {"opening": q - inset_px * u, "toe": b - inset_px * u,
+    return poly, polygon_weights(poly), {"opening": q - inset_px * u, "toe": b - inset_px * u,
                                           "opening_a": mid_plus, "opening_b": mid_minus}
 
 
