@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -43,6 +44,17 @@ def _start_daemon(run_dir: Path, port: int):
 ROW_KEYS = ("complete", "stop_reason", "actions", "attempts", "successes", "wrong_flips",
             "wrong_flattens", "wrong_pairs", "refused_plans", "attempts_per_sock", "sim_s", "wall_s",
             "looks", "max_tracking_error_m", "phase_s", "daemon_ms", "problems", "perception_errors")
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) a process has used so far, from ``/proc``; None where that
+    cannot be read (not Linux, the process gone)."""
+    try:
+        fields = Path(f"/proc/{int(pid)}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    # after the command name: state is field 3, utime and stime fields 14 and 15 (1-based)
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _row(seed: int, report: dict) -> dict:
@@ -124,6 +136,13 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
         "wall_s_per_scenario": float(np.mean(walls)),
         "wall_s_per_scenario_max": float(np.max(walls)),
         "sim_s_per_scenario": float(np.mean([r["sim_s"] for r in rows])) if rows else None,
+        # CPU seconds per scenario of the simulator (this process) and of the daemon, and the
+        # 1-minute load average after each scenario (real-daemon rows only)
+        "cpu_s_per_scenario": {side: float(np.mean([r["cpu_s"][side] for r in rows]))
+                               for side in ("simulator", "daemon")
+                               if rows and all(r.get("cpu_s", {}).get(side) is not None for r in rows)},
+        "load_avg_1min": {"min": min(r["load_avg"][0] for r in rows), "max": max(r["load_avg"][0] for r in rows)}
+        if rows and all("load_avg" in r for r in rows) else None,
         "goals": {"completion_rate": ">= 0.95", "wrong_pairs": 0, "wall_s_per_scenario": "< 120"},
         "daemon_degraded": degraded,
         # every look of every scenario judged against the ground truth (sim/diagnosis.py)
@@ -275,9 +294,16 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                     cached[seed] = {"row": oracle_rows[-1], "looks": oracle_looks[before:]}
                     _save_oracle_cache(run_dir, cached, quick=quick)
                 scenario = load_scenario(None, seed=seed, max_actions=MAX_ACTIONS)
+                sim_cpu0, daemon_cpu0 = time.process_time(), process_cpu_s(daemon.proc.pid)
                 report = run_scenario(scenario, session).to_json()
+                daemon_cpu1 = process_cpu_s(daemon.proc.pid)
                 looks.extend(report["perception_looks"])
                 row = _row(seed, report)
+                # the machine is shared: CPU seconds beside the wall seconds, and the load
+                row["cpu_s"] = {"simulator": round(time.process_time() - sim_cpu0, 2),
+                                "daemon": None if None in (daemon_cpu0, daemon_cpu1)
+                                else round(daemon_cpu1 - daemon_cpu0, 2)}
+                row["load_avg"] = [round(x, 2) for x in os.getloadavg()]
                 rows.append(row)
                 log.info("scenario %d: %s in %.0f s wall (%d actions; %s)", seed,
                          "complete" if row["complete"] else "INCOMPLETE", row["wall_s"],
