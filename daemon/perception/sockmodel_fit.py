@@ -504,10 +504,11 @@ def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, 
               segments: np.ndarray | None = None, n_nearest: int = 0) -> CandidateCost:
     """Cost of side / heel candidates ``(K, 8)`` with per-candidate heel signs ``(K,)``
     (``segments`` / ``n_nearest``: see :func:`shape_cost_mm`)."""
+    params, heel_signs = geo.check_tube_batch(params, heel_signs)
     frames = geo.tube_frames(params)
     legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds,
-                           frames=frames)
-    anchors, lms = geo.tube_anchors(params, heel_sign=heel_signs, frames=frames)
+                           frames=frames, checked=True)
+    anchors, lms = geo.tube_anchors(params, heel_sign=heel_signs, frames=frames, checked=True)
     polys = geo.outline_from_anchors(anchors)
     shape, _, nearest = shape_cost_mm(obs, polys, geo.polygon_weights(polys), alpha=weights.alpha,
                                       segments=segments, n_nearest=n_nearest,

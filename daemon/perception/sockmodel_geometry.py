@@ -175,8 +175,16 @@ def outline_from_anchors(anchors: np.ndarray) -> np.ndarray:
     return np.matmul(_TUBE_OUTLINE, anchors)
 
 
+def check_tube_batch(params, heel_sign) -> tuple[np.ndarray, np.ndarray]:
+    """Validated side / heel parameters ``(K, 8)`` float64 and heel signs ``(K,)`` (raises
+    ValueError): pass them on with ``checked=True`` to skip the checks in the cost loop."""
+    params = _check_batch(params, len(SIDE_PARAMS), "tube")
+    return params, _heel_signs(heel_sign, len(params))
+
+
 def tube_anchors(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
-                 frames: dict | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                 frames: dict | None = None,
+                 checked: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Corners and arc points of the side / heel model's outline.
 
     The outline (:func:`tube_polygon`) adds evenly spaced points on the straight runs between
@@ -194,6 +202,7 @@ def tube_anchors(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
         "heel" point carries no meaning)
     inset_px : landmarks are moved this far inside the outline (toward the sock's inside)
     frames : ``tube_frames(params)`` when already computed (e.g. for :func:`tube_legal`)
+    checked : ``params`` and ``heel_sign`` come from :func:`check_tube_batch`
 
     Returns
     -------
@@ -201,9 +210,8 @@ def tube_anchors(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
         opening corner), closed implicitly
     landmarks : dict ``opening``, ``heel``, ``toe`` -> (K, 2) float64
     """
-    params = _check_batch(params, len(SIDE_PARAMS), "tube")
+    params, signs = (params, heel_sign) if checked else check_tube_batch(params, heel_sign)
     k = len(params)
-    signs = _heel_signs(heel_sign, k)
     toe, joint, opening = params[:, 0:2], params[:, 2:4], params[:, 4:6]
     r = params[:, 6:7]
     w = params[:, 7:8]
@@ -308,10 +316,12 @@ def bunched_polygon(params: np.ndarray, *,
 
 
 def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
-               bounds: ModelBounds = DEFAULT_BOUNDS, frames: dict | None = None) -> np.ndarray:
+               bounds: ModelBounds = DEFAULT_BOUNDS, frames: dict | None = None,
+               checked: bool = False) -> np.ndarray:
     """Which candidates of the side (``heel_sign`` +-1) or heel (``heel_sign`` 0) model are legal.
 
-    ``heel_sign`` is a scalar or a (K,) array, and ``frames`` optional, as in :func:`tube_polygon`.
+    ``heel_sign`` is a scalar or a (K,) array, and ``frames`` and ``checked`` optional, as in
+    :func:`tube_anchors`.
 
     Legal: width and length within ``bounds``; toe radius between ``min_toe_fraction`` and 1 of
     the half width; the bend within the limit (side: only away from the heel, so the heel corner is
@@ -322,14 +332,13 @@ def tube_legal(params: np.ndarray, *, heel_sign, px_per_mm: float,
     -------
     (K,) bool
     """
-    params = _check_batch(params, len(SIDE_PARAMS), "tube")
+    params, s = (params, heel_sign) if checked else check_tube_batch(params, heel_sign)
     fr = tube_frames(params) if frames is None else frames
     r, w = params[:, 6], params[:, 7]
     h = 0.5 * w
     wmin, wmax = (x * px_per_mm for x in bounds.width_mm)
     lmin, lmax = (x * px_per_mm for x in bounds.length_mm)
     bend = fr["bend_rad"]
-    s = _heel_signs(heel_sign, len(params))
     # turning toward +n puts the outer (convex) corner on -n: the heel side must be the outside
     turn_away = -s * bend
     bend_ok = np.where(s == 0.0, np.abs(bend) <= bounds.heel_max_bend_rad,
