@@ -495,22 +495,27 @@ def _plot(out_dir: Path, result: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), dpi=80)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.4), dpi=80, gridspec_kw={"width_ratios": [2, 1]})
     ax = axes[0]
     labels, p50, p99 = [], [], []
-    for key, label in (("one_sock", "1 sock"), ("one_sock_jpeg", "1 sock, JPEG"), ("ten_socks", "10 socks"),
-                       ("one_sock_rerun_serve", "1 sock, Rerun serve")):
-        if key in result["latency"]:
-            s = result["latency"][key]["end_to_end_ms"]
+    rows = [(result["latency"].get(key), label) for key, label in (
+        ("one_sock", "1 sock"), ("one_sock_shm_publisher", "shm"), ("one_sock_jpeg", "JPEG"),
+        ("one_sock_rerun_serve", "Rerun\nserve"), ("ten_socks", "10 socks"))]
+    rows += [(result.get("overlap", {}).get("one_sock", {}).get(key), label)
+             for key, label in (("overlap_off", "overlap\noff"), ("overlap_on", "overlap\non"))]
+    rows += [(result.get("inventory", {}).get(key), label)
+             for key, label in (("no_inventory", "no\ninventory"), ("inventory", "inventory"))]
+    for row, label in rows:
+        if row is not None:
             labels.append(label)
-            p50.append(s["p50"])
-            p99.append(s["p99"])
+            p50.append(row["end_to_end_ms"]["p50"])
+            p99.append(row["end_to_end_ms"]["p99"])
     x = np.arange(len(labels))
     ax.bar(x - 0.2, p50, 0.4, label="p50")
     ax.bar(x + 0.2, p99, 0.4, label="p99")
     ax.axhline(GOALS["p50_ms_one_sock"], color="g", ls="--", lw=1, label="p50 goal")
     ax.axhline(GOALS["p99_ms_one_sock"], color="r", ls="--", lw=1, label="p99 goal")
-    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_xticks(x, labels, fontsize=7)
     ax.set_ylabel("publish -> perception (ms)")
     ax.set_yscale("log")
     ax.legend(fontsize=7)
@@ -525,6 +530,19 @@ def _plot(out_dir: Path, result: dict) -> None:
     fig.tight_layout()
     fig.savefig(out_dir / "daemon.png")
     plt.close(fig)
+
+
+def _git_head() -> dict | None:
+    """The commit the benchmark ran on and the daemon / world files that differed from it."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "daemon", "sim/world",
+                                "bench/daemon_bench.py"],
+                               cwd=REPO, capture_output=True, text=True, timeout=10, check=True).stdout.split("\n")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"head": head, "modified": sorted(line[3:] for line in dirty if line.strip())}
 
 
 def main(out_dir: Path, *, quick: bool) -> dict:
@@ -546,6 +564,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                  "seeds_skipped_segmentation_miscount": {"one_sock": skipped_one, "ten_socks": skipped_ten}},
         "quick": quick, "goals": GOALS,
         "generator_version": GENERATOR_VERSION,
+        "code": _git_head(),
         "machine": {"cpus": os.cpu_count(), "loadavg_at_start": [round(v, 2) for v in os.getloadavg()],
                     "niceness": os.nice(0),
                     "note": "latency rows: one frame in flight; e2e = put -> our callback; transport in = "
