@@ -8,10 +8,10 @@ import numpy as np
 
 from daemon import wire
 from daemon.config import parse_config
-from daemon.pipeline import Stages
+from daemon.pipeline import CameraContext, Stages
 from daemon.service import Daemon, FakeTransport
 
-from tests.daemon_fakes import fake_perceiver
+from tests.daemon_fakes import fake_fit, fake_perceiver, scene
 from tests.test_daemon_loop import PERCEPTION, FakeInventory, frame, info
 
 
@@ -139,3 +139,23 @@ def test_cpu_times_per_stage_are_on_the_wire():
     assert all(v >= 0 for v in cpu.values())
     stages = [k for k in cpu if k not in ("decode", "total", "message")]
     assert abs(cpu["total"] - sum(cpu[k] for k in stages)) < 0.01
+
+
+def test_cpu_times_count_the_thread_that_ran_each_stage():
+    """A stage that sleeps takes wall time but no CPU; with overlap the classifier thread's CPU
+    is counted too (its stages are there, and the total is the sum of the stages)."""
+    def sleepy_fit(rgb, region, *, px_per_mm, mode):
+        time.sleep(0.05)
+        return fake_fit(rgb, region, px_per_mm=px_per_mm, mode=mode)
+
+    for overlap in (False, True):
+        p = fake_perceiver(overlap=overlap)
+        p.stages = Stages(**{**p.stages.__dict__, "fit": sleepy_fit})
+        try:
+            r = p.process(scene(), camera=CameraContext(name="top", px_per_mm=1.0))
+        finally:
+            p.close()
+        assert r.timings_ms["fit"] >= 3 * 50 * 0.9
+        assert r.cpu_ms["fit"] < r.timings_ms["fit"] / 2
+        assert {"segment", "bunched", "inside_out", "fit", "wire", "total"} <= set(r.cpu_ms) == set(r.timings_ms)
+        assert abs(r.cpu_ms["total"] - sum(v for k, v in r.cpu_ms.items() if k != "total")) < 0.01
