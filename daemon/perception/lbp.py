@@ -262,15 +262,16 @@ def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsu
     # the far corner equal leaves the sides' sum zero); the others are near-ties
     tie = cv2.compare(far, gray, cv2.CMP_EQ)
     cv2.bitwise_and(tie, unsure, dst=tie)
+    near = cv2.subtract(unsure, tie)                    # unsure and not an exact tie
     exact_pixels = []
     for rows, cols, rule in _tie_layout(h, w, bit):
-        if rule == _TIE_MIXED:
+        if rule == _TIE_MIXED:                          # a few rows / columns: every unsure one
             local = np.flatnonzero(unsure[rows, cols])
             if len(local):
                 width = cols.stop - cols.start
                 r, c = local // width + rows.start, local % width + cols.start
                 exact_pixels.append(r * w + c)
-            tie[rows, cols] = 0
+            near[rows, cols] = 0
             continue
         if rule == _TIE_ONES:
             decided = tie[rows, cols]
@@ -280,7 +281,6 @@ def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsu
             cv2.bitwise_and(decided, tie[rows, cols], dst=decided)
         view = flags[rows, cols]
         cv2.bitwise_or(view, decided, dst=view)
-    near = cv2.subtract(unsure, tie)                    # unsure and not a ruled tie
     if cv2.countNonZero(near):                          # rare: a full scan only then
         points = cv2.findNonZero(near)                  # (N, 1, 2) x, y
         exact_pixels.append(points[:, 0, 1].astype(np.intp) * w + points[:, 0, 0])
@@ -332,11 +332,11 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
             cv2.compare(scaled, 0, cv2.CMP_GT, dst=flags)
             # the unsure pixels (a few % of a photo: flat areas and ramps; on smooth cloth
             # mostly exact ties of two neighbours symmetric about the centre)
-            cv2.compare(scaled, 0, cv2.CMP_EQ, dst=unsure)
-            if cv2.countNonZero(unsure) > _RULED_TIES_SHARE * h * w:
+            np.equal(scaled, 0, out=unsure_bool)
+            if np.count_nonzero(unsure_bool) > _RULED_TIES_SHARE * h * w:
+                np.multiply(unsure_bool.view(np.uint8), np.uint8(255), out=unsure)
                 _diagonal_ties(flags, gray, padded, unsure, bit, codes)
             else:   # few: listing them and running the formula there is cheaper
-                np.equal(scaled, 0, out=unsure_bool)
                 _fix_unsure(codes, np.flatnonzero(unsure_bool), padded, bit)
             _set_bit(codes, flags, bit)
         else:
