@@ -100,7 +100,7 @@ def local_sheet_score(lab: np.ndarray, sheet: np.ndarray, *, px_per_mm: float,
 
 
 def complete_outlines(fg: np.ndarray, lighter: np.ndarray, *, min_area_px: float,
-                      max_solidity: float = 0.55, min_lighter: float = 1.0) -> np.ndarray:
+                      max_solidity: float = 0.55, min_lighter: float = 0.0) -> np.ndarray:
     """Fill the bodies of white socks of which only the outline was found: (H, W) bool.
 
     A white sock on a light sheet is often seen as its shadowed outline only (a "C" or an
@@ -142,3 +142,28 @@ def complete_outlines(fg: np.ndarray, lighter: np.ndarray, *, min_area_px: float
         grown = padded[1:-1, 1:-1].view(bool) | (flood[1:-1, 1:-1] == 0)
         out[y:y + h, x:x + w] |= grown & ~others
     return out
+
+
+def grow_into_light(found: np.ndarray, light: np.ndarray, *, open_px: float,
+                    max_area_px: float) -> np.ndarray:
+    """The parts of ``light`` (pixels lighter than the sheet) that touch ``found``: (H, W) bool.
+
+    ``light`` is first opened with a disk of ``open_px`` (the sheet's lighter speckle and thin
+    bright creases go; a sock's body stays), then each of its connected pieces that touches
+    ``found`` (8-neighbours) and covers at most ``max_area_px`` (a lit stretch of sheet is
+    larger than a sock) is kept.
+    """
+    found = np.asarray(found, dtype=bool)
+    light = np.asarray(light, dtype=bool)
+    if found.shape != light.shape:
+        raise ValueError(f"found and light must have one shape, got {found.shape} and {light.shape}")
+    k = max(3, int(round(open_px)) | 1)
+    opened = cv2.morphologyEx(light.view(np.uint8), cv2.MORPH_OPEN,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
+    touching = np.zeros(n, bool)
+    near = cv2.dilate(found.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    touching[np.unique(comp[near])] = True
+    touching &= stats[:, cv2.CC_STAT_AREA] <= max_area_px
+    touching[0] = False
+    return touching[comp]

@@ -66,7 +66,7 @@ from scipy import ndimage as ndi
 from skimage.segmentation import watershed
 
 from daemon.perception.checks import check_positive, check_rgb
-from daemon.perception.segment_sheet import complete_outlines, local_sheet_score
+from daemon.perception.segment_sheet import complete_outlines, grow_into_light, local_sheet_score
 from daemon.perception.types import SockRegion
 
 BACKGROUNDS = ("auto", "green", "uniform")
@@ -792,7 +792,7 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
                   bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
                   edge_splits: bool = False, local_sheet: bool = False,
                   bright_sigma: float = 3.0, bright_body_mm: float = 10.0,
-                  bright_smooth_mm: float = 5.0,
+                  bright_smooth_mm: float = 5.0, grow_sigma: float | None = 2.0,
                   work_px_per_mm: float = 1.0,
                   work_max_px: int = 640,
                   work_max_pixels: int | None = None,
@@ -864,8 +864,14 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
         _, lighter = local_sheet_score(blurred, ~fg, px_per_mm=ppm, texture_weight=0.0)
         body = cv2.morphologyEx((lighter > bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
                                 _disk(bright_body_mm * ppm)).view(bool)
+        if grow_sigma is not None:
+            # the rest of a white sock's body: lighter areas that touch what was found, no bigger
+            # than a sock
+            body |= grow_into_light(fg | body, lighter > grow_sigma, open_px=bright_body_mm * ppm,
+                                    max_area_px=max_sock_area_mm2 * ppm ** 2)
         fg = (fg | body).view(np.uint8)
-        score = np.maximum(score, np.where(body, lighter * (threshold / bright_sigma), 0)).astype(np.float32)
+        score = np.maximum(score, np.where(body, np.maximum(lighter, bright_sigma) * (threshold / bright_sigma),
+                                           0)).astype(np.float32)
     else:
         fg = (score > threshold).view(np.uint8)
     if kind == "uniform" and bright_socks:
