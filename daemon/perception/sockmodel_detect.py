@@ -320,7 +320,7 @@ class LandmarkDetectors:
     svms : "<configuration>.<detector>" -> SvmModel (chi2 kernel, Platt probabilities)
     patches : PatchSettings the detectors were trained with
     meta : free metadata (training set, accuracies), saved in the JSON
-    heel_side : optional SvmModel (RBF) on :func:`heel_side_features` (True = heel up), the
+    heel_side : optional linear SvmModel on :func:`heel_side_features` (True = heel up), the
         heel up / down decision of a fitted heel model
     """
 

@@ -226,11 +226,8 @@ def train_from_patches(pools: PatchPools, *, rng: np.random.Generator | int,
 
 
 def train_heel_side(parts: list, *, rng: np.random.Generator):
-    """The heel up / down classifier: an RBF SVM (grouped CV for C and gamma, Platt
-    probabilities) on :func:`sockmodel_detect.heel_side_features` of the training heel samples,
-    True = heel up. (RBF over linear: on the 59 development socks, detectors of 3 folds there,
-    89.4 vs 88.1 % of 236 heel up / down images decided right from the fitted landmarks, 89.8
-    vs 88.4 % from the annotated ones.)
+    """The heel up / down classifier: a linear SVM (grouped CV for C, Platt probabilities) on
+    :func:`sockmodel_detect.heel_side_features` of the training heel samples, True = heel up.
 
     Returns (SvmModel or None when a class is missing or too few socks, training info).
     """
@@ -245,10 +242,9 @@ def train_heel_side(parts: list, *, rng: np.random.Generator):
     if y.all() or not y.any() or n_socks < 6:
         info["skipped"] = "needs heel up and heel down samples of at least 6 socks"
         return None, info
-    model, cv = train_svm(X, y, groups, kernel="rbf",
+    model, cv = train_svm(X, y, groups, kernel="linear", C_grid=(0.1, 1.0, 10.0),
                           n_folds=3, seed=int(rng.integers(1 << 31)), balanced=True)
-    info.update(cv_accuracy=round(float(cv["cv_accuracy"]), 4), C=float(cv["best"]["C"]),
-                gamma=None if cv["best"].get("gamma") is None else float(cv["best"]["gamma"]))
+    info.update(cv_accuracy=round(float(cv["cv_accuracy"]), 4), C=float(cv["best"]["C"]))
     return model, info
 
 
