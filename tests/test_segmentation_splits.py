@@ -246,16 +246,12 @@ def test_real_coloured_piles_give_ten_socks_one_each(real_piles, name):
 
 
 @pytest.mark.slow
-def test_real_piles_scale_does_not_depend_on_the_rough_guess():
-    from bench.common import load_real_photo
-
+def test_real_piles_scale_does_not_depend_on_the_rough_guess(real_piles):
     for name in COLOURED_PILES:
-        path = REAL / name
-        if not path.exists():
+        if name not in real_piles:
             pytest.skip(f"{name} not found at {REAL}")
-        rgb, _ = load_real_photo(path)
-        estimates = [estimate_px_per_mm(rgb, rough_px_per_mm=r, segment_options=PHOTO_OPTIONS)
-                     for r in (0.8, 1.3)]
+        rgb, _, ppm = real_piles[name]  # from the default rough guess, 1.0 px/mm at 1600 px
+        estimates = [ppm, estimate_px_per_mm(rgb, rough_px_per_mm=1.3, segment_options=PHOTO_OPTIONS)]
         # (the length-based estimate moved 0.97-1.57 px/mm with the split; the width stays within 10%)
         assert max(estimates) / min(estimates) < 1.10, (name, estimates)
 

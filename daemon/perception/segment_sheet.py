@@ -70,7 +70,9 @@ def local_sheet_score(lab: np.ndarray, sheet: np.ndarray, *, px_per_mm: float,
     if not weights.any():
         weights[:] = 1.0
     cw = np.asarray(channel_weights, dtype=np.float32)
-    fallback = np.median(lab[sheet], axis=0) if sheet.any() else np.median(lab.reshape(-1, 3), axis=0)
+    sub_sheet = sheet[::3, ::3]
+    fallback = (np.median(lab[::3, ::3][sub_sheet], axis=0) if sub_sheet.any()
+                else np.median(lab.reshape(-1, 3), axis=0))
     for _ in range(int(iterations)):
         total, share = _cell_sums(lab, weights, cell_px)
         blurred_share = cv2.GaussianBlur(share, (0, 0), sigma_cells)
@@ -80,21 +82,26 @@ def local_sheet_score(lab: np.ndarray, sheet: np.ndarray, *, px_per_mm: float,
         surface = (blurred_total + eps * fallback.astype(np.float32)) / (blurred_share + eps)[..., None]
         surface = cv2.resize(surface.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         resid = lab - surface
-        inl = resid[weights > 0.5]
+        # the spread from every third pixel of every third row (medians of all are slow)
+        sub_resid, sub_weights = resid[::3, ::3], weights[::3, ::3]
+        inl = sub_resid[sub_weights > 0.5]
         if inl.shape[0] < 12:
-            inl = resid.reshape(-1, 3)
+            inl = sub_resid.reshape(-1, 3)
         spread = np.maximum(1.4826 * np.median(np.abs(inl - np.median(inl, axis=0)), axis=0) + 0.5,
                             min_spread)
         scaled = resid * (cw / spread).astype(np.float32)
         dist = np.sqrt(np.sum(scaled * scaled, axis=2))
         weights = (dist < inlier_sigma).astype(np.float32)
-        fallback = np.median(lab[weights > 0.5], axis=0) if weights.any() else fallback
+        sub_lab = lab[::3, ::3]
+        sub_weights = weights[::3, ::3]
+        fallback = np.median(sub_lab[sub_weights > 0.5], axis=0) if sub_weights.any() else fallback
     score = dist.astype(np.float32)
     if texture_weight > 0:
         gray = np.ascontiguousarray(lab[..., 0])
         mean = cv2.blur(gray, (7, 7))
         local_sd = np.sqrt(np.maximum(cv2.blur(gray * gray, (7, 7)) - mean * mean, 0))
-        bg_sd = float(np.median(local_sd[weights > 0.5])) if weights.any() else float(np.median(local_sd))
+        sub_sd, sub_weights = local_sd[::3, ::3], weights[::3, ::3]
+        bg_sd = float(np.median(sub_sd[sub_weights > 0.5] if sub_weights.any() else sub_sd))
         score += (texture_weight / (bg_sd + 1.0)) * np.maximum(local_sd - bg_sd, 0)
     return score, (resid[..., 0] / spread[0]).astype(np.float32)
 

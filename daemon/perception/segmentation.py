@@ -76,8 +76,9 @@ NOMINAL_SOCK_LENGTH_MM = 240.0
 #: budget, ~1600 px on the long side): worked at the input's resolution (the gaps between socks
 #: lying close are a few mm), the sheet modelled locally (white socks on a light-grey sheet,
 #: :mod:`daemon.perception.segment_sheet`), and a region cut side by side only when its medial
-#: ridge is wider than one sock
-PHOTO_OPTIONS = {"work_max_px": 1600, "local_sheet": True, "ridge_width_share": 1.0}
+#: ridge is wider than one sock (the older :func:`bright_sock_cores` is not needed then)
+PHOTO_OPTIONS = {"work_max_px": 1600, "local_sheet": True, "ridge_width_share": 1.0,
+                 "bright_socks": False}
 #: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_WIDTH_MM = 90.0
 
