@@ -10,8 +10,10 @@ Data
   sheet and a light floor, socks placed without overlap. Regions are matched to true socks one
   to one (Hungarian on IoU); count, mean matched IoU, socks found (IoU > 0.5).
 - real piles: ``../shared/real-socks/dev/piles-*.jpg`` (10 socks each, a grey bed sheet), scaled
-  to 1600 px on the long side; the scale is estimated from the socks' own lengths
-  (:func:`daemon.perception.segmentation.estimate_px_per_mm`). Count of regions, and an overlay
+  to 1600 px on the long side, segmented with ``PHOTO_OPTIONS``; the scale is estimated from the
+  socks' own widths (:func:`daemon.perception.segmentation.estimate_px_per_mm`, also from other
+  rough guesses). Count of regions, a one-region-per-sock check (for scoring only: the socks lie
+  in one column), the count across scales and with the daemon's default options, and an overlay
   PNG per photo (``bench/out/segmentation_<photo>.png``) to judge the masks by eye.
 - timing: ``segment_socks`` on 1280x960 frames from the sock world (``bench.daemon_bench``'s
   ``synthetic_frame``: one sock and ten socks at 1 px/mm on the green cloth) and on one paper
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -131,10 +134,14 @@ def synthetic_piles(segment, root: Path) -> dict:
     return by_bg
 
 
-def estimate_scale(segment, rgb) -> float:
+def estimate_scale(segment, rgb, *, options: dict, rough_px_per_mm: float | None = None) -> float:
     from daemon.perception.segmentation import estimate_px_per_mm
 
-    return estimate_px_per_mm(rgb, segment=segment)
+    def unsplit(image, *, px_per_mm):
+        # the width-based estimate needs the foreground only (see estimate_px_per_mm)
+        return segment(image, px_per_mm=px_per_mm, split_socks=False, **options)
+
+    return estimate_px_per_mm(rgb, segment=unsplit, rough_px_per_mm=rough_px_per_mm)
 
 
 def overlay(rgb: np.ndarray, regions, *, long_side_px: int = 900) -> np.ndarray:
@@ -156,32 +163,59 @@ def overlay(rgb: np.ndarray, regions, *, long_side_px: int = 900) -> np.ndarray:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def one_per_band(regions, px_per_mm: float) -> bool:
+    """Scoring only (the method knows nothing of the arrangement): the socks of a pile photograph
+    lie in one column, so with one region per sock consecutive centroids, top to bottom, are at
+    least half a sock's width (45 mm) apart; a merge or split breaks that."""
+    rows = sorted(float(np.mean(np.nonzero(r.mask)[0])) for r in regions)
+    return len(rows) < 2 or float(np.min(np.diff(rows))) > 0.5 * 90.0 * px_per_mm
+
+
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
+    from daemon.perception.segmentation import PHOTO_OPTIONS
+
     files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
         return {"skipped": f"real photographs not found at {REAL_PHOTOS_DIR}"}
-    result = {}
+    result = {"options": dict(PHOTO_OPTIONS),
+              "note": "segment_socks(rgb, px_per_mm=estimate, **PHOTO_OPTIONS) with the scale from "
+                      "estimate_px_per_mm (socks' medial width = 90 mm); 'one_per_band' checks, for "
+                      "scoring only, that no two region centroids share a sock's band of rows"}
     for path in files:
         rgb, _ = load_real_photo(path)
-        t0 = time.perf_counter()
-        ppm = estimate_scale(segment, rgb)
-        regions = segment(rgb, px_per_mm=ppm)
-        wall = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), time.process_time()
+        ppm = estimate_scale(segment, rgb, options=PHOTO_OPTIONS)
+        t1, c1 = time.perf_counter(), time.process_time()
+        regions = segment(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)
+        t2, c2 = time.perf_counter(), time.process_time()
         stem = path.stem.replace("piles-straight_line-", "pile_")
         png = out_dir / f"segmentation_{stem}.png"
         if write_png:
             # posterised to 5 bits a channel: a photograph's noise otherwise makes the PNG large
             picture = overlay(rgb, regions, long_side_px=800) & np.uint8(0xF8)
             cv2.imwrite(str(png), picture, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        result[path.name] = {"regions": len(regions), "expected": REAL_PILE_SOCKS,
-                             "px_per_mm_estimated": round(ppm, 3),
-                             "image_wh": [rgb.shape[1], rgb.shape[0]],
-                             "areas_mm2": sorted((round(r.area_px / ppm ** 2) for r in regions), reverse=True),
-                             "touching_flagged": int(sum(r.touching_others for r in regions)),
-                             "scale_and_segment_s": round(wall, 3), "overlay": png.name,
-                             # how much the count depends on the scale given (no ruler in the photos)
-                             "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s))
-                                                  for s in SCALE_SWEEP_PX_PER_MM}}
+        result[path.name] = {
+            "regions": len(regions), "expected": REAL_PILE_SOCKS,
+            "one_per_band": one_per_band(regions, ppm),
+            "px_per_mm_estimated": round(ppm, 3),
+            # the estimate from other rough guesses of the scale (no ruler in the photos)
+            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_scale(segment, rgb, options=PHOTO_OPTIONS,
+                                                                      rough_px_per_mm=r), 3)
+                                     for r in (0.8, 1.3)},
+            "image_wh": [rgb.shape[1], rgb.shape[0]],
+            "areas_mm2": sorted((round(r.area_px / ppm ** 2) for r in regions), reverse=True),
+            "touching_flagged": int(sum(r.touching_others for r in regions)),
+            "estimate_wall_s": round(t1 - t0, 3), "estimate_cpu_s": round(c1 - c0, 3),
+            "segment_wall_s": round(t2 - t1, 3), "segment_cpu_s": round(c2 - c1, 3),
+            "overlay": png.name,
+            # how much the count depends on the scale given
+            "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s, **PHOTO_OPTIONS))
+                                 for s in SCALE_SWEEP_PX_PER_MM},
+        }
+        # the daemon's defaults (640 px working copy, global sheet model) at the same scale
+        default = segment(rgb, px_per_mm=ppm)
+        result[path.name]["default_options"] = {"regions": len(default),
+                                                "one_per_band": one_per_band(default, ppm)}
     return result
 
 
@@ -235,11 +269,12 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
 
     root = paper_dataset()
     t0 = time.perf_counter()
+    load_before = [round(x, 2) for x in os.getloadavg()]
     result = {
         "data": {"synthetic": f"sock world {GENERATOR_VERSION}, data set {root.name} "
                               "(paper subset: 1 sock / image, 3 px/mm, green cloth; piles: 10 socks, "
                               "1 px/mm, green cloth / grey sheet / light floor)",
-                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side",
+                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side (PHOTO_OPTIONS)",
                  "generator_version": GENERATOR_VERSION},
         "quick": quick,
         "timing": timing(segment, root, repeats=10 if quick else 50),
@@ -248,6 +283,7 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
         "real_piles": real_piles(segment, out_dir, write_png=write_png),
     }
     result["wall_s"] = round(time.perf_counter() - t0, 1)
+    result["loadavg_1_5_15"] = {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}
     return result
 
 

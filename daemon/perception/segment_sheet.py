@@ -106,6 +106,14 @@ def local_sheet_score(lab: np.ndarray, sheet: np.ndarray, *, px_per_mm: float,
     return score, (resid[..., 0] / spread[0]).astype(np.float32)
 
 
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool mask with every background area not connected to the image border filled."""
+    padded = np.pad(np.asarray(mask, dtype=bool), 1).view(np.uint8)
+    flood = padded.copy()
+    cv2.floodFill(flood, None, (0, 0), 1)
+    return padded[1:-1, 1:-1].astype(bool) | (flood[1:-1, 1:-1] == 0)
+
+
 def complete_outlines(fg: np.ndarray, lighter: np.ndarray, *, min_area_px: float,
                       max_solidity: float = 0.55, min_lighter: float = 0.0) -> np.ndarray:
     """Fill the bodies of white socks of which only the outline was found: (H, W) bool.
@@ -143,10 +151,7 @@ def complete_outlines(fg: np.ndarray, lighter: np.ndarray, *, min_area_px: float
         grown = piece.view(bool) | (hull_mask.view(bool) & light[y:y + h, x:x + w] & ~others)
         # keep the part connected to the outline, holes filled
         grown = cv2.morphologyEx(grown.view(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).view(bool)
-        padded = np.pad(grown, 1).view(np.uint8)
-        flood = padded.copy()
-        cv2.floodFill(flood, None, (0, 0), 1)
-        grown = padded[1:-1, 1:-1].view(bool) | (flood[1:-1, 1:-1] == 0)
+        grown = fill_holes(grown)
         out[y:y + h, x:x + w] |= grown & ~others
     return out
 

@@ -66,7 +66,12 @@ from scipy import ndimage as ndi
 from skimage.segmentation import watershed
 
 from daemon.perception.checks import check_positive, check_rgb
-from daemon.perception.segment_sheet import complete_outlines, grow_into_light, local_sheet_score
+from daemon.perception.segment_sheet import (  # noqa: F401  (fill_holes: public here too)
+    complete_outlines,
+    fill_holes,
+    grow_into_light,
+    local_sheet_score,
+)
 from daemon.perception.types import SockRegion
 
 BACKGROUNDS = ("auto", "green", "uniform")
@@ -272,14 +277,6 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
 def _auto_background(rgb: np.ndarray) -> str:
     green = green_cloth_mask(rgb)
     return "green" if _border_values(green).mean() > 0.5 else "uniform"
-
-
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """(H, W) bool mask with every background area not connected to the image border filled."""
-    padded = np.pad(np.asarray(mask, dtype=bool), 1).view(np.uint8)
-    flood = padded.copy()
-    cv2.floodFill(flood, None, (0, 0), 1)
-    return padded[1:-1, 1:-1].astype(bool) | (flood[1:-1, 1:-1] == 0)
 
 
 def region_from_mask(mask: np.ndarray, *, touching_others: bool = False) -> SockRegion:
