@@ -56,6 +56,22 @@ Their colour is the sheet's; on uniform backgrounds they are found by their ligh
 sheet around them (a morphological opening wider than a sock estimates the sheet), cut at strong
 edges into bodies that must be compact and outlined (:func:`bright_sock_cores`). This finds many
 but not all of them on the real photographs (see ``bench/out/segmentation.json``).
+
+Photographs (``PHOTO_OPTIONS``)
+-------------------------------
+A phone photograph of a pile has no latency budget but close-lying socks: the gaps between mates
+are a few mm, lost on a 640 px working copy. With :data:`PHOTO_OPTIONS` the photo is worked at
+its own resolution (1600 px), the sheet is modelled locally
+(:func:`daemon.perception.segment_sheet.local_sheet_score`: its folds and light fall-off are
+followed, white socks stand out by being lighter than the sheet around them, on a copy smoothed
+over 5 mm where the sheet's mottle averages out), white socks found as outlines only are filled
+(:func:`~daemon.perception.segment_sheet.complete_outlines`) and grown into the lighter areas that
+touch them (:func:`~daemon.perception.segment_sheet.grow_into_light`), and a region is cut side
+by side only when its medial ridge (:func:`sock_width_px`) is wider than one sock (a long
+striped sock is bigger than ``max_sock_area_mm2`` but only one sock wide). The scale comes from
+the socks' medial width (:func:`estimate_px_per_mm`), which does not depend on the split. On
+the two coloured real piles this gives 10 regions, one sock each; the all-white piles are not
+solved (their socks' bodies are found in part, so the scale estimate comes out low).
 """
 
 from __future__ import annotations
