@@ -179,8 +179,9 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
         return {"skipped": f"real photographs not found at {REAL_PHOTOS_DIR}"}
     result = {"options": dict(PHOTO_OPTIONS),
               "note": "segment_socks(rgb, px_per_mm=estimate, **PHOTO_OPTIONS) with the scale from "
-                      "estimate_px_per_mm (socks' medial width = 90 mm); 'one_per_band' checks, for "
-                      "scoring only, that no two region centroids share a sock's band of rows"}
+                      "estimate_px_per_mm (socks' medial width = 90 mm); 'ten_one_per_band': 10 regions "
+                      "and, for scoring only (the socks lie in one column), no two region centroids "
+                      "closer than 45 mm in rows"}
     for path in files:
         rgb, _ = load_real_photo(path)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -196,7 +197,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             cv2.imwrite(str(png), picture, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         result[path.name] = {
             "regions": len(regions), "expected": REAL_PILE_SOCKS,
-            "one_per_band": one_per_band(regions, ppm),
+            "ten_one_per_band": len(regions) == REAL_PILE_SOCKS and one_per_band(regions, ppm),
             "px_per_mm_estimated": round(ppm, 3),
             # the estimate from other rough guesses of the scale (no ruler in the photos)
             "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_scale(segment, rgb, options=PHOTO_OPTIONS,
@@ -214,8 +215,9 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
         }
         # the daemon's defaults (640 px working copy, global sheet model) at the same scale
         default = segment(rgb, px_per_mm=ppm)
-        result[path.name]["default_options"] = {"regions": len(default),
-                                                "one_per_band": one_per_band(default, ppm)}
+        result[path.name]["default_options"] = {
+            "regions": len(default),
+            "ten_one_per_band": len(default) == REAL_PILE_SOCKS and one_per_band(default, ppm)}
     return result
 
 
