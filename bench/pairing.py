@@ -46,6 +46,7 @@ from daemon.perception.pairing import (
     weighted_signatures,
 )
 from daemon.perception.pairing_learn import (
+    cue_distances,
     learn_cue_weights_logistic,
     learn_mode_cue_weights,
     learn_stray_threshold,
@@ -504,9 +505,17 @@ def single_cue_weights(cue: str) -> dict:
     return {c: (1.0 if c == cue else 0.0) for c in CUES}
 
 
-def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0) -> dict:
+#: the single-cue rows of Table IV and the world's calibration match on the paper's plain sum of
+#: chi2 distances (cost power 1, as the world was calibrated); the learned models on their own
+#: calibrated cost (``pairing.COST_POWER``)
+PAPER_COST_POWER = 1.0
+
+
+def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0,
+           cost_powers: dict | None = None) -> dict:
     """Share of true pairs found, per weighting ``{name: cue_weights}``, greedy and optimal, on
-    ``n_subsets`` random subsets of ``n`` socks (whole pairs) for each ``n`` in ``sizes``."""
+    ``n_subsets`` random subsets of ``n`` socks (whole pairs) for each ``n`` in ``sizes``;
+    ``cost_powers[name]`` the matching cost's power (default ``pairing.COST_POWER``)."""
     layout = default_layout()
     pair_list = sorted({p for p in ids if p is not None})
     by_pair = {p: [i for i, q in enumerate(ids) if q == p] for p in pair_list}
@@ -521,7 +530,8 @@ def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0) -> dict:
             for method in ("greedy", "optimal"):
                 accs = []
                 for idx in subsets:
-                    m = match_socks(x[idx], method=method, cue_weights=w, layout=layout)
+                    m = match_socks(x[idx], method=method, cue_weights=w, layout=layout,
+                                    cost_power=(cost_powers or {}).get(cue))
                     accs.append(pair_accuracy(m, [ids[i] for i in idx]))
                 out[cue][method][str(n)] = {"mean": float(np.mean(accs)),
                                             "std": float(np.std(accs))}
@@ -531,7 +541,8 @@ def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0) -> dict:
 def calibration(x, ids, *, n_subsets=N_SUBSETS) -> dict:
     """The world's difficulty baselines (size alone, colour alone at n = 100) against target."""
     t = table4(x, ids, {c: single_cue_weights(c) for c in ("size", "color")}, sizes=(100,),
-               n_subsets=n_subsets, seed=1)
+               n_subsets=n_subsets, seed=1,
+               cost_powers={c: PAPER_COST_POWER for c in ("size", "color")})
     res = {cue: t[cue]["optimal"]["100"] for cue in ("size", "color")}
     ok = {cue: CALIBRATION_TARGET[cue][0] <= res[cue]["mean"] <= CALIBRATION_TARGET[cue][1]
           for cue in res}
@@ -740,22 +751,55 @@ def _matching_scores(x, ids, *, model, modes, use_modes: bool) -> dict:
     return {"perfect_matching_accuracy": pair_accuracy(perfect, ids),
             "recall_at_stray_threshold": rec, "precision_at_stray_threshold": prec,
             "pairs_accepted": len(strays.pairs),
-            "wrong_pairs_accepted": sum(1 for p in strays.pairs if ids[p.i] != ids[p.j])}
+            "wrong_pairs_accepted": sum(1 for p in strays.pairs
+                                        if ids[p.i] is None or ids[p.i] != ids[p.j])}
+
+
+def _cue_terms(test_by_mode: dict, ids: list, x_cross: np.ndarray, weights: dict) -> dict:
+    """Median weighted per-cue chi2 term ``w_c d_c`` (the sideways-only model's weights) of:
+    mates both sideways, mates in two different modes (``x_cross``), and each sock sideways
+    against itself heel up: which cues a change of flat mode disturbs."""
+    layout = default_layout()
+    side = test_by_mode["sideways"]
+    mates = np.array([(i, j) for i in range(len(ids)) for j in range(i + 1, len(ids))
+                      if ids[i] is not None and ids[i] == ids[j]])
+    w = np.array([weights[c] for c in layout.slices])
+    both = np.vstack([side, test_by_mode["heel_up"]])
+    n = len(side)
+    groups = {"mates_both_sideways": cue_distances(side, mates[:, 0], mates[:, 1], layout=layout),
+              "mates_in_two_modes": cue_distances(x_cross, mates[:, 0], mates[:, 1],
+                                                  layout=layout),
+              "same_sock_sideways_vs_heel_up": cue_distances(both, np.arange(n), np.arange(n) + n,
+                                                             layout=layout)}
+    return {g: {c: round(float(np.median(d[:, k] * w[k])), 3)
+                for k, c in enumerate(layout.slices)} for g, d in groups.items()}
 
 
 def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
-               seed: int = 2, mode_error_rate: float = 0.105) -> dict:
+               strays_by_mode: dict | None = None, seed: int = 2,
+               mode_error_rate: float = 0.105) -> dict:
     """The test pool with each pair's two socks in two different flat modes (world renders of
     the same socks in sideways / heel_up / heel_down): pairing before (the sideways-trained
     model, no modes, as the loop pairs today) and after (the mode-aware model with the modes),
     also with modes unknown and with a share ``mode_error_rate`` of the modes wrong (the
-    closed loop's mode error: 137 of 1302 sock looks in bench/out/loop.json)."""
+    closed loop's mode error: 137 of 1302 sock looks in bench/out/loop.json).
+    ``strays_by_mode``: stray socks rendered in each mode, added to the pool (each in a random
+    mode; the sideways pool gets them sideways), so the precision at the threshold means
+    something."""
     rng = np.random.default_rng(seed)
     x, modes = mode_pool(test_by_mode, ids, rng=rng, cross_pairs=True)
+    same_x = test_by_mode["sideways"]
+    x_pairs = x
+    if strays_by_mode is not None:
+        n_st = len(strays_by_mode["sideways"])
+        xs, ms = mode_pool(strays_by_mode, [None] * n_st, rng=rng, cross_pairs=False)
+        x = np.vstack([x, xs])
+        modes = modes + ms
+        same_x = np.vstack([same_x, strays_by_mode["sideways"]])
+        ids = list(ids) + [None] * n_st
     noisy = list(modes)
     for i in np.flatnonzero(rng.random(len(ids)) < mode_error_rate):
         noisy[i] = str(rng.choice([m for m in FLAT_MODES if m != modes[i]]))
-    same_x = test_by_mode["sideways"]
     same_m = ["sideways"] * len(ids)
     out = {
         "n_pairs": len({p for p in ids if p is not None}),
@@ -774,9 +818,13 @@ def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
                   "same_mode_sideways_modes_unknown": _matching_scores(
                       same_x, ids, model=after, modes=None, use_modes=True)},
         "stray_cost": {"before": before["stray_cost"], "after": after["stray_cost"]},
+        "cue_terms_median": _cue_terms(test_by_mode, ids[:len(x_pairs)], x_pairs,
+                                       before["cue_weights"]),
+        "n_strays": sum(1 for p in ids if p is None),
         "data": "synthetic test pool (seed 2000), each sock rendered by the world in all three "
                 "flat modes; each pair's socks in two different random modes "
-                f"(seed {seed}); no strays",
+                f"(seed {seed}); plus the stray pool (seed 3000) rendered in the three modes, "
+                "each stray in a random one (sideways in same_mode_sideways)",
     }
     return out
 
@@ -833,7 +881,10 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     weightings["paper_all"] = paper_model["cue_weights"]
     weightings["all"] = model["cue_weights"]
     weightings["all_cross_mode_weights"] = model["cross_mode_cue_weights"]
-    t4 = table4(xte, idte, weightings, sizes=sizes, n_subsets=N_SUBSETS)
+    t4 = table4(xte, idte, weightings, sizes=sizes, n_subsets=N_SUBSETS,
+                cost_powers={c: PAPER_COST_POWER for c in CUES})
+    t4_cost_power = {name: PAPER_COST_POWER if name in CUES else COST_POWER
+                     for name in weightings}
     calib = calibration(xte, idte) if 2 * n_test_pairs >= 100 else {"skipped": "quick"}
 
     stage("table4")
@@ -866,7 +917,12 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     _plot_pr(curves, out_dir / "pairing_strays_pr.png")
 
     stage("strays")
-    xmode = cross_mode(test_by_mode, idte, before=sideways_model, after=model)
+    strays_by_mode = {"sideways": xst}
+    for mode in FLAT_MODES[1:]:
+        strays_by_mode[mode] = synthetic_pool("strays", n_pairs=0, n_strays=n_strays, seed=3000,
+                                              workers=workers, mode=mode)[0]
+    xmode = cross_mode(test_by_mode, idte, before=sideways_model, after=model,
+                       strays_by_mode=strays_by_mode)
     stage("cross_mode")
     piles = real_piles(model, layout)
     singles = real_singles(model, layout)
@@ -898,6 +954,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "model": model,
         "paper_cues_model": paper_model,
         "table4": t4,
+        "table4_cost_power": t4_cost_power,
         "calibration": calib,
         "strays": strays_out,
         "cross_mode": xmode,
