@@ -261,6 +261,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     n = N_QUICK if quick else N_SCENARIOS
     port, oracle_port = free_port(), free_port()
+    commit_at_start, models_at_start = _commit(), _model_record()
     daemon = _start_daemon(run_dir, port)
     rows: list[dict] = []
     looks: list[dict] = []
@@ -273,6 +274,12 @@ def main(out_dir: Path, *, quick: bool) -> dict:
 
     def summary() -> dict:
         result = _aggregate(rows, n_planned=n, quick=quick, degraded=degraded(), looks=looks)
+        # the daemon and simulator loaded the code of the start; others may commit meanwhile
+        result["commit"], result["models"] = commit_at_start, models_at_start
+        commit_now = _commit()
+        result["changed_during_run"] = {
+            "commit": None if commit_now == commit_at_start else commit_now,
+            "models": sorted(k for k, v in _model_record().items() if models_at_start.get(k) != v)}
         oracle = {k: v for k, v in _aggregate(oracle_rows, n_planned=n, quick=quick, degraded=[],
                                               looks=oracle_looks).items() if k in ORACLE_KEYS}
         oracle["data"] = "same seeds, perception from the simulator's ground truth (sim.oracle)"
