@@ -52,6 +52,10 @@ MIN_PAIR_CONFIDENCE = 0.1
 TRACK_RADIUS_M = 0.30
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
 STALE_REPLY_WAIT_S = 5.0
+#: a sock called bunched with a lower probability gets a second look before its first flatten
+#: (loop benchmark, world 1.5, 139 simulator looks: true bunches 0.988 or more, every one; flat
+#: socks called bunched 0.50-0.82 on 19 of 21, 0.98 on two)
+SURE_BUNCHED_P = 0.9
 #: a sock the daemon is unsure about is turned this far in place for a second look (half round:
 #: another pose for the camera, nearly the same footprint, so it rarely has to slide aside)
 RELAY_TURN_RAD = math.pi
@@ -545,14 +549,18 @@ class Executive:
 
     def _needs_second_look(self, primitive: str, sock: dict) -> bool:
         """Whether to turn the sock for a look from another pose before acting: an unsure
-        inside-out decision, or a bunched sock still lying where a flatten failed (it did not
-        move: perhaps it is flat). Once per place, and at most once per sock in all."""
+        inside-out decision, a bunched sock still lying where a flatten failed (it did not
+        move: perhaps it is flat), or one called bunched with a probability below
+        ``SURE_BUNCHED_P`` before its first flatten. Once per place, and at most once per sock
+        in all."""
         xy = _sock_xy(sock)
         if xy is None or self._tries_near("relay", xy) or self._relays >= self.report.n_socks:
             return False
         if primitive == "flip":
             return sock.get("inside_out") is None
-        return self._stuck(xy) >= 1
+        p = sock.get("bunched_p")
+        unsure = isinstance(p, (int, float)) and p < SURE_BUNCHED_P and not self._tries_near("flatten", xy)
+        return self._stuck(xy) >= 1 or unsure
 
     def _stuck(self, xy, primitive: str = "flatten") -> int:
         """Tries of ``primitive`` at the very spot a sock still lies on (a failed flatten of a

@@ -270,6 +270,24 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_then_regrasped_where_
     np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.29, 0.1), atol=1e-6)  # 1 cm in
 
 
+def test_a_sock_called_bunched_with_a_low_probability_gets_a_second_look_before_a_flatten():
+    import primitives
+
+    sock = _bunch(opening=(-0.28, 0.1))
+    plan = primitives.plan_flatten(sock).to_json()
+    for p, expected in ((0.7, "relay"), (0.995, "flatten")):
+        exe = Executive(_ScriptedSession([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
+                        table=type("T", (), {"socks": [0]})())
+        (primitive, _, places), = exe.next_actions({"seq": 1, "socks": [{**sock, "bunched_p": p}]})
+        assert primitive == expected, p
+    # turned and still called bunched as unsure: flattened now (one second look per sock)
+    exe = Executive(_ScriptedSession([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
+                    table=type("T", (), {"socks": [0]})())
+    exe._attempts.append(("relay", np.array([-0.2, 0.1])))
+    (primitive, _, _), = exe.next_actions({"seq": 1, "socks": [{**sock, "bunched_p": 0.7}]})
+    assert primitive == "flatten"
+
+
 def test_a_bunch_a_flatten_left_in_place_is_regrasped_at_its_far_end_first():
     # a flatten slipped off it (it did not move), it was relayed and still looks bunched: most
     # likely a flat sock whose opening the daemon saw at its toe; the far end is tried next
