@@ -23,6 +23,7 @@ Float images take that exact formula everywhere (slower, same codes).
 
 from __future__ import annotations
 
+import threading
 from functools import lru_cache
 
 import cv2
@@ -246,12 +247,13 @@ def _tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, int], ...
 
 
 def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsure: np.ndarray,
-                   bit: int, codes: np.ndarray) -> None:
+                   bit: int, codes: np.ndarray, scratch: tuple[np.ndarray, ...]) -> None:
     """Decide diagonal ``bit`` at its unsure pixels (``unsure``: uint8 0/255 where the scaled
     difference rounded to 0). Exact ties take their rule (:func:`_tie_rule`) with full-image
     comparisons, ORed into ``flags`` (uint8 0/255, the bit's sure decisions, not yet in
     ``codes``); the rest (near-ties, and ties where the rule is mixed) take scikit-image's formula
-    on those pixels, set in ``codes`` directly."""
+    on those pixels, set in ``codes`` directly. ``scratch``: three uint8 arrays of the image's
+    shape (reused: fresh ones cost page faults)."""
     h, w = gray.shape
     first_r, first_c = int(np.floor(_ROW_OFFSETS[bit])), int(np.floor(_COL_OFFSETS[bit]))
     dr = first_r if first_r != 0 else first_r + 1      # the corner rows / columns that are not
@@ -260,9 +262,11 @@ def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsu
     side = padded[1 + dr:1 + dr + h, 1:1 + w]          # the corner in the centre's column
     # an unsure pixel whose far corner equals the centre is an exact tie (|diff| < 1/256 with
     # the far corner equal leaves the sides' sum zero); the others are near-ties
-    tie = cv2.compare(far, gray, cv2.CMP_EQ)
+    tie, near, decided_buffer = scratch
+    value = np.uint8(1 << bit)
+    cv2.compare(far, gray, cv2.CMP_EQ, dst=tie)
     cv2.bitwise_and(tie, unsure, dst=tie)
-    near = cv2.subtract(unsure, tie)                    # unsure and not an exact tie
+    cv2.subtract(unsure, tie, dst=near)                 # unsure and not an exact tie
     exact_pixels = []
     for rows, cols, rule in _tie_layout(h, w, bit):
         if rule == _TIE_MIXED:                          # a few rows / columns: every unsure one
@@ -276,11 +280,12 @@ def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsu
         if rule == _TIE_ONES:
             decided = tie[rows, cols]
         else:
-            decided = cv2.compare(side[rows, cols], gray[rows, cols],
-                                  cv2.CMP_GE if rule == _TIE_SIDE_GE else cv2.CMP_LE)
+            decided = decided_buffer[rows, cols]
+            cv2.compare(side[rows, cols], gray[rows, cols],
+                        cv2.CMP_GE if rule == _TIE_SIDE_GE else cv2.CMP_LE, dst=decided)
             cv2.bitwise_and(decided, tie[rows, cols], dst=decided)
         view = flags[rows, cols]
-        cv2.bitwise_or(view, decided, dst=view)
+        np.bitwise_or(view, decided & value, out=view)
     if cv2.countNonZero(near):                          # rare: a full scan only then
         points = cv2.findNonZero(near)                  # (N, 1, 2) x, y
         exact_pixels.append(points[:, 0, 1].astype(np.intp) * w + points[:, 0, 0])
@@ -288,19 +293,36 @@ def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsu
         _fix_unsure(codes, np.unique(np.concatenate(exact_pixels)), padded, bit)
 
 
+_SCRATCH = threading.local()
+
+
+def _uint8_scratch(h: int, w: int) -> dict[str, np.ndarray]:
+    """This thread's work arrays for an ``h x w`` uint8 image (kept for the last shape: fresh
+    full-size arrays cost page faults, a good part of the run time on a 1280x960 frame)."""
+    cached = getattr(_SCRATCH, "arrays", None)
+    if cached is None or cached["flags"].shape != (h, w):
+        u8 = {name: np.empty((h, w), dtype=np.uint8)
+              for name in ("flags", "unsure", "tie", "near", "decided")}
+        cached = dict(u8, padded=np.empty((h + 2, w + 2), dtype=np.uint8),
+                      unsure_bool=np.empty((h, w), dtype=np.bool_),
+                      scaled=np.empty((h, w), dtype=np.uint8))
+        _SCRATCH.arrays = cached
+    return cached
+
+
 def _default_codes(gray: np.ndarray) -> np.ndarray:
     h, w = gray.shape
     fast_uint8 = gray.dtype == np.uint8
+    work = _uint8_scratch(h, w) if fast_uint8 else None
 
     # axis neighbours: exact comparisons on a zero-padded copy
     if fast_uint8:
-        padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, dst=work["padded"], value=0)
     else:
         padded = np.pad(gray, 1, mode="constant", constant_values=0)
     codes = None
-    # one flags buffer for every bit: fresh full-size arrays cost page faults that are a good
-    # part of the run time on a 1280x960 frame
-    flags = np.empty((h, w), dtype=np.uint8)
+    # one flags buffer for every bit
+    flags = work["flags"] if fast_uint8 else np.empty((h, w), dtype=np.uint8)
     for bit, (dr, dc) in _AXES.items():
         neighbour = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
         if fast_uint8:
@@ -320,25 +342,31 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
         return codes
 
     image64 = None if fast_uint8 else np.ascontiguousarray(gray, dtype=np.float64)
-    unsure = np.empty((h, w), dtype=np.uint8 if fast_uint8 else np.bool_)
-    unsure_bool = np.empty((h, w), dtype=np.bool_)
-    scaled = np.empty((h, w), dtype=np.int16 if fast_uint8 else np.float64)
+    if fast_uint8:
+        unsure, unsure_bool, scaled = work["unsure"], work["unsure_bool"], work["scaled"]
+        scratch = (work["tie"], work["near"], work["decided"])
+    else:
+        unsure = np.empty((h, w), dtype=np.bool_)
+        scaled = np.empty((h, w), dtype=np.float64)
     for bit in _DIAGONALS:
         if fast_uint8:
             # differences scaled by 128 and rounded to int16 (|diff| <= 255 fits); a non-zero
             # result has the true sign (float error << 0.5), a zero is a tie or a near-tie
-            cv2.filter2D(gray, cv2.CV_16S, _KERNELS_UINT8[bit], dst=scaled,
+            # (as uint8 offset by 128, saturated: the sign and the zero survive, and the
+            # passes over the image that follow are uint8; OpenCV rounds float sums either way)
+            cv2.filter2D(gray, cv2.CV_8U, _KERNELS_UINT8[bit], dst=scaled, delta=128.0,
                          borderType=cv2.BORDER_CONSTANT)
-            cv2.compare(scaled, 0, cv2.CMP_GT, dst=flags)
+            cv2.compare(scaled, 128, cv2.CMP_GT, dst=flags)
+            np.bitwise_and(flags, np.uint8(1 << bit), out=flags)   # 1 << bit where > 0
             # the unsure pixels (a few % of a photo: flat areas and ramps; on smooth cloth
             # mostly exact ties of two neighbours symmetric about the centre)
-            np.equal(scaled, 0, out=unsure_bool)
-            if np.count_nonzero(unsure_bool) > _RULED_TIES_SHARE * h * w:
-                np.multiply(unsure_bool.view(np.uint8), np.uint8(255), out=unsure)
-                _diagonal_ties(flags, gray, padded, unsure, bit, codes)
+            cv2.compare(scaled, 128, cv2.CMP_EQ, dst=unsure)
+            if cv2.countNonZero(unsure) > _RULED_TIES_SHARE * h * w:
+                _diagonal_ties(flags, gray, padded, unsure, bit, codes, scratch)
             else:   # few: listing them and running the formula there is cheaper
+                np.equal(scaled, 128, out=unsure_bool)
                 _fix_unsure(codes, np.flatnonzero(unsure_bool), padded, bit)
-            _set_bit(codes, flags, bit)
+            np.bitwise_or(codes, flags, out=codes)
         else:
             cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], dst=scaled, borderType=cv2.BORDER_CONSTANT)
             cv2.compare(scaled, _TIE_TOLERANCE, cv2.CMP_GT, dst=flags)
