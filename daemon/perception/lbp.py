@@ -10,13 +10,20 @@ decimals, reads the four diagonal samples by bilinear interpolation with zero ou
 and sets bit ``i`` when ``sample - centre >= 0``. The four axis samples are plain neighbours, so
 their bits are integer comparisons. A diagonal sample's difference to the centre is a fixed 3x3
 correlation of the image (the weights 0.70711 / 0.29289 are known in advance), computed in one
-``cv2.filter2D`` pass. On uint8 images the difference is scaled by 128 and rounded to int16: a
-difference that is not an exact tie is at least ``0.70711e-5 * 71 ~= 5e-4`` away from zero (71 is
-the smallest non-zero ``|70711 a + 29289 b|`` for ``|a| <= 255, |b| <= 510``), so a non-zero
-rounded value has the true sign (the float error is far below 0.5). Pixels that round to zero
-(exact ties of flat areas and ramps, where scikit-image's result depends on float rounding, and
-the rare near-ties; a few per cent of a photograph) are listed per diagonal and recomputed with
-scikit-image's float64 formula, operation for operation, on those pixels only.
+``cv2.filter2D`` pass. On uint8 images the difference is scaled by 128, offset by 128 and rounded
+to uint8 (saturated): a difference that is not an exact tie is at least ``0.70711e-5 * 71 ~=
+5e-4`` away from zero (71 is the smallest non-zero ``|70711 a + 29289 b|`` for ``|a| <= 255,
+|b| <= 510``), so a value other than 128 has the true sign (the float error is far below 0.5).
+Pixels at 128 are unsure: exact ties (the far corner equal to the centre and the two side
+corners ``E + b``, ``E - b``: flat areas, ramps, smooth cloth), where scikit-image's result
+depends on float rounding, and rare near-ties. Where a diagonal has few of them (a photograph:
+1-2 %), they are listed and recomputed with scikit-image's float64 formula, operation for
+operation, on those pixels only. Where it has many (> 2 %: the synthetic frames' JPEG cloth), an
+exact tie's result is known in advance: it depends only on the pixel's row and column weights
+(the offsets ``i + 0.70711`` round differently in each binade) and on the sign of ``b``, and for
+all but a few rows and columns it is "always set", "set iff b >= 0" or "set iff b <= 0" (found
+once by running the formula on every possible tie, :func:`_tie_rule`), so whole rectangles are
+decided with full-image comparisons; near-ties and the mixed rows and columns take the formula.
 Wider integer types use a float64 pass and recompute within ``_TIE_TOLERANCE`` of zero.
 Float images take that exact formula everywhere (slower, same codes).
 """
