@@ -237,18 +237,14 @@ def _recall_at_precision(points, target) -> float:
 
 
 def _real_regions(rgb, segment_socks):
-    # the segmentation needs a scale; a rough one from the image width is enough to find socks,
-    # and the signature's scale then comes from the socks' own lengths (no ruler in the photos)
-    rough_ppm = max(rgb.shape[:2]) / 1600.0  # the photos span ~1.6 m
-    regions = segment_socks(rgb, px_per_mm=rough_ppm)
-    if not regions:
-        return [], rough_ppm
-    longs = []
-    for r in regions:
-        pts = cv2.findNonZero(r.mask.view(np.uint8))
-        longs.append(max(cv2.minAreaRect(pts)[1]))
-    ppm = float(np.median(longs)) / REAL_SOCK_LENGTH_MM
-    return regions, ppm
+    """Regions and scale of a real photograph, segmented as ``bench/segmentation.py`` does it:
+    ``segment_socks(..., **PHOTO_OPTIONS)`` at the scale ``estimate_px_per_mm`` reads from the
+    socks' widths (no ruler in the photographs)."""
+    from bench.segmentation import estimate_scale
+    from daemon.perception.segmentation import PHOTO_OPTIONS
+
+    ppm = estimate_scale(segment_socks, rgb, options=PHOTO_OPTIONS)
+    return segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm
 
 
 def real_single_signatures(files, segment_socks) -> tuple[list[str], list[np.ndarray]]:
@@ -414,8 +410,9 @@ def real_piles(model: dict, layout) -> dict:
                        "once); a true pair is correct when its socks lie in two regions paired "
                        "with each other; a pair is wrong unless both regions hold only the same "
                        "one true pair's socks",
-            "scale": f"px_per_mm from the median region length assumed {REAL_SOCK_LENGTH_MM} mm; "
-                     f"photos resized to {REAL_LONG_SIDE_PX} px on the long side"}
+            "scale": "px_per_mm from estimate_px_per_mm (the socks' widths), segmented with "
+                     f"PHOTO_OPTIONS as bench/segmentation.py; photos resized to "
+                     f"{REAL_LONG_SIDE_PX} px on the long side"}
 
 
 def real_singles(model: dict, layout) -> dict:

@@ -1,0 +1,38 @@
+"""Scoring of the real pile photographs (bench/pairing.py): regions named by marked points."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench.pairing import regions_of_points, score_pile
+from daemon.perception.pairing import Matching, Pair
+
+
+def _matching(pairs):
+    return Matching(pairs=tuple(Pair(i, j, 1.0, 0.5) for i, j in pairs), strays=(),
+                    total_cost=float(len(pairs)), method="optimal")
+
+
+def test_regions_of_points_inside_near_and_missing():
+    a = np.zeros((20, 30), bool)
+    a[2:8, 2:8] = True
+    b = np.zeros((20, 30), bool)
+    b[2:8, 20:28] = True
+    # inside a, 2 px right of a's edge (x = 9), inside b, far from both
+    got = regions_of_points([a, b], [(4, 4), (9, 5), (22, 3), (15, 15)], tolerance_px=3.0)
+    assert got == [0, 0, 1, None]
+
+
+def test_score_pile_golden():
+    # socks 1..6 (pairs (1,2), (3,4), (5,6)); regions: 0 = sock 1, 1 = sock 2, 2 = socks 3 and 4
+    # merged, 3 = sock 5, sock 6 missed, 4 = a fragment without any sock
+    sock_regions = [0, 1, 2, 2, None, 3]
+    m = _matching([(0, 1), (2, 3)])
+    sc = score_pile(m, sock_regions)
+    assert sc == {"socks_found": 4, "pairs_correct": 1, "pairs_wrong": 1,
+                  "regions_with_two_socks": 1}
+    # the fragment paired with sock 5's region is wrong; sock 1 with sock 2 right
+    sc = score_pile(_matching([(1, 0), (4, 3)]), sock_regions)
+    assert sc["pairs_correct"] == 1 and sc["pairs_wrong"] == 1
+    # a pair of mates in one merged region is not a found pair
+    assert score_pile(_matching([(2, 3)]), sock_regions)["pairs_correct"] == 0
