@@ -470,10 +470,11 @@ def timing(sizes, weights, *, networkx_max: int) -> dict:
     out = {}
     for n in sizes:
         x = _timing_instance(n, rng)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m = match_socks(x, method="optimal", cue_weights=weights, layout=layout)
         t_ours = time.perf_counter() - t0
-        row = {"optimal_s": round(t_ours, 3), "certified": m.certified,
+        row = {"optimal_s": round(t_ours, 3), "cpu_s": round(time.process_time() - c0, 3),
+               "certified": m.certified,
                "load_average_1min": round(os.getloadavg()[0], 2),
                "total_cost": m.total_cost, "stats": m.stats}
         if n <= networkx_max:
