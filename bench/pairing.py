@@ -464,14 +464,18 @@ def _timing_instance(n: int, rng) -> np.ndarray:
     return np.hstack(parts)
 
 
-def timing(sizes, weights, *, networkx_max: int) -> dict:
+def timing(sizes, weights, *, networkx_max: int, confidence_intercept: float | None = None) -> dict:
+    """Certified optimal matching time per size against networkx's full graph. With the learned
+    ``confidence_intercept`` (as the inventory matches) each pair's confidence is its calibrated
+    probability; without it the ratio margin costs one more k-nearest-neighbour pass."""
     layout = default_layout()
     rng = np.random.default_rng(5)
     out = {}
     for n in sizes:
         x = _timing_instance(n, rng)
         t0, c0 = time.perf_counter(), time.process_time()
-        m = match_socks(x, method="optimal", cue_weights=weights, layout=layout)
+        m = match_socks(x, method="optimal", cue_weights=weights, layout=layout,
+                        confidence_intercept=confidence_intercept)
         t_ours = time.perf_counter() - t0
         row = {"optimal_s": round(t_ours, 3), "cpu_s": round(time.process_time() - c0, 3),
                "certified": m.certified,
@@ -930,7 +934,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                             random_modes=True, before=sideways_model)
     stage("sim")
     tim = timing((100, 1000) if quick else (100, 200, 1000, 10000), model["cue_weights"],
-                 networkx_max=200)
+                 networkx_max=200, confidence_intercept=model["confidence_intercept"])
     stage("timing")
 
     result = {
