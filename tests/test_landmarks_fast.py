@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from daemon.perception import sockmodel_detect as det
 from daemon.perception import sockmodel_fit as sf
 from daemon.perception import sockmodel_geometry as geo
+from daemon.perception.sockmodel import FitSettings
 
 
 @settings(max_examples=30, deadline=None)
@@ -243,3 +244,30 @@ def test_tube_anchors_trace_the_same_outline_as_the_polygon():
                                sf.points_to_polygon_distance(points, poly), atol=1e-9)
     for name in lms:
         np.testing.assert_array_equal(lms[name], lms2[name])
+
+
+def test_default_min_improvement_follows_a_slow_real_slope():
+    # the cost falls 2e-3 per first step of the x translation (5 px; every point moves), real
+    # gains a threshold of 3e-3 would read as none, halving the step until the descent stalls
+    # (a side sock's right way round stalled so and lost to the end-for-end flip)
+    target_x = 60.0
+    slope = 2e-3 / 5.0                                          # cost per px of mean x
+
+    def cost_fn(p, k, segments=None):
+        return slope * np.abs(p[:, [0, 2, 4]].mean(axis=1) - target_x)
+
+    x0 = np.array([[0.0, 0.0, 20.0, 0.0, 40.0, 0.0, 10.0, 30.0]])
+    x0[0, [0, 2, 4]] -= x0[0, [0, 2, 4]].mean()                # mean x 0: 60 px off the target
+    coords = sf.coordinates_for(sf.TUBE_LAYOUT, size_px=100.0, width_px=30.0,
+                                free_points=(0, 1, 2), free_lengths=(7,), late_lengths=(6,))
+    kinds = np.zeros(1)
+
+    def final_offset(min_improvement):
+        res = sf.coordinate_descent(cost_fn, x0, kinds, coords, sf.TUBE_LAYOUT,
+                                    max_sweeps_per_phase=(12, 12, 6),
+                                    min_improvement=min_improvement)
+        assert np.all(np.diff(np.array(res.history), axis=0) <= 0)
+        return abs(res.params[0, [0, 2, 4]].mean() - target_x)
+
+    assert final_offset(3e-3) == pytest.approx(60.0)             # stalls at the start
+    assert final_offset(FitSettings().min_improvement) < 5.0       # follows the slope

@@ -53,9 +53,15 @@ class FitSettings:
         cost evaluations per fit, the same landmarks (36 fits of 6 development socks)
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
-    min_improvement : a trial move must lower the cost by more than this to count (3e-3: about
-        0.01 mm of mean contour distance; with (12, 12, 6) sweeps 30 -> 25 per fit, same
-        Table II on development socks 50-64 and 80-89)
+    min_improvement : a trial move must lower the cost by more than this to count (1e-3: about
+        4e-3 mm of mean contour distance). 3e-3 (sweeps 30 -> 25 per fit, session 3) halved the
+        steps on slow but real gains: on a side-view sock with a short leg and a wide heel
+        pocket (the model's outline misses the pocket by ~4 mm either way round, so the two
+        ends' fits cost nearly the same) the right way round stalled ~0.1 above where it
+        descends with finer gains and lost to the end-for-end flip. 1e-3 on the 59 development
+        socks (3 folds): side 118 / 118, heel up / down 236 / 236 as with 3e-3 (1e-12 there:
+        side 116 / 118, the ends of such socks are a close call); contour only 765 -> 800
+        cost evaluations per model family, CPU p50 68.0 -> 69.4 ms per model-unknown fit
     bunched_opening_fractions : where the bunched starts put the opening (fractions of the
         length from end A; world socks are rolled by 0.2-0.8 of their length: the paper's
         one start per end at the middle found 72 of 100 bunched openings, five per end 85)
@@ -85,7 +91,7 @@ class FitSettings:
     prune_margin: float | None = 0.2
     early_prune: tuple[int, float] | None = (2, 1.0)
     distance_cell_mm: float = 0.5
-    min_improvement: float = 3e-3
+    min_improvement: float = 1e-3
     bunched_opening_fractions: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
     bunched_max_sweeps_per_phase: int | tuple[int, ...] = 12
     bunched_min_improvement: float = 1e-12
