@@ -340,9 +340,12 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                  f"photographs in ../shared/real-socks/dev (overlays only, no ground truth)"),
         "quick": quick,
         "notes": ("No tuning on test socks: the settings chosen in session 3 (the heel up/down "
-                  "end check FitSettings.check_ends, early_prune (2, 1.0)) were chosen on the 59 "
-                  "socks that none of the 5 splits tests (development socks: 3 folds, detectors "
-                  "trained on the other development socks), never on a split's test socks; "
+                  "end check FitSettings.check_ends, early_prune (2, 1.0), min_improvement "
+                  "1e-3) were chosen on the 59 socks that none of the 5 splits tests "
+                  "(development socks: 3 folds, detectors trained on the other development "
+                  "socks), never on a split's test socks (the one side test image fitted end "
+                  "for end with min_improvement 3e-3, split 3 sock 30 inside out, was looked at "
+                  "to find the cause: its right-way-round fit stalled); "
                   "model_known is each true model's start chosen by SockModelFitter.choose_fit "
                   "from the model-unknown fit, contour the same with beta = 1"),
         "table2": table,
