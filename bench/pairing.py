@@ -240,10 +240,9 @@ def _real_regions(rgb, segment_socks):
     """Regions and scale of a real photograph, segmented as ``bench/segmentation.py`` does it:
     ``segment_socks(..., **PHOTO_OPTIONS)`` at the scale ``estimate_px_per_mm`` reads from the
     socks' widths (no ruler in the photographs)."""
-    from bench.segmentation import estimate_scale
-    from daemon.perception.segmentation import PHOTO_OPTIONS
+    from daemon.perception.segmentation import PHOTO_OPTIONS, estimate_px_per_mm
 
-    ppm = estimate_scale(segment_socks, rgb, options=PHOTO_OPTIONS)
+    ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
     return segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm
 
 

@@ -134,16 +134,6 @@ def synthetic_piles(segment, root: Path) -> dict:
     return by_bg
 
 
-def estimate_scale(segment, rgb, *, options: dict, rough_px_per_mm: float | None = None) -> float:
-    from daemon.perception.segmentation import estimate_px_per_mm
-
-    def unsplit(image, *, px_per_mm):
-        # the width-based estimate needs the foreground only (see estimate_px_per_mm)
-        return segment(image, px_per_mm=px_per_mm, split_socks=False, **options)
-
-    return estimate_px_per_mm(rgb, segment=unsplit, rough_px_per_mm=rough_px_per_mm)
-
-
 def overlay(rgb: np.ndarray, regions, *, long_side_px: int = 900) -> np.ndarray:
     """BGR picture: each region's mask tinted in its own colour, its contour and its number."""
     s = long_side_px / max(rgb.shape[:2])
@@ -172,7 +162,7 @@ def one_per_band(regions, px_per_mm: float) -> bool:
 
 
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
-    from daemon.perception.segmentation import PHOTO_OPTIONS
+    from daemon.perception.segmentation import PHOTO_OPTIONS, estimate_px_per_mm
 
     files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
@@ -185,7 +175,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
     for path in files:
         rgb, _ = load_real_photo(path)
         t0, c0 = time.perf_counter(), time.process_time()
-        ppm = estimate_scale(segment, rgb, options=PHOTO_OPTIONS)
+        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
         t1, c1 = time.perf_counter(), time.process_time()
         regions = segment(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)
         t2, c2 = time.perf_counter(), time.process_time()
@@ -200,8 +190,8 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             "ten_one_per_band": len(regions) == REAL_PILE_SOCKS and one_per_band(regions, ppm),
             "px_per_mm_estimated": round(ppm, 3),
             # the estimate from other rough guesses of the scale (no ruler in the photos)
-            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_scale(segment, rgb, options=PHOTO_OPTIONS,
-                                                                      rough_px_per_mm=r), 3)
+            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS,
+                                                                         rough_px_per_mm=r), 3)
                                      for r in (0.8, 1.3)},
             "image_wh": [rgb.shape[1], rgb.shape[0]],
             "areas_mm2": sorted((round(r.area_px / ppm ** 2) for r in regions), reverse=True),
