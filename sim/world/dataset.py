@@ -30,7 +30,7 @@ from sim.world.scene import BACKGROUNDS, Scene, compose_scene, rotation_that_fit
 from sim.world.specs import SockSpec, sample_sock_specs
 
 #: bump whenever a change to the generator changes its images
-GENERATOR_VERSION = "sockd-world-1.5"
+GENERATOR_VERSION = "sockd-world-1.6"
 SETS = ("paper", "pairing", "piles")
 FLAT_MODES = ("sideways", "heel_up", "heel_down")
 _SET_CODES = {name: k for k, name in enumerate(SETS)}

@@ -81,7 +81,7 @@ class WorldDifficulty:
     inside_fuzz_mm: float = 1.2
     fuzz_strength: float = 0.05
     inside_fuzz_factor: float = 4.5
-    float_share: float = 0.6
+    float_share: float = 0.15
     terry_strength: float = 1.0
     edge_shading: float = 0.3
     wrinkle_shading: float = 0.06
