@@ -8,24 +8,33 @@ How the exactness is kept
 scikit-image samples neighbour ``i`` at ``(r - sin(2 pi i / 8), c + cos(2 pi i / 8))`` rounded to 5
 decimals, reads the four diagonal samples by bilinear interpolation with zero outside the image,
 and sets bit ``i`` when ``sample - centre >= 0``. The four axis samples are plain neighbours, so
-their bits are integer comparisons. A diagonal sample's difference to the centre is a fixed 3x3
-correlation of the image (the weights 0.70711 / 0.29289 are known in advance), computed in one
-``cv2.filter2D`` pass. On uint8 images the difference is scaled by 128, offset by 128 and rounded
-to uint8 (saturated): a difference that is not an exact tie is at least ``0.70711e-5 * 71 ~=
-5e-4`` away from zero (71 is the smallest non-zero ``|70711 a + 29289 b|`` for ``|a| <= 255,
-|b| <= 510``), so a value other than 128 has the true sign (the float error is far below 0.5).
-Pixels at 128 are unsure: exact ties (the far corner equal to the centre and the two side
-corners ``E + b``, ``E - b``: flat areas, ramps, smooth cloth), where scikit-image's result
-depends on float rounding, and rare near-ties. Where a diagonal has few of them (a photograph:
-1-2 %), they are listed and recomputed with scikit-image's float64 formula, operation for
-operation, on those pixels only. Where it has many (> 2 %: the synthetic frames' JPEG cloth), an
-exact tie's result is known in advance: it depends only on the pixel's row and column weights
-(the offsets ``i + 0.70711`` round differently in each binade) and on the sign of ``b``, and for
-all but a few rows and columns it is "always set", "set iff b >= 0" or "set iff b <= 0" (found
-once by running the formula on every possible tie, :func:`_tie_rule`), so whole rectangles are
-decided with full-image comparisons; near-ties and the mixed rows and columns take the formula.
-Wider integer types use a float64 pass and recompute within ``_TIE_TOLERANCE`` of zero.
-Float images take that exact formula everywhere (slower, same codes).
+their bits are integer comparisons.
+
+A diagonal sample's corners are the centre ``c``, the far corner ``F`` and two side corners
+``S1`` (in the centre's column) and ``S2`` (in its row); with the weights 0.70711 / 0.29289 the
+exact difference is ``0.70711e-5 * X``, ``X = 70711 (F - c) + 29289 (S1 + S2 - 2c)``. On uint8
+images ``|F - c| <= 255`` and ``|S1 + S2 - 2c| <= 510``, and in that box ``X`` has the sign of
+``Y = 577 (F - c) + 239 (S1 + S2 - 2c)`` (577 / 239 lies between the two best approximations of
+70711 / 29289 the box holds, 408 / 169 and 169 / 70; checked on every point by a test), and both
+are zero only when ``F == c`` and ``S1 + S2 == 2c``. Where ``X != 0``, ``|X| >= 71``: the sample
+differs from the centre by at least 5e-4, far above scikit-image's float64 rounding (~1e-13), so
+its bit is ``Y > 0``. ``Y`` is an integer 3x3 correlation: one ``cv2.filter2D`` pass whose float32
+sums of integers below 2**24 are exact, written as ``128 + Y`` saturated to uint8.
+
+Where ``Y == 0`` (an exact tie: flat areas, ramps, smooth cloth after JPEG) scikit-image's result
+depends on float rounding. It depends only on the pixel's row and column weights (the offsets
+``r + 0.70711`` round differently in each binade) and the sign of ``S1 - c``, and for all but a
+few rows and columns it is "always set", "set iff S1 >= c" or "set iff S2 >= c" (found once by
+running the formula on every possible tie, :func:`_tie_rule`). Both side conditions are axis bits
+already computed, so each rectangle of one rule ORs 1 or that axis bit plane (values < 128) into
+``128 + Y``: a tie becomes 129 exactly where it is set, and every other value keeps its side of
+128. One threshold at 128 then gives the bit. The ties in the few mixed rows and columns take
+scikit-image's float64 formula, operation for operation, on those pixels only.
+
+Integer images of other dtypes whose values lie in 0..255 take the uint8 path (same values, same
+float64 arithmetic in scikit-image). Wider values use a float64 pass and recompute the pixels
+within a tolerance of zero with the formula; float images take the formula everywhere (slower,
+same codes).
 """
 
 from __future__ import annotations
@@ -47,12 +56,13 @@ _ROW_OFFSETS = np.round(-np.sin(_ANGLES), 5)
 _COL_OFFSETS = np.round(np.cos(_ANGLES), 5)
 _DIAGONALS = (1, 3, 5, 7)
 _AXES = {0: (0, 1), 2: (-1, 0), 4: (0, -1), 6: (1, 0)}  # bit -> (row, col) neighbour offset
+#: wider integer and float images: differences within this of zero (plus the float64 rounding
+#: of the image's magnitude, see _tolerance) are recomputed with scikit-image's formula
 _TIE_TOLERANCE = 2.5e-4
-_UINT8_SCALE = 128.0
-#: above this share of unsure pixels a diagonal's exact ties are decided by their rule with
-#: full-image comparisons (a fixed cost); below it they are listed and recomputed one by one
-_RULED_TIES_SHARE = 0.02
-
+#: uint8 images: integer weights of the far and the side corners whose sum has the exact sign of
+#: the bilinear difference (see the module docstring), and the offset 128 of the uint8 result
+_SIGN_FAR, _SIGN_SIDE = 577, 239
+_SIGN_OFFSET = 128
 
 def _rotate_right(value: int, n_bits: int) -> int:
     return (value >> 1) | ((value & 1) << (n_bits - 1))
@@ -110,8 +120,31 @@ def _diagonal_kernel(bit: int) -> np.ndarray:
 
 
 _KERNELS = {b: _diagonal_kernel(b) for b in _DIAGONALS}
-_KERNELS_UINT8 = {b: k * _UINT8_SCALE for b, k in _KERNELS.items()}
 
+
+def _corner_axes(bit: int) -> tuple[int, int]:
+    """The axis bits of diagonal ``bit``'s side corners: (the one in the centre's column, the one
+    in its row)."""
+    row_sign = int(np.sign(_ROW_OFFSETS[bit]))
+    col_sign = int(np.sign(_COL_OFFSETS[bit]))
+    by_offset = {offset: axis for axis, offset in _AXES.items()}
+    return by_offset[(row_sign, 0)], by_offset[(0, col_sign)]
+
+
+def _sign_kernel(bit: int) -> np.ndarray:
+    """3x3 integer correlation kernel giving ``Y = 577 (F - c) + 239 (S1 + S2 - 2c)`` for
+    diagonal ``bit`` (F its far corner, S1 / S2 its side corners, c the centre)."""
+    row_sign = int(np.sign(_ROW_OFFSETS[bit]))
+    col_sign = int(np.sign(_COL_OFFSETS[bit]))
+    kernel = np.zeros((3, 3), dtype=np.float64)
+    kernel[1 + row_sign, 1 + col_sign] = _SIGN_FAR
+    kernel[1 + row_sign, 1] = kernel[1, 1 + col_sign] = _SIGN_SIDE
+    kernel[1, 1] = -(_SIGN_FAR + 2 * _SIGN_SIDE)
+    return kernel
+
+
+_SIGN_KERNELS = {b: _sign_kernel(b) for b in _DIAGONALS}
+_CORNER_AXES = {b: _corner_axes(b) for b in _DIAGONALS}
 
 def _check_method(method: str) -> None:
     if method not in N_BINS:
@@ -129,15 +162,6 @@ def _check_gray(gray) -> np.ndarray:
     if gray.dtype == np.bool_:
         raise ValueError("LBP needs an integer or float image, got dtype bool")
     return gray
-
-
-def _set_bit(codes: np.ndarray, flags: np.ndarray, bit: int) -> None:
-    """OR ``1 << bit`` into ``codes`` where ``flags`` (bool, or uint8 0/255) is set."""
-    if flags.dtype == np.bool_:
-        flags = flags.view(np.uint8) * np.uint8(255)
-    # in place on the (fresh) flags; numpy, as cv2's scalar + mask forms are ~100x slower
-    np.bitwise_and(flags, np.uint8(1 << bit), out=flags)
-    np.bitwise_or(codes, flags, out=codes)
 
 
 def _axis_weights(n: int, offset: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -253,94 +277,86 @@ def _tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, int], ...
     return tuple((slice(r0, r1), slice(c0, c1), code) for r0, r1, c0, c1, code in merged)
 
 
-def _diagonal_ties(flags: np.ndarray, gray: np.ndarray, padded: np.ndarray, unsure: np.ndarray,
-                   bit: int, codes: np.ndarray, scratch: tuple[np.ndarray, ...]) -> None:
-    """Decide diagonal ``bit`` at its unsure pixels (``unsure``: uint8 0/255 where the scaled
-    difference rounded to 0). Exact ties take their rule (:func:`_tie_rule`) with full-image
-    comparisons, ORed into ``flags`` (uint8 0/255, the bit's sure decisions, not yet in
-    ``codes``); the rest (near-ties, and ties where the rule is mixed) take scikit-image's formula
-    on those pixels, set in ``codes`` directly. ``scratch``: three uint8 arrays of the image's
-    shape (reused: fresh ones cost page faults)."""
-    h, w = gray.shape
-    first_r, first_c = int(np.floor(_ROW_OFFSETS[bit])), int(np.floor(_COL_OFFSETS[bit]))
-    dr = first_r if first_r != 0 else first_r + 1      # the corner rows / columns that are not
-    dc = first_c if first_c != 0 else first_c + 1      # the centre's
-    far = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-    side = padded[1 + dr:1 + dr + h, 1:1 + w]          # the corner in the centre's column
-    # an unsure pixel whose far corner equals the centre is an exact tie (|diff| < 1/256 with
-    # the far corner equal leaves the sides' sum zero); the others are near-ties
-    tie, near, decided_buffer = scratch
-    value = np.uint8(1 << bit)
-    cv2.compare(far, gray, cv2.CMP_EQ, dst=tie)
-    cv2.bitwise_and(tie, unsure, dst=tie)
-    cv2.subtract(unsure, tie, dst=near)                 # unsure and not an exact tie
-    exact_pixels = []
-    for rows, cols, rule in _tie_layout(h, w, bit):
-        if rule == _TIE_MIXED:                          # a few rows / columns: every unsure one
-            local = np.flatnonzero(unsure[rows, cols])
-            if len(local):
-                width = cols.stop - cols.start
-                r, c = local // width + rows.start, local % width + cols.start
-                exact_pixels.append(r * w + c)
-            near[rows, cols] = 0
-            continue
-        if rule == _TIE_ONES:
-            decided = tie[rows, cols]
-        else:
-            decided = decided_buffer[rows, cols]
-            cv2.compare(side[rows, cols], gray[rows, cols],
-                        cv2.CMP_GE if rule == _TIE_SIDE_GE else cv2.CMP_LE, dst=decided)
-            cv2.bitwise_and(decided, tie[rows, cols], dst=decided)
-        view = flags[rows, cols]
-        np.bitwise_or(view, decided & value, out=view)
-    if cv2.countNonZero(near):                          # rare: a full scan only then
-        points = cv2.findNonZero(near)                  # (N, 1, 2) x, y
-        exact_pixels.append(points[:, 0, 1].astype(np.intp) * w + points[:, 0, 0])
-    if exact_pixels:
-        _fix_unsure(codes, np.unique(np.concatenate(exact_pixels)), padded, bit)
-
-
 _SCRATCH = threading.local()
 
 
-def _uint8_scratch(h: int, w: int) -> dict[str, np.ndarray]:
+def _uint8_scratch(h: int, w: int) -> dict:
     """This thread's work arrays for an ``h x w`` uint8 image (kept for the last shape: fresh
     full-size arrays cost page faults, a good part of the run time on a 1280x960 frame)."""
     cached = getattr(_SCRATCH, "arrays", None)
-    if cached is None or cached["flags"].shape != (h, w):
-        u8 = {name: np.empty((h, w), dtype=np.uint8)
-              for name in ("flags", "unsure", "tie", "near", "decided")}
-        cached = dict(u8, padded=np.empty((h + 2, w + 2), dtype=np.uint8),
-                      unsure_bool=np.empty((h, w), dtype=np.bool_),
-                      scaled=np.empty((h, w), dtype=np.uint8))
+    if cached is None or cached["signed"].shape != (h, w):
+        cached = {"padded": np.empty((h + 2, w + 2), dtype=np.uint8),
+                  "signed": np.empty((h, w), dtype=np.uint8),
+                  "axis_planes": {bit: np.empty((h, w), dtype=np.uint8) for bit in _AXES}}
         _SCRATCH.arrays = cached
     return cached
 
 
-def _default_codes(gray: np.ndarray) -> np.ndarray:
+def _uint8_codes(gray: np.ndarray) -> np.ndarray:
+    """Default codes of a (H, W) uint8 image: integer tests only, the ties of the few mixed
+    rows and columns excepted (see the module docstring)."""
     h, w = gray.shape
-    fast_uint8 = gray.dtype == np.uint8
-    work = _uint8_scratch(h, w) if fast_uint8 else None
+    work = _uint8_scratch(h, w)
+    padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, dst=work["padded"], value=0)
+    planes = work["axis_planes"]            # bit -> 0 or 1 << bit: kept for the diagonals' ties
+    for bit, (dr, dc) in _AXES.items():
+        plane = planes[bit]
+        cv2.compare(padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w], gray, cv2.CMP_GE, dst=plane)
+        np.bitwise_and(plane, np.uint8(1 << bit), out=plane)
+    codes = np.bitwise_or(planes[0], planes[2])     # fresh: the caller keeps it
+    np.bitwise_or(codes, planes[4], out=codes)
+    np.bitwise_or(codes, planes[6], out=codes)
 
-    # axis neighbours: exact comparisons on a zero-padded copy
-    if fast_uint8:
-        padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, dst=work["padded"], value=0)
-    else:
-        padded = np.pad(gray, 1, mode="constant", constant_values=0)
-    codes = None
-    # one flags buffer for every bit
-    flags = work["flags"] if fast_uint8 else np.empty((h, w), dtype=np.uint8)
+    signed = work["signed"]
+    one = np.uint8(1)
+    for bit in _DIAGONALS:
+        # 128 + Y saturated: > 128 set, < 128 clear, 128 an exact tie
+        cv2.filter2D(gray, cv2.CV_8U, _SIGN_KERNELS[bit], dst=signed, delta=float(_SIGN_OFFSET),
+                     borderType=cv2.BORDER_CONSTANT)
+        column_side, row_side = _CORNER_AXES[bit]
+        mixed_ties = []
+        for rows, cols, rule in _tie_layout(h, w, bit):
+            view = signed[rows, cols]
+            if rule == _TIE_ONES:
+                np.bitwise_or(view, one, out=view)
+            elif rule == _TIE_SIDE_GE:     # set iff S1 >= c: the column side's axis bit
+                np.bitwise_or(view, planes[column_side][rows, cols], out=view)
+            elif rule == _TIE_SIDE_LE:     # set iff S1 <= c, i.e. S2 >= c at a tie
+                np.bitwise_or(view, planes[row_side][rows, cols], out=view)
+            else:                          # left at 128 (clear): the formula decides below
+                local = np.flatnonzero(view == _SIGN_OFFSET)
+                if len(local):
+                    width = cols.stop - cols.start
+                    mixed_ties.append((local // width + rows.start) * w
+                                      + local % width + cols.start)
+        cv2.threshold(signed, _SIGN_OFFSET, 1 << bit, cv2.THRESH_BINARY, dst=signed)
+        np.bitwise_or(codes, signed, out=codes)
+        if mixed_ties:
+            _fix_unsure(codes, np.concatenate(mixed_ties), padded, bit)
+    return codes
+
+
+def _tolerance(image: np.ndarray) -> float:
+    """How near zero a float64 filter's difference must be to be recomputed: the ties' band plus
+    a bound on the rounding of both float64 computations at this image's magnitude."""
+    magnitude = float(max(abs(int(image.min())), abs(int(image.max())), 1))
+    return _TIE_TOLERANCE + 1e-13 * magnitude
+
+
+def _default_codes(gray: np.ndarray) -> np.ndarray:
+    if np.issubdtype(gray.dtype, np.integer) and gray.dtype != np.uint8:
+        if int(gray.min()) >= 0 and int(gray.max()) <= 255:
+            # same values, so the same float64 arithmetic in scikit-image: the uint8 path
+            gray = gray.astype(np.uint8)
+    if gray.dtype == np.uint8:
+        return _uint8_codes(gray)
+
+    h, w = gray.shape
+    padded = np.pad(gray, 1, mode="constant", constant_values=0)
+    codes = np.zeros((h, w), dtype=np.uint8)
     for bit, (dr, dc) in _AXES.items():
         neighbour = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-        if fast_uint8:
-            cv2.compare(neighbour, gray, cv2.CMP_GE, dst=flags)
-        else:
-            np.greater_equal(neighbour, gray, out=flags.view(np.bool_))
-            flags *= np.uint8(255)
-        if codes is None:           # bit 0: the codes start as its 0/1 flags
-            codes = np.bitwise_and(flags, np.uint8(1 << bit))
-        else:
-            _set_bit(codes, flags, bit)
+        codes |= (neighbour >= gray).view(np.uint8) << np.uint8(bit)
 
     if np.issubdtype(gray.dtype, np.floating):
         every_pixel = np.arange(h * w)
@@ -348,38 +364,15 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
             _fix_unsure(codes, every_pixel, padded, bit)
         return codes
 
-    image64 = None if fast_uint8 else np.ascontiguousarray(gray, dtype=np.float64)
-    if fast_uint8:
-        unsure, unsure_bool, scaled = work["unsure"], work["unsure_bool"], work["scaled"]
-        scratch = (work["tie"], work["near"], work["decided"])
-    else:
-        unsure = np.empty((h, w), dtype=np.bool_)
-        scaled = np.empty((h, w), dtype=np.float64)
+    # wider integers: a float64 filter decides the pixels far from zero, the formula the rest
+    image64 = np.ascontiguousarray(gray, dtype=np.float64)
+    tolerance = _tolerance(gray)
+    difference = np.empty((h, w), dtype=np.float64)
     for bit in _DIAGONALS:
-        if fast_uint8:
-            # differences scaled by 128 and rounded to int16 (|diff| <= 255 fits); a non-zero
-            # result has the true sign (float error << 0.5), a zero is a tie or a near-tie
-            # (as uint8 offset by 128, saturated: the sign and the zero survive, and the
-            # passes over the image that follow are uint8; OpenCV rounds float sums either way)
-            cv2.filter2D(gray, cv2.CV_8U, _KERNELS_UINT8[bit], dst=scaled, delta=128.0,
-                         borderType=cv2.BORDER_CONSTANT)
-            cv2.compare(scaled, 128, cv2.CMP_GT, dst=flags)
-            np.bitwise_and(flags, np.uint8(1 << bit), out=flags)   # 1 << bit where > 0
-            # the unsure pixels (a few % of a photo: flat areas and ramps; on smooth cloth
-            # mostly exact ties of two neighbours symmetric about the centre)
-            cv2.compare(scaled, 128, cv2.CMP_EQ, dst=unsure)
-            if cv2.countNonZero(unsure) > _RULED_TIES_SHARE * h * w:
-                _diagonal_ties(flags, gray, padded, unsure, bit, codes, scratch)
-            else:   # few: listing them and running the formula there is cheaper
-                np.equal(scaled, 128, out=unsure_bool)
-                _fix_unsure(codes, np.flatnonzero(unsure_bool), padded, bit)
-            np.bitwise_or(codes, flags, out=codes)
-        else:
-            cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], dst=scaled, borderType=cv2.BORDER_CONSTANT)
-            cv2.compare(scaled, _TIE_TOLERANCE, cv2.CMP_GT, dst=flags)
-            _set_bit(codes, flags, bit)
-            np.less_equal(np.abs(scaled), _TIE_TOLERANCE, out=unsure)
-            _fix_unsure(codes, np.flatnonzero(unsure), padded, bit)
+        cv2.filter2D(image64, cv2.CV_64F, _KERNELS[bit], dst=difference,
+                     borderType=cv2.BORDER_CONSTANT)
+        codes |= (difference > tolerance).view(np.uint8) << np.uint8(bit)
+        _fix_unsure(codes, np.flatnonzero(np.abs(difference) <= tolerance), padded, bit)
     return codes
 
 
