@@ -188,3 +188,20 @@ def test_uint8_path_does_not_keep_the_returned_array():
     kept = first.copy()
     local_binary_pattern(np.full((20, 30), 3, np.uint8))
     np.testing.assert_array_equal(first, kept)
+
+
+def _rule_map(layout, h, w):
+    rules = np.full((h, w), -1, np.int64)
+    for rows, cols, rule in layout:
+        assert (rules[rows, cols] == -1).all(), "rectangles overlap"
+        rules[rows, cols] = rule
+    assert (rules >= 0).all(), "rectangles leave pixels uncovered"
+    return rules
+
+
+@pytest.mark.parametrize("h, w", [(1, 1), (3, 700), (129, 1025), (960, 1280)])
+def test_tie_layout_cut_from_the_canvas_equals_the_layout_of_the_image_itself(h, w):
+    for bit in lbp._DIAGONALS:
+        cut = _rule_map(lbp._tie_layout(h, w, bit), h, w)
+        own = _rule_map(lbp._canvas_tie_layout(h, w, bit), h, w)
+        np.testing.assert_array_equal(cut, own)

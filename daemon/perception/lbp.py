@@ -250,9 +250,28 @@ def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(a), int(z), int(labels[a])) for a, z in zip(starts, stops)]
 
 
-@lru_cache(maxsize=16)
+def _canvas_side(n: int) -> int:
+    """The power of two (at least 64) that holds ``n`` rows or columns."""
+    return max(64, 1 << (n - 1).bit_length())
+
+
+@lru_cache(maxsize=256)
 def _tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, int], ...]:
     """Rectangles ``(rows, cols, rule)`` covering an ``h x w`` image, each with one tie rule of
+    diagonal ``bit``: the canvas layout of :func:`_canvas_tie_layout` cut to the image (a
+    pixel's weights, so its rule, depend on its row and column only, not on the image size)."""
+    rects = []
+    for rows, cols, rule in _canvas_tie_layout(_canvas_side(h), _canvas_side(w), bit):
+        r0, r1 = rows.start, min(rows.stop, h)
+        c0, c1 = cols.start, min(cols.stop, w)
+        if r0 < r1 and c0 < c1:
+            rects.append((slice(r0, r1), slice(c0, c1), rule))
+    return tuple(rects)
+
+
+@lru_cache(maxsize=64)
+def _canvas_tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, int], ...]:
+    """Rectangles ``(rows, cols, rule)`` covering an ``h x w`` canvas, each with one tie rule of
     diagonal ``bit`` (the weights vary with the row and column only through float rounding, so
     there are few)."""
     near_r, far_r, _ = _axis_weights(h, _ROW_OFFSETS[bit])
