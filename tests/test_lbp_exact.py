@@ -164,6 +164,9 @@ def _other_integer_dtypes():
     yield "int64 large", rng.integers(-2 ** 40, 2 ** 40, (30, 35)).astype(np.int64)
     yield "int64 large ties", ((xx + yy) * 2 ** 30).astype(np.int64)
     yield "int32 constant negative", np.full((8, 9), -5, np.int32)
+    # beyond 2**53 neighbours differing by 1 are equal in the float64 image scikit-image reads
+    yield "int64 beyond 2**53", (2 ** 60 + rng.integers(0, 3, (20, 25))).astype(np.int64)
+    yield "uint64 near the top", (2 ** 64 - 1 - rng.integers(0, 3000, (20, 25)).astype(np.uint64))
 
 
 @pytest.mark.parametrize("name, img", list(_other_integer_dtypes()),

@@ -64,6 +64,7 @@ _TIE_TOLERANCE = 2.5e-4
 _SIGN_FAR, _SIGN_SIDE = 577, 239
 _SIGN_OFFSET = 128
 
+
 def _rotate_right(value: int, n_bits: int) -> int:
     return (value >> 1) | ((value & 1) << (n_bits - 1))
 
@@ -191,7 +192,8 @@ def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: i
     flat = padded.ravel()
     # the padded image's flat index of each pixel ((r + 1) * stride + c + 1) and of its sample's
     # top-left corner; the other corners are the same takes from the flat image shifted by 1,
-    # stride, stride + 1 (views: no index arrays). uint8 times float64 is exact.
+    # stride, stride + 1 (views: no index arrays). uint8 times float64 is exact (the other paths
+    # pass the float64 image scikit-image reads).
     centre = index + 2 * rows + (stride + 1)
     top_left = centre + (first_r * stride + first_c)
     one_minus_dc, dc = near_c.take(cols), far_c.take(cols)
@@ -370,12 +372,15 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
     if gray.dtype == np.uint8:
         return _uint8_codes(gray)
 
+    # wider integers and floats: scikit-image's own arithmetic on the float64 image it reads
+    # (integers beyond 2**53 round there, so even the axis tests must be done in float64)
     h, w = gray.shape
-    padded = np.pad(gray, 1, mode="constant", constant_values=0)
+    image64 = np.ascontiguousarray(gray, dtype=np.float64)
+    padded = np.pad(image64, 1, mode="constant", constant_values=0)
     codes = np.zeros((h, w), dtype=np.uint8)
     for bit, (dr, dc) in _AXES.items():
         neighbour = padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-        codes |= (neighbour >= gray).view(np.uint8) << np.uint8(bit)
+        codes |= (neighbour - image64 >= 0).view(np.uint8) << np.uint8(bit)
 
     if np.issubdtype(gray.dtype, np.floating):
         every_pixel = np.arange(h * w)
@@ -383,8 +388,7 @@ def _default_codes(gray: np.ndarray) -> np.ndarray:
             _fix_unsure(codes, every_pixel, padded, bit)
         return codes
 
-    # wider integers: a float64 filter decides the pixels far from zero, the formula the rest
-    image64 = np.ascontiguousarray(gray, dtype=np.float64)
+    # a float64 filter decides the pixels far from zero, the formula the rest
     tolerance = _tolerance(gray)
     difference = np.empty((h, w), dtype=np.float64)
     for bit in _DIAGONALS:
