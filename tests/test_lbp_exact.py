@@ -208,3 +208,21 @@ def test_tie_layout_cut_from_the_canvas_equals_the_layout_of_the_image_itself(h,
         cut = _rule_map(lbp._tie_layout(h, w, bit), h, w)
         own = _rule_map(lbp._canvas_tie_layout(h, w, bit), h, w)
         np.testing.assert_array_equal(cut, own)
+
+
+def test_images_of_changing_sizes_reuse_work_arrays_correctly():
+    # larger, smaller, odd and over-the-cap sizes in turn: the kept work arrays are views cut
+    # to each size
+    rng = np.random.default_rng(12)
+    shapes = [(300, 400), (7, 5), (301, 399), (1, 1), (40, 1000), (300, 400)]
+    for shape in shapes:
+        img = rng.integers(0, 4, shape).astype(np.uint8)
+        assert np.array_equal(local_binary_pattern(img), skimage_lbp(img, 8, 1)), shape
+    old_cap = lbp._SCRATCH_MAX_PIXELS
+    try:
+        lbp._SCRATCH_MAX_PIXELS = 100          # every larger image takes fresh arrays
+        for shape in shapes:
+            img = rng.integers(0, 4, shape).astype(np.uint8)
+            assert np.array_equal(local_binary_pattern(img), skimage_lbp(img, 8, 1)), shape
+    finally:
+        lbp._SCRATCH_MAX_PIXELS = old_cap

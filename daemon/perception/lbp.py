@@ -301,16 +301,26 @@ def _canvas_tie_layout(h: int, w: int, bit: int) -> tuple[tuple[slice, slice, in
 _SCRATCH = threading.local()
 
 
+#: work arrays up to this many pixels are kept between calls (~7 bytes a pixel: 14 MB)
+_SCRATCH_MAX_PIXELS = 1 << 21
+
+
 def _uint8_scratch(h: int, w: int) -> dict:
-    """This thread's work arrays for an ``h x w`` uint8 image (kept for the last shape: fresh
-    full-size arrays cost page faults, a good part of the run time on a 1280x960 frame)."""
-    cached = getattr(_SCRATCH, "arrays", None)
-    if cached is None or cached["signed"].shape != (h, w):
-        cached = {"padded": np.empty((h + 2, w + 2), dtype=np.uint8),
-                  "signed": np.empty((h, w), dtype=np.uint8),
-                  "axis_planes": {bit: np.empty((h, w), dtype=np.uint8) for bit in _AXES}}
-        _SCRATCH.arrays = cached
-    return cached
+    """This thread's work arrays for an ``h x w`` uint8 image: views of flat buffers kept for
+    the largest image so far (up to ``_SCRATCH_MAX_PIXELS``), so that images of other sizes
+    in between (crops, patches) do not make them fresh again: fresh full-size arrays cost page
+    faults, a good part of the run time on a 1280x960 frame."""
+    n_padded = (h + 2) * (w + 2)
+    buffers = getattr(_SCRATCH, "buffers", None)
+    if buffers is None or len(buffers[0]) < n_padded:
+        buffers = [np.empty(n_padded, dtype=np.uint8) for _ in range(2 + len(_AXES))]
+        if n_padded <= _SCRATCH_MAX_PIXELS:
+            _SCRATCH.buffers = buffers
+    padded, signed, *planes = buffers
+    return {"padded": padded[:n_padded].reshape(h + 2, w + 2),
+            "signed": signed[:h * w].reshape(h, w),
+            "axis_planes": {bit: plane[:h * w].reshape(h, w)
+                            for bit, plane in zip(_AXES, planes)}}
 
 
 def _uint8_codes(gray: np.ndarray) -> np.ndarray:
