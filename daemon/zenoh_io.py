@@ -16,6 +16,9 @@
 - Inventory sightings (pairing signatures, ~0.1 s a sock, once per ``inventory.add_interval_s``)
   are recorded on their own thread (:meth:`Daemon.run_inventory_worker`), latest frame wins.
 - A liveliness token ``sockd/daemon/<id>/alive``.
+- The C heap keeps what a frame freed for the next frame (:func:`retain_freed_memory`, glibc):
+  without it each frame's large temporaries came back as fresh pages, ~3,500 page faults and
+  5-8 ms of system CPU per one-sock frame.
 """
 
 from __future__ import annotations
@@ -29,6 +32,45 @@ from daemon import net
 from daemon.service import Daemon
 
 log = logging.getLogger("sockd.zenoh")
+
+#: glibc ``mallopt`` parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def retain_freed_memory(*, mmap_threshold_bytes: int = 32 * 1024 * 1024,
+                        trim_threshold_bytes: int = 256 * 1024 * 1024) -> bool:
+    """Let the C heap keep freed memory for reuse instead of handing it back to the kernel.
+
+    glibc serves every allocation above its (adaptive, 128 KB at first) mmap threshold with a
+    fresh ``mmap`` and returns the heap's free top above its trim threshold at once, so each
+    frame's large temporaries (masks, Lab copies, score maps: a few MB each) came back as new
+    zero-filled pages: about 3,500 minor page faults and 5-8 ms of system CPU per one-sock
+    frame on this machine, measured with ``getrusage``. With arrays up to
+    ``mmap_threshold_bytes`` (glibc's maximum, 32 MB) served from the heap and at most
+    ``trim_threshold_bytes`` of free heap kept, a frame reuses the previous frame's pages
+    (~50 faults a frame). Resident memory then stays at the peak of one frame's temporaries
+    (tens of MB), which is what a steady stream of frames needs anyway.
+
+    Process-wide; returns False (and changes nothing) where the C library has no ``mallopt``
+    (not glibc).
+    """
+    import ctypes
+    import ctypes.util
+
+    if mmap_threshold_bytes <= 0 or trim_threshold_bytes <= 0:
+        raise ValueError(f"thresholds must be > 0, got mmap {mmap_threshold_bytes}, "
+                         f"trim {trim_threshold_bytes}")
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        mallopt = ctypes.CDLL(name).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    ok = mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold_bytes)) == 1
+    ok = mallopt(_M_TRIM_THRESHOLD, int(trim_threshold_bytes)) == 1 and ok
+    return ok
 
 
 def result_publisher(session, key: str):
@@ -143,6 +185,8 @@ class ZenohRunner:
 
     def start(self) -> "ZenohRunner":
         d = self.daemon
+        if not retain_freed_memory():
+            log.info("mallopt unavailable: freed frame memory goes back to the kernel (slower)")
         for key, (camera, kind) in d.frame_keys.items():
             def on_frame(sample, camera=camera, kind=kind):
                 d.offer_frame(camera, kind, sample.payload)

@@ -62,14 +62,17 @@ class SockClassifiers:
         """View and patch LBP of a sock, kept for the next call on the same image and region
         (the daemon asks inside_out and bunched of one sock in turn)."""
         rgb = np.asarray(rgb)
-        key = (rgb.__array_interface__["data"][0], rgb.shape, tuple(region.bbox_px),
-               int(region.area_px), float(px_per_mm))
-        if self._cache.get("key") != key:
+        cache = self._cache
+        # the same image and region objects, not the same address: a frame freed and the next
+        # one allocated in its place (the daemon's steady state) must not hit the old features
+        # (the cache holds both, so neither address can be reused while it does)
+        if not (cache.get("rgb") is rgb and cache.get("region") is region
+                and cache.get("px_per_mm") == float(px_per_mm)):
             view = sock_view(rgb, region.mask, px_per_mm=px_per_mm, params=self.params)
             X, _ = patch_lbp_features(view, self.params)
-            self._cache.clear()
-            self._cache.update(key=key, view=view, lbp=X)
-        return self._cache["view"], self._cache["lbp"]
+            cache.clear()
+            cache.update(rgb=rgb, region=region, px_per_mm=float(px_per_mm), view=view, lbp=X)
+        return cache["view"], cache["lbp"]
 
     def _decision(self, name: str, svm: SvmModel, X) -> np.ndarray:
         """``svm.decision_function(X)``, for chi2 SVMs computed with

@@ -162,19 +162,19 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
     gh, gw = max(2, h // 8), max(2, w // 8)
     gy, gx = np.mgrid[0:gh, 0:gw].astype(np.float64)
     coarse = _quadratic_design(h, w, (gy * (h - 1) / (gh - 1)).ravel(), (gx * (w - 1) / (gw - 1)).ravel())
-    surface = cv2.resize((coarse @ coef).reshape(gh, gw, 3).astype(np.float32), (w, h),
-                         interpolation=cv2.INTER_LINEAR)
+    surface = (coarse @ coef).reshape(gh, gw, 3).astype(np.float32)
     channels = (0, 1, 2) if use_lightness else (1, 2)
-    lab_c, surface_c = cv2.split(lab), cv2.split(surface)
     sq = None
     for c in channels:
-        # one channel at a time with OpenCV (no full-size temporaries of all three)
-        d = cv2.subtract(lab_c[c], surface_c[c])
+        # one channel at a time with OpenCV (no full-size temporaries of all three; only the
+        # channels scored are taken out and enlarged, each as the 3-channel resize would)
+        surface_c = cv2.resize(np.ascontiguousarray(surface[..., c]), (w, h), interpolation=cv2.INTER_LINEAR)
+        d = cv2.subtract(cv2.extractChannel(lab, c), surface_c)
         d = cv2.multiply(d, d, scale=float(1.0 / spread[c] ** 2))
         sq = d if sq is None else cv2.add(sq, d)
     score = cv2.sqrt(sq)
     if texture_weight > 0 and use_lightness:
-        gray = lab_c[0]
+        gray = cv2.extractChannel(lab, 0)
         mean = cv2.blur(gray, (7, 7))
         local_sd = np.sqrt(np.maximum(cv2.blur(gray * gray, (7, 7)) - mean * mean, 0))
         bg_sd = float(np.median(local_sd[::2, ::2]))  # the background is the majority of pixels
@@ -291,8 +291,9 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
 
 
 def _auto_background(rgb: np.ndarray) -> str:
-    green = green_cloth_mask(rgb)
-    return "green" if _border_values(green).mean() > 0.5 else "uniform"
+    # the cloth test is per pixel: run it on the border strips only (the same values)
+    green = green_cloth_mask(np.ascontiguousarray(_border_values(rgb))[:, None, :])
+    return "green" if green.mean() > 0.5 else "uniform"
 
 
 def region_from_mask(mask: np.ndarray, *, touching_others: bool = False) -> SockRegion:
@@ -666,17 +667,22 @@ def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm
     small = max_fragment_mm2 * px_per_mm ** 2
     if not np.any((area[1:] > 0) & (area[1:] < small)):
         return labels, n  # no fragments (the usual case)
-    out = labels.copy()
     gap_px = max_gap_mm * px_per_mm
     kernel = _disk(gap_px)
+    m = int(np.ceil(gap_px)) + 1
+    # every read and write below lies within m pixels of a region's box: work in the box of all
+    # the regions grown by m (the same result; a fraction of the image for a few socks)
+    rows, cols = np.flatnonzero(labels.any(axis=1)), np.flatnonzero(labels.any(axis=0))
+    window = (slice(max(int(rows[0]) - m, 0), int(rows[-1]) + 1 + m),
+              slice(max(int(cols[0]) - m, 0), int(cols[-1]) + 1 + m))
+    out = labels[window].copy()
     changed = True
     while changed:
         changed = False
-        boxes = ndi.find_objects(out)
+        boxes = ndi.find_objects(out, max_label=n)
         for k in sorted((k for k in range(1, len(boxes) + 1) if boxes[k - 1] is not None
                          and area[k] < small), key=lambda k: area[k]):
             by, bx = boxes[k - 1]
-            m = int(np.ceil(gap_px)) + 1
             sl = (slice(max(by.start - m, 0), by.stop + m), slice(max(bx.start - m, 0), bx.stop + m))
             crop = out[sl]
             dist = cv2.distanceTransform((crop != k).view(np.uint8), cv2.DIST_L2, 3)
@@ -707,7 +713,9 @@ def merge_fragments(labels: np.ndarray, n: int, *, px_per_mm: float, max_area_mm
     present = np.unique(out[out > 0])
     relabel = np.zeros(n + 1, np.int32)
     relabel[present] = np.arange(1, present.size + 1)
-    return relabel[out], int(present.size)
+    merged = np.zeros(labels.shape, np.int32)
+    merged[window] = relabel[out]
+    return merged, int(present.size)
 
 
 def rejoin_pieces(labels: np.ndarray, n: int, split: set, mask: np.ndarray, *, max_radius_px: float,
@@ -718,19 +726,36 @@ def rejoin_pieces(labels: np.ndarray, n: int, split: set, mask: np.ndarray, *, m
     ``split`` becomes the labels that still touch another label."""
     # only the split pieces can rejoin: work in their box (the distance transform of the whole
     # foreground, cropped, so that the box's edge is no boundary)
-    dist_full = cv2.distanceTransform(np.pad(mask, 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
-    ys, xs = np.nonzero(np.isin(labels, list(split)))
+    is_split = np.zeros(n + 1, bool)
+    is_split[list(split)] = True
+    # the foreground's box with one ring of background (beyond the image: the padding): the
+    # distance transform there equals the whole padded mask's, whose nearest background pixel
+    # to any foreground pixel lies in that ring or inside (clamping a point to the box brings it
+    # nearer); labels only lie on the foreground
+    rows = np.flatnonzero(mask.any(axis=1) | labels.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0) | labels.any(axis=0))
+    fy = slice(max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, mask.shape[0]))
+    fx = slice(max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, mask.shape[1]))
+    padded = np.pad(mask, 1)[int(rows[0]):int(rows[-1]) + 3, int(cols[0]):int(cols[-1]) + 3]
+    # padded row r is image row rows[0] - 1 + r: crop it to the window's rows and columns
+    dist = cv2.distanceTransform(padded.view(np.uint8), cv2.DIST_L2, 5)
+    dist = dist[fy.start - int(rows[0]) + 1:fy.stop - int(rows[0]) + 1,
+                fx.start - int(cols[0]) + 1:fx.stop - int(cols[0]) + 1]
+    win = labels[fy, fx]
+    ys, xs = np.nonzero(is_split[win])
     box = (slice(max(ys.min() - 1, 0), ys.max() + 2), slice(max(xs.min() - 1, 0), xs.max() + 2))
-    inside = np.where(np.isin(labels[box], list(split)), labels[box], 0)
-    joined = _merge_wide_necks(inside, dist_full[box], n, neck_ratio=neck_ratio,
+    inside = np.where(is_split[win[box]], win[box], 0)
+    joined = _merge_wide_necks(inside, dist[box], n, neck_ratio=neck_ratio,
                                max_radius_px=max_radius_px, max_area_px=max_area_px)
-    merged = labels.copy()
-    merged[box] = np.where(inside > 0, joined, labels[box])
-    present = np.unique(merged[merged > 0])
+    merged_win = win.copy()
+    merged_win[box] = np.where(inside > 0, joined, win[box])
+    present = np.unique(merged_win[merged_win > 0])
     relabel = np.zeros(n + 1, np.int32)
     relabel[present] = np.arange(1, present.size + 1)
-    merged = relabel[merged]
-    shared = _shared_boundary(merged, int(present.size))
+    merged_win = relabel[merged_win]
+    merged = np.zeros(labels.shape, np.int32)
+    merged[fy, fx] = merged_win
+    shared = _shared_boundary(merged_win, int(present.size))
     touching = {int(k) for k in np.nonzero(shared.sum(axis=1))[0] if k > 0}
     return merged, int(present.size), touching
 
