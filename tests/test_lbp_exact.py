@@ -226,3 +226,9 @@ def test_images_of_changing_sizes_reuse_work_arrays_correctly():
             assert np.array_equal(local_binary_pattern(img), skimage_lbp(img, 8, 1)), shape
     finally:
         lbp._SCRATCH_MAX_PIXELS = old_cap
+
+
+def test_views_equal_skimage():
+    img = np.random.default_rng(13).integers(0, 5, (60, 80)).astype(np.uint8)
+    for view in (img[::2, 1::3], img.T, img[::-1], img[5:40, 7:70], np.rot90(img, 3)):
+        assert np.array_equal(local_binary_pattern(view), skimage_lbp(view, 8, 1))

@@ -326,6 +326,7 @@ def _uint8_scratch(h: int, w: int) -> dict:
 def _uint8_codes(gray: np.ndarray) -> np.ndarray:
     """Default codes of a (H, W) uint8 image: integer tests only, the ties of the few mixed
     rows and columns excepted (see the module docstring)."""
+    gray = np.ascontiguousarray(gray)       # views (crops, transposes) as OpenCV wants them
     h, w = gray.shape
     work = _uint8_scratch(h, w)
     padded = cv2.copyMakeBorder(gray, 1, 1, 1, 1, cv2.BORDER_CONSTANT, dst=work["padded"], value=0)
