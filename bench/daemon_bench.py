@@ -115,10 +115,27 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
+def _proc_stat(pid: int) -> list[str]:
+    """The fields of /proc/PID/stat after the command name (field 3 of proc(5) first)."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
 def proc_cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far (all its threads)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    fields = _proc_stat(pid)
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu_split_s(pid: int) -> tuple[float, float]:
+    """(user, system) CPU seconds of a process so far (all its threads)."""
+    fields = _proc_stat(pid)
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
+
+
+def proc_minor_faults(pid: int) -> int:
+    """Minor page faults of a process so far (all its threads)."""
+    return int(_proc_stat(pid)[7])
 
 
 class DaemonUnderTest:
@@ -275,11 +292,13 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
                       else rosmsg.encode_image(rgb, frame_id=CAMERA))
     rows = {name: {"e2e": [], "in": [], "out": [], "stages": {}, "cpu": {}, "socks": []} for name in duts}
     load_before = os.getloadavg()[0]
-    cpu_start: dict[str, float] = {}
+    cpu_start: dict[str, tuple[float, float]] = {}
+    faults_start: dict[str, int] = {}
     names = list(duts)
     for i in range(warmup + n_frames):
         if i == warmup:
-            cpu_start = {name: proc_cpu_s(dut.proc.pid) for name, dut in duts.items()}
+            cpu_start = {name: proc_cpu_split_s(dut.proc.pid) for name, dut in duts.items()}
+            faults_start = {name: proc_minor_faults(dut.proc.pid) for name, dut in duts.items()}
         for name in (names if i % 2 == 0 else names[::-1]):
             dut = duts[name]
             stamp = time.time_ns()
@@ -304,7 +323,11 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
     out = {}
     for name, dut in duts.items():
         row = rows[name]
-        cpu_per_frame_ms = (proc_cpu_s(dut.proc.pid) - cpu_start[name]) * 1e3 / n_frames
+        user_s, system_s = proc_cpu_split_s(dut.proc.pid)
+        user_ms = (user_s - cpu_start[name][0]) * 1e3 / n_frames
+        system_ms = (system_s - cpu_start[name][1]) * 1e3 / n_frames
+        cpu_per_frame_ms = user_ms + system_ms
+        faults_per_frame = (proc_minor_faults(dut.proc.pid) - faults_start[name]) / n_frames
         out[name] = {
             "input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
             "publisher": "zenoh shared memory" if shm else "bytes put",
@@ -318,6 +341,10 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
             "stages_ms_p99": {k: _pct(v, 99) for k, v in row["stages"].items()},
             "stages_cpu_ms_p50": {k: _pct(v, 50) for k, v in row["cpu"].items()},
             "daemon_process_cpu_ms_per_frame": round(cpu_per_frame_ms, 2),
+            # system CPU and page faults: freed frame memory handed back to the kernel and
+            # faulted in again shows here (daemon.zenoh_io.retain_freed_memory)
+            "daemon_process_system_cpu_ms_per_frame": round(system_ms, 2),
+            "daemon_minor_faults_per_frame": round(faults_per_frame, 1),
             # one frame in flight: how many a second this daemon answers back to back
             "one_in_flight_hz": round(1e3 / float(np.mean(row["e2e"])), 2),
             "socks_found": {"min": int(min(row["socks"])), "max": int(max(row["socks"]))},
@@ -392,11 +419,17 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     import cProfile
     import pstats
 
+    import resource
+
     from daemon import rosmsg
     from daemon.config import parse_config
     from daemon.pipeline import Perceiver
     from daemon.service import Daemon
+    from daemon.zenoh_io import retain_freed_memory
 
+    # the heap as ZenohRunner.start sets it in the daemon (process-wide: this bench process)
+    heap_retained = retain_freed_memory()
+    load_start = os.getloadavg()[0]
     config = parse_config({"inventory": {"enabled": False}})
     perceiver = Perceiver.from_config(config.perception)
 
@@ -417,8 +450,11 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     from daemon.service import dumps
 
     encode_ms = []
+    faults = 0
     try:
         for i in range(warmup + n_frames):
+            if i == warmup:
+                faults = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
             t0, c0 = time.perf_counter(), time.thread_time()
             daemon.offer_frame(CAMERA, "image", data)
             daemon.process_pending()
@@ -435,6 +471,7 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
             t1 = time.perf_counter()
             dumps(msg)
             encode_ms.append((time.perf_counter() - t1) * 1e3)
+        faults = (resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - faults) / n_frames
         profiler = cProfile.Profile()
         profiler.enable()
         for _ in range(profile_frames):
@@ -446,10 +483,13 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     stats = pstats.Stats(profiler)
     top = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:20]  # by own (tot) time
     return {
-        "frames": n_frames, "loadavg_1min": round(os.getloadavg()[0], 2),
+        "frames": n_frames, "loadavg_1min": [round(load_start, 2), round(os.getloadavg()[0], 2)],
+        "heap_retains_freed_memory": heap_retained,
+        "minor_faults_per_frame": round(faults, 1),
         "frame_ms": _summary(walls), "frame_cpu_ms": _summary(cpus),
         "stages_ms_p50": {k: _pct(v, 50) for k, v in stages.items()},
         "stages_cpu_ms_p50": {k: _pct(v, 50) for k, v in stage_cpu.items()},
+        "stages_cpu_ms_min": {k: round(float(np.min(v)), 2) for k, v in stage_cpu.items()},
         "perception_json_bytes": transport.sizes[f"sockd/perception/{CAMERA}"][-1],
         "grasp_json_bytes": transport.sizes[f"sockd/grasp/{CAMERA}"][-1],
         "perception_json_encode_ms_p50": _pct(encode_ms, 50),
