@@ -208,7 +208,18 @@ def _fix_unsure(codes: np.ndarray, index: np.ndarray, padded: np.ndarray, bit: i
 _TIE_ONES, _TIE_SIDE_GE, _TIE_SIDE_LE, _TIE_MIXED = range(4)
 
 
-@lru_cache(maxsize=64)
+def _every_uint8_tie() -> tuple[np.ndarray, np.ndarray]:
+    """Every exact tie of a uint8 image: centres ``E`` and side offsets ``b`` with ``E + b`` and
+    ``E - b`` in 0..255, as two (N,) float64 arrays."""
+    centre, b = np.meshgrid(np.arange(256.0), np.arange(-255.0, 256.0), indexing="ij")
+    valid = (np.abs(b) <= centre) & (np.abs(b) <= 255 - centre)
+    return centre[valid], b[valid]
+
+
+_TIE_CENTRES, _TIE_SIDES = _every_uint8_tie()
+
+
+@lru_cache(maxsize=1024)
 def _tie_rule(bit: int, near_r: float, far_r: float, near_c: float, far_c: float) -> int:
     """scikit-image's bit for every exact tie of diagonal ``bit`` at one pair of row and column
     weights, found by running its formula (as :func:`_fix_unsure`) on all of them.
@@ -220,26 +231,23 @@ def _tie_rule(bit: int, near_r: float, far_r: float, near_c: float, far_c: float
     (``_TIE_ONES``), set iff ``b >= 0`` (``_TIE_SIDE_GE``) or iff ``b <= 0`` (``_TIE_SIDE_LE``);
     ``_TIE_MIXED`` otherwise (those pixels take the formula itself)."""
     first_r, first_c = int(np.floor(_ROW_OFFSETS[bit])), int(np.floor(_COL_OFFSETS[bit]))
-    centre = np.arange(256, dtype=np.float64)[:, None]
-    b = np.arange(-255, 256, dtype=np.float64)[None, :]
-    valid = (np.abs(b) <= centre) & (np.abs(b) <= 255 - centre)
+    centre, b = _TIE_CENTRES, _TIE_SIDES
 
     def corner(dr: int, dc: int) -> np.ndarray:
         if dr != 0 and dc == 0:
             return centre + b
         if dr == 0 and dc != 0:
             return centre - b
-        return centre + 0 * b        # the centre itself or the far corner (equal to it)
+        return centre                # the centre itself or the far corner (equal to it)
 
+    # scikit-image's operations in its order
     top = near_c * corner(first_r, first_c) + far_c * corner(first_r, first_c + 1)
     bottom = near_c * corner(first_r + 1, first_c) + far_c * corner(first_r + 1, first_c + 1)
     sample = near_r * top + far_r * bottom
     sample -= centre
-    got = (sample >= 0)[valid]
-    b_all = np.broadcast_to(b, valid.shape)[valid]
-    for rule, expected in ((_TIE_ONES, np.ones_like(got)), (_TIE_SIDE_GE, b_all >= 0),
-                           (_TIE_SIDE_LE, b_all <= 0)):
-        if np.array_equal(got, expected):
+    got = sample >= 0
+    for rule, expected in ((_TIE_ONES, True), (_TIE_SIDE_GE, b >= 0), (_TIE_SIDE_LE, b <= 0)):
+        if np.array_equal(got, np.broadcast_to(expected, got.shape)):
             return rule
     return _TIE_MIXED
 
