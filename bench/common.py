@@ -5,6 +5,8 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
+import shutil
 from pathlib import Path
 
 log = logging.getLogger("sockd.bench")
@@ -53,10 +55,32 @@ def paper_dataset(*, n_socks: int = 100, seed: int = 0, root: Path = Path("data"
     manifest = out / "manifest.json"
     if manifest.exists():
         found = json.loads(manifest.read_text())
-        if found.get("generator_version") == GENERATOR_VERSION and found.get("params") == wanted:
+        found_version = found.get("generator_version")
+        if found_version == GENERATOR_VERSION and found.get("params") == wanted:
             return out
+        newer, ours = _world_version(found_version), _world_version(GENERATOR_VERSION)
+        if newer and ours and newer > ours:
+            # an older checkout sharing the data folder must not rewrite a newer world's images
+            raise RuntimeError(f"data set {out} was made by the newer generator {found_version}; "
+                               f"this code is {GENERATOR_VERSION}: refusing to overwrite it "
+                               "(update the code, or give this run its own data root)")
         log.info("data set %s is stale (generator %s, wanted %s); regenerating", out,
-                 found.get("generator_version"), GENERATOR_VERSION)
+                 found_version, GENERATOR_VERSION)
     log.info("generating data set %s (%d socks, seed %d) ...", out, n_socks, seed)
-    make_dataset(out, n_socks=n_socks, seed=seed, workers=options.get("workers", 2), **settings)
+    # generate beside it and swap in whole, so that a reader never sees old and new images mixed
+    # (one still reading the old folder then fails loudly on a missing file)
+    staging = out.with_name(f".{out.name}.new-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    make_dataset(staging, n_socks=n_socks, seed=seed, workers=options.get("workers", 2), **settings)
+    retired = out.with_name(f".{out.name}.old-{os.getpid()}")
+    if out.exists():
+        os.rename(out, retired)
+    os.rename(staging, out)
+    shutil.rmtree(retired, ignore_errors=True)
     return out
+
+
+def _world_version(version: str | None) -> tuple[int, ...]:
+    """``"sockd-world-1.6"`` -> ``(1, 6)``; ``()`` where the version has no numbers to compare."""
+    numbers = str(version or "").rpartition("-")[2].split(".")
+    return tuple(int(n) for n in numbers) if all(n.isdigit() for n in numbers) else ()

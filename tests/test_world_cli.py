@@ -53,3 +53,21 @@ def test_paper_dataset_builds_once_and_reuses(tmp_path, monkeypatch):
     assert again == first and json.loads(manifest.read_text())["generator_version"] == "sockd-world-test"
     with pytest.raises(ValueError, match="unknown make_dataset options"):
         paper_dataset(n_socks=2, root=tmp_path, colour="red")
+    assert [p.name for p in tmp_path.iterdir()] == [first.name]     # swapped in whole, nothing left
+
+
+def test_paper_dataset_refuses_to_overwrite_a_newer_world(tmp_path, monkeypatch):
+    from bench.common import paper_dataset
+    from sim.world import dataset
+    kw = dict(n_socks=2, seed=1, root=tmp_path, px_per_mm=0.6, size_wh=(480, 360), n_piles=0,
+              pairing_set=False, workers=1)
+    monkeypatch.setattr(dataset, "GENERATOR_VERSION", "sockd-world-9.1")
+    made = paper_dataset(**kw)
+    stamp = (made / "manifest.json").stat().st_mtime_ns
+    monkeypatch.setattr(dataset, "GENERATOR_VERSION", "sockd-world-9.0")    # an older checkout
+    with pytest.raises(RuntimeError, match="newer generator sockd-world-9.1"):
+        paper_dataset(**kw)
+    assert (made / "manifest.json").stat().st_mtime_ns == stamp
+    monkeypatch.setattr(dataset, "GENERATOR_VERSION", "sockd-world-9.10")   # 9.10 > 9.1
+    paper_dataset(**kw)
+    assert json.loads((made / "manifest.json").read_text())["generator_version"] == "sockd-world-9.10"
