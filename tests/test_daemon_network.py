@@ -223,6 +223,40 @@ def test_client_mode_waits_for_its_router_and_then_answers():
     assert rc == 0, err
 
 
+def test_client_mode_reconnects_when_its_router_restarts():
+    """The router goes away for a few seconds and comes back on the same endpoint: the daemon
+    (client mode) reconnects by itself, answers requests and processes frames again."""
+    import zenoh
+
+    port = free_port()
+    router_ep = f"tcp/127.0.0.1:{port}"
+    proc = _python("tests/daemon_proc.py", "--mode", "client", "--connect", router_ep, "--no-inventory",
+                   "--id", "reconnecttest")
+    try:
+        with zenoh.open(net.zenoh_config(mode="router", listen=[router_ep])) as router:
+            _wait_alive(router, "reconnecttest", proc)
+        time.sleep(3.0)                       # no router at all for a while
+        assert proc.poll() is None, proc.stderr.read()
+        with zenoh.open(net.zenoh_config(mode="router", listen=[router_ep])) as router:
+            _wait_alive(router, "reconnecttest", proc)
+            ok, status = _ask(router, net.REQUEST_STATUS_KEY)
+            assert ok and status["daemon_id"] == "reconnecttest"
+            perception = []
+            sub = router.declare_subscriber(net.perception_key("top"),
+                                            lambda s: perception.append(json.loads(s.payload.to_bytes())))
+            publisher = _python("tests/daemon_publisher.py", router_ep, "1")
+            rc, err = finish(publisher, timeout_s=60)
+            assert rc == 0, err
+            deadline = time.monotonic() + 20
+            while not perception and time.monotonic() < deadline:
+                time.sleep(0.05)
+            sub.undeclare()
+            assert [m["stamp_ns"] for m in perception] == [1]
+    finally:
+        rc, err = stop(proc)
+    assert rc == 0, err
+
+
 def test_busy_listen_port_is_a_clear_error():
     import socket
 
