@@ -254,6 +254,11 @@ def _sock_xy(sock: dict):
     return None
 
 
+def _has_opening(sock: dict) -> bool:
+    """Whether the perception gave the sock's opening as a table point."""
+    return ((sock.get("landmarks") or {}).get("opening") or {}).get("table_m") is not None
+
+
 def swapped_ends(sock: dict) -> dict | None:
     """The sock with its opening and toe landmarks exchanged, or None without a toe table point.
 
@@ -505,7 +510,7 @@ class Executive:
                 other_end = None
                 if primitive == "flip" and tries % 2 == 1:
                     other_end = swapped_ends(sock)
-                elif primitive == "flatten" and tries > 0:
+                elif primitive == "flatten" and (tries > 0 or not _has_opening(sock)):
                     # regrasp search: a point of the bunch no try has held yet
                     other_end = self._flatten_regrasp(sock, xy)
                 if primitive == "flip" and sock.get("inside_out") is not True:
@@ -588,19 +593,30 @@ class Executive:
         is tried at its two ends first, the far one from the perceived opening first: most
         likely a flat sock whose opening was seen at its toe (world 1.5: every flat sock called
         bunched lay heel up or heel down)."""
-        opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
-        if opening.get("table_m") is None or region is None:
+        if region is None:
             return sock
-        perceived = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)[:2]
         tried = [np.asarray(xy) + off for at, off in self._flatten_grasps
                  if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
-        shares = BUNCH_REGRASP_SHARES
-        if self._stuck(xy):
-            shares = (1.0, 0.0, *shares)
+        if _has_opening(sock):
+            perceived = np.asarray(sock["landmarks"]["opening"]["table_m"], dtype=np.float64).reshape(-1)[:2]
+            shares = BUNCH_REGRASP_SHARES
+            if self._stuck(xy):
+                shares = (1.0, 0.0, *shares)
+        else:
+            # no opening seen (no model fitted to the bunch): its two ends first, where the
+            # rolled rim usually is, then across it
+            axis = principal_axis(region)
+            if axis is None:
+                return sock
+            centre = polygon_centroid(region)
+            perceived = centre + float(((region - centre) @ axis).min()) * axis
+            shares = (0.0, 1.0, *BUNCH_REGRASP_SHARES)
         candidates = bunch_regrasp_points(region, perceived, shares=shares)
-        if not tried or not candidates:
+        if not candidates or (not tried and _has_opening(sock)):
             return sock
+        if not tried:
+            return with_opening(sock, *candidates[0])
 
         def clearance(point):
             return min(float(np.linalg.norm(point - t)) for t in tried)
@@ -740,6 +756,8 @@ class Executive:
         if not batch:
             batch = self._smooth_strays(body, by_id)
         if not batch:
+            batch = self._untangle(by_id)
+        if not batch:
             log.info("nothing to do in frame %s: %d socks (modes %s), %d pairs offered%s",
                      frame.get("seq"), len(by_id), sorted(str(s.get("mode")) for s in by_id.values()),
                      len(pairs), ("; unusable: " + "; ".join(skipped)) if skipped else "")
@@ -793,6 +811,24 @@ class Executive:
             except primitives.PlanError as exc:
                 self._refuse("smooth", sock, exc.code, exc.message, "planned here")
         return batch
+
+    def _untangle(self, by_id: dict) -> list[tuple[str, primitives.Plan, list]]:
+        """When nothing else is left to do: turn one region the daemon fitted no sock model to
+        (mode null: on this table, socks lying against each other and seen as one region) half
+        round about its deepest point, so that the next look sees the socks apart. Once per
+        place, within the relay budget; a region that stays unfitted is then left alone."""
+        for sock in sorted(by_id.values(), key=lambda s: str(s.get("id"))):
+            if sock.get("mode") is not None or sock.get("contour_px") is None:
+                continue
+            xy = _sock_xy(sock)
+            if xy is None or self._tries_near("relay", xy) or self._relays >= self.report.n_socks:
+                continue
+            relay = self._plan_relay(sock)
+            if relay is not None:
+                log.info("sock %s has no model fit (touching socks?): turning it for another look",
+                         sock.get("id"))
+                return [("relay", *relay)]
+        return []
 
     def _judge_pairs(self, reply: dict, frame: dict, looked_at: dict) -> None:
         """Record the pair reply judged against the true mates (nothing has moved since the look,

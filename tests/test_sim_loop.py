@@ -466,3 +466,49 @@ def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_wh
                      table=type("T", (), {"socks": []})())
     lone._inbox = exe._inbox
     assert lone._pairs(msg) == []
+
+
+def test_a_region_without_a_model_fit_is_turned_once_when_nothing_else_is_left():
+    """Socks lying against each other are seen as one region the daemon fits no model to (mode
+    null): with nothing else to do, the executive turns it about its deepest point for another
+    look, once per place; a lone stray is still left alone."""
+    from tests.test_primitives_plans import make_sock
+
+    stray = make_sock("s", opening=(0.2, -0.1), toe=(0.4, -0.1), mode="sideways")
+    stray["centroid_table_m"] = [0.3, -0.1, 0.0]
+    merged = {"id": "m", "mode": None, "landmarks": None, "inside_out": None, "bunched_p": 0.2,
+              "contour_px": [[100, 100], [300, 100], [300, 200], [100, 200]],
+              "centroid_table_m": [-0.2, 0.1, 0.0]}
+    msg = {"seq": 3, "socks": [stray, merged]}
+    session = _ScriptedSession([{"frame_seq": 3, "pairs": [], "strays": ["s"]}] * 2)
+    exe = Executive(session, scene=None, table=type("T", (), {"socks": [0, 1, 2]})())
+    exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
+    (primitive, plan, places), = exe.next_actions(msg)
+    assert primitive == "relay" and plan.sock_ids == ("m",)
+    np.testing.assert_allclose(plan.find("grasp").xyz_m[:2], (-0.2, 0.1))
+    exe._attempts += [("relay", np.asarray(p)) for p in places]   # as execute() records it
+    assert exe.next_actions(msg) == []                             # turned once: left alone now
+
+
+def test_a_bunch_seen_without_an_opening_is_flattened_from_its_ends_planned_here():
+    """No opening landmark (the daemon fitted no model to the bunch, so its flatten request is
+    refused): the robot plans the flatten itself, at one end of the bunch, then the other."""
+    sock = _bunch(opening=(-0.28, 0.1))
+    sock["landmarks"] = None
+    sock["bunched_p"] = 0.99
+    exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
+    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})   # no daemon asked
+    assert primitive == "flatten"
+    first = np.asarray(plan.find("grasp").xyz_m[:2])
+    assert abs(abs(first[0] + 0.2) - 0.09) < 0.003 and abs(first[1] - 0.1) < 0.003   # 1 cm in
+    # it did not move and still looks bunched: turned for a second look (as for any bunch), and
+    # still bunched: the other end next
+    exe._attempts.append(("flatten", np.array([-0.2, 0.1])))
+    exe._flatten_grasps.append((np.array([-0.2, 0.1]), first - (-0.2, 0.1)))
+    (primitive, _, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+    assert primitive == "relay"
+    exe._attempts.append(("relay", np.array([-0.2, 0.1])))
+    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
+    assert primitive == "flatten"
+    second = np.asarray(plan.find("grasp").xyz_m[:2])
+    np.testing.assert_allclose(second, (-0.4 - first[0], 0.1), atol=0.003)
