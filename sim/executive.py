@@ -254,11 +254,6 @@ def _sock_xy(sock: dict):
     return None
 
 
-def _has_opening(sock: dict) -> bool:
-    """Whether the perception gave the sock's opening as a table point."""
-    return ((sock.get("landmarks") or {}).get("opening") or {}).get("table_m") is not None
-
-
 def swapped_ends(sock: dict) -> dict | None:
     """The sock with its opening and toe landmarks exchanged, or None without a toe table point.
 
@@ -510,7 +505,7 @@ class Executive:
                 other_end = None
                 if primitive == "flip" and tries % 2 == 1:
                     other_end = swapped_ends(sock)
-                elif primitive == "flatten" and (tries > 0 or not _has_opening(sock)):
+                elif primitive == "flatten" and tries > 0:
                     # regrasp search: a point of the bunch no try has held yet
                     other_end = self._flatten_regrasp(sock, xy)
                 if primitive == "flip" and sock.get("inside_out") is not True:
@@ -593,30 +588,19 @@ class Executive:
         is tried at its two ends first, the far one from the perceived opening first: most
         likely a flat sock whose opening was seen at its toe (world 1.5: every flat sock called
         bunched lay heel up or heel down)."""
+        opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
-        if region is None:
+        if opening.get("table_m") is None or region is None:
             return sock
+        perceived = np.asarray(opening["table_m"], dtype=np.float64).reshape(-1)[:2]
         tried = [np.asarray(xy) + off for at, off in self._flatten_grasps
                  if np.linalg.norm(at - xy) < SAME_SOCK_RADIUS_M]
-        if _has_opening(sock):
-            perceived = np.asarray(sock["landmarks"]["opening"]["table_m"], dtype=np.float64).reshape(-1)[:2]
-            shares = BUNCH_REGRASP_SHARES
-            if self._stuck(xy):
-                shares = (1.0, 0.0, *shares)
-        else:
-            # no opening seen (no model fitted to the bunch): its two ends first, where the
-            # rolled rim usually is, then across it
-            axis = principal_axis(region)
-            if axis is None:
-                return sock
-            centre = polygon_centroid(region)
-            perceived = centre + float(((region - centre) @ axis).min()) * axis
-            shares = (0.0, 1.0, *BUNCH_REGRASP_SHARES)
+        shares = BUNCH_REGRASP_SHARES
+        if self._stuck(xy):
+            shares = (1.0, 0.0, *shares)
         candidates = bunch_regrasp_points(region, perceived, shares=shares)
-        if not candidates or (not tried and _has_opening(sock)):
+        if not tried or not candidates:
             return sock
-        if not tried:
-            return with_opening(sock, *candidates[0])
 
         def clearance(point):
             return min(float(np.linalg.norm(point - t)) for t in tried)

@@ -489,26 +489,3 @@ def test_a_region_without_a_model_fit_is_turned_once_when_nothing_else_is_left()
     exe._attempts += [("relay", np.asarray(p)) for p in places]   # as execute() records it
     assert exe.next_actions(msg) == []                             # turned once: left alone now
 
-
-def test_a_bunch_seen_without_an_opening_is_flattened_from_its_ends_planned_here():
-    """No opening landmark (the daemon fitted no model to the bunch, so its flatten request is
-    refused): the robot plans the flatten itself, at one end of the bunch, then the other."""
-    sock = _bunch(opening=(-0.28, 0.1))
-    sock["landmarks"] = None
-    sock["bunched_p"] = 0.99
-    exe = Executive(None, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
-    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})   # no daemon asked
-    assert primitive == "flatten"
-    first = np.asarray(plan.find("grasp").xyz_m[:2])
-    assert abs(abs(first[0] + 0.2) - 0.09) < 0.003 and abs(first[1] - 0.1) < 0.003   # 1 cm in
-    # it did not move and still looks bunched: turned for a second look (as for any bunch), and
-    # still bunched: the other end next
-    exe._attempts.append(("flatten", np.array([-0.2, 0.1])))
-    exe._flatten_grasps.append((np.array([-0.2, 0.1]), first - (-0.2, 0.1)))
-    (primitive, _, _), = exe.next_actions({"seq": 1, "socks": [sock]})
-    assert primitive == "relay"
-    exe._attempts.append(("relay", np.array([-0.2, 0.1])))
-    (primitive, plan, _), = exe.next_actions({"seq": 1, "socks": [sock]})
-    assert primitive == "flatten"
-    second = np.asarray(plan.find("grasp").xyz_m[:2])
-    np.testing.assert_allclose(second, (-0.4 - first[0], 0.1), atol=0.003)
