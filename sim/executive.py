@@ -554,13 +554,18 @@ class Executive:
         ``SURE_BUNCHED_P`` before its first flatten. Once per place, and at most once per sock
         in all."""
         xy = _sock_xy(sock)
-        if xy is None or self._tries_near("relay", xy) or self._relays >= self.report.n_socks:
+        if not self._may_relay(xy):
             return False
         if primitive == "flip":
             return sock.get("inside_out") is None
         p = sock.get("bunched_p")
         unsure = isinstance(p, (int, float)) and p < SURE_BUNCHED_P and not self._tries_near("flatten", xy)
         return self._stuck(xy) >= 1 or unsure
+
+    def _may_relay(self, xy) -> bool:
+        """A relay is allowed at ``xy``: none tried at that place yet, and fewer relays so far
+        than there are socks."""
+        return xy is not None and not self._tries_near("relay", xy) and self._relays < self.report.n_socks
 
     def _stuck(self, xy, primitive: str = "flatten") -> int:
         """Tries of ``primitive`` at the very spot a sock still lies on (a failed flatten of a
@@ -799,13 +804,12 @@ class Executive:
     def _untangle(self, by_id: dict) -> list[tuple[str, primitives.Plan, list]]:
         """When nothing else is left to do: turn one region the daemon fitted no sock model to
         (mode null: on this table, socks lying against each other and seen as one region) half
-        round about its deepest point, so that the next look sees the socks apart. Once per
-        place, within the relay budget; a region that stays unfitted is then left alone."""
+        round (:meth:`_plan_relay`), so that the next look sees the socks apart. Once per place,
+        within the relay budget; a region that stays unfitted is then left alone."""
         for sock in sorted(by_id.values(), key=lambda s: str(s.get("id"))):
             if sock.get("mode") is not None or sock.get("contour_px") is None:
                 continue
-            xy = _sock_xy(sock)
-            if xy is None or self._tries_near("relay", xy) or self._relays >= self.report.n_socks:
+            if not self._may_relay(_sock_xy(sock)):
                 continue
             relay = self._plan_relay(sock)
             if relay is not None:

@@ -728,19 +728,15 @@ def rejoin_pieces(labels: np.ndarray, n: int, split: set, mask: np.ndarray, *, m
     # foreground, cropped, so that the box's edge is no boundary)
     is_split = np.zeros(n + 1, bool)
     is_split[list(split)] = True
-    # the foreground's box with one ring of background (beyond the image: the padding): the
-    # distance transform there equals the whole padded mask's, whose nearest background pixel
-    # to any foreground pixel lies in that ring or inside (clamping a point to the box brings it
-    # nearer); labels only lie on the foreground
+    # the foreground's box grown by one pixel and padded with background (as the image's edge
+    # counts as background): the distance transform there equals the whole padded mask's, whose
+    # nearest background pixel to any foreground pixel lies in that ring or inside (clamping a
+    # point to the box brings it nearer); labels only lie on the foreground
     rows = np.flatnonzero(mask.any(axis=1) | labels.any(axis=1))
     cols = np.flatnonzero(mask.any(axis=0) | labels.any(axis=0))
     fy = slice(max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, mask.shape[0]))
     fx = slice(max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, mask.shape[1]))
-    padded = np.pad(mask, 1)[int(rows[0]):int(rows[-1]) + 3, int(cols[0]):int(cols[-1]) + 3]
-    # padded row r is image row rows[0] - 1 + r: crop it to the window's rows and columns
-    dist = cv2.distanceTransform(padded.view(np.uint8), cv2.DIST_L2, 5)
-    dist = dist[fy.start - int(rows[0]) + 1:fy.stop - int(rows[0]) + 1,
-                fx.start - int(cols[0]) + 1:fx.stop - int(cols[0]) + 1]
+    dist = cv2.distanceTransform(np.pad(mask[fy, fx], 1).view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
     win = labels[fy, fx]
     ys, xs = np.nonzero(is_split[win])
     box = (slice(max(ys.min() - 1, 0), ys.max() + 2), slice(max(xs.min() - 1, 0), xs.max() + 2))
