@@ -62,9 +62,17 @@ def test_short_scenario_completes_across_processes(tmp_path, extra):
     if "--record" in extra:
         from daemon.bag import read_bag
 
-        images = [t for t, *_ in read_bag(tmp_path / "camera.mcap") if t.endswith("/image_raw")]
-        # every frame the simulator published, in a bag `sockd replay` reads
-        assert len(images) == report["frames_published"] > 0
+        from daemon.rosmsg import decode_image
+
+        images = [decode_image(cdr) for t, _, _, cdr in read_bag(tmp_path / "camera.mcap")
+                  if t.endswith("/image_raw")]
+        # the simulator's frames, in a bag `sockd replay` reads. Camera images go with Zenoh's
+        # DROP congestion control (latest frame wins, as from a robot's camera), so a recorder
+        # starved of CPU may miss one: the full test suite on 2 cores lost 1 of 4 now and then
+        assert 0 < len(images) <= report["frames_published"]
+        assert all(im.rgb.ndim == 3 and im.rgb.shape[2] == 3 for im in images)
+        stamps = [im.stamp_ns for im in images]
+        assert stamps == sorted(stamps)   # in the order they were published
 
 
 def test_ctrl_c_stops_daemon_and_simulator(tmp_path):
