@@ -1,7 +1,7 @@
 """Inside-out and bunched classification on the paper-shaped synthetic set (paper Tables I, III,
 Fig. 7), per-sock inside-out, timing per 1280x960 frame, LBP speed against scikit-image.
 
-Data: ``bench.common.paper_dataset()`` (synthetic, 100 socks x 8 configurations). Features on the
+Data: ``daemon.training.datasets.paper_dataset()`` (synthetic, 100 socks x 8 configurations). Features on the
 ground-truth sock masks. Splits: 5 random equal splits of the socks (a sock's images on one side
 only); C and gamma by grouped 3-fold cross-validation inside the training half. Textons (MR8) are
 learned without labels from a sample of the images.
@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from schemas.vocab import FLAT_MODES
+
 log = logging.getLogger("sockd.bench.classify")
 
 #: the paper's Table I (patch-level inside-out accuracy) and Table III
@@ -31,7 +33,7 @@ TABLE1_GAMMA_GRID = (1.0,)
 
 def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=None, limit=None):
     from sim.world.dataset import load_dataset
-    from daemon.classify_training import extract_samples
+    from daemon.training.classify import extract_samples
 
     items = load_dataset(root, subset="paper")
     if limit is not None:
@@ -41,7 +43,7 @@ def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=
 
 def dataset_textons(root: Path, *, params, n_images: int = 120, n_textons: int = 256, seed: int = 0):
     from sim.world.dataset import dataset_index, read_ground_truth
-    from daemon.classify_training import learn_dataset_textons
+    from daemon.training.classify import learn_dataset_textons
     import cv2
 
     entries = [e for e in dataset_index(root)["images"] if e["set"] == "paper"]
@@ -58,8 +60,8 @@ def dataset_textons(root: Path, *, params, n_images: int = 120, n_textons: int =
 
 def patch_accuracy(train, test, *, feature: str, kernel: str, seed: int) -> float:
     """Train an SVM on the train socks' patches and score all test patches."""
-    from daemon.classify_training import patch_arrays
-    from daemon.perception.svm import train_svm
+    from daemon.training.classify import patch_arrays
+    from daemon.perception.classify.svm import train_svm
 
     X, y, g, _ = patch_arrays(train, feature=feature, per_sock=TRAIN_PATCHES_PER_SOCK, seed=seed)
     # C by cross-validation; gamma fixed at the data's own scale (1 / median distance for rbf and
@@ -72,7 +74,7 @@ def patch_accuracy(train, test, *, feature: str, kernel: str, seed: int) -> floa
 def baselines(samples, *, seed: int = 0, n_splits: int = 1, kernels=("linear",),
               features=("mr8", "lbp"), skip=()) -> dict:
     """Mean patch accuracy over ``n_splits`` splits for each feature x kernel (but ``skip``)."""
-    from daemon.classify_training import split_by_sock
+    from daemon.training.classify import split_by_sock
 
     out = {f: {k: [] for k in kernels if (f, k) not in skip} for f in features}
     for split in range(n_splits):
@@ -88,8 +90,8 @@ def baselines(samples, *, seed: int = 0, n_splits: int = 1, kernels=("linear",),
 
 
 def _timing(params, clf, sample_rgb, sample_gt) -> dict:
-    from daemon.perception.segmentation import segment_socks
-    from daemon.perception.lbp import local_binary_pattern
+    from daemon.perception.segment.core import segment_socks
+    from daemon.perception.texture.lbp import local_binary_pattern
     from skimage.feature import local_binary_pattern as skimage_lbp
     import cv2
 
@@ -124,14 +126,14 @@ def _timing(params, clf, sample_rgb, sample_gt) -> dict:
 
 
 def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = "auto") -> dict:
-    """The classifiers on the simulator's own camera frames (``daemon.classify_sim``): seeded
+    """The classifiers on the simulator's own camera frames (``daemon.training.classify_sim``): seeded
     pybullet scenes of ``sim.world`` socks, segmented by the daemon's segmentation, each matched
     sock classified as the daemon does (bunched at p >= 0.5; inside-out decision with reject).
 
     Returns accuracies of bunched vs flat, of the inside-out decision on flat socks (accepted
     decisions, reject rate, and on every flat sock with p > 0.5) and segmentation coverage."""
-    from daemon.classify_sim import sim_render_items
-    from daemon.perception.segmentation import region_from_mask
+    from daemon.training.classify_sim import sim_render_items
+    from daemon.perception.segment.core import region_from_mask
 
     stats: dict = {}
     rows = []
@@ -152,7 +154,7 @@ def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = 
 
     return {
         "data": {"kind": "synthetic (simulator renders)", "n_renders": n_renders, "seed": seed,
-                 "renderer": "sim.bullet.BulletScene TinyRenderer, sim.looks.world_looks, 2 px/mm",
+                 "renderer": "sim.cell.bullet.BulletScene TinyRenderer, sim.cell.looks.world_looks, 2 px/mm",
                  "segmentation": f"daemon segment_socks(background={background!r})",
                  "n_true_socks": stats["n_true"], "n_segmented_matched": stats["n_matched"],
                  "median_iou": float(np.median(stats["iou"])) if stats["iou"] else float("nan")},
@@ -191,10 +193,10 @@ def _plot_resolution(points, out_png: Path) -> None:
 
 
 def main(out_dir: Path, *, quick: bool) -> dict:
-    from bench.common import paper_dataset
-    from daemon.classify_training import (evaluate_bunched, evaluate_inside_out, split_by_sock,
+    from daemon.training.datasets import paper_dataset
+    from daemon.training.classify import (evaluate_bunched, evaluate_inside_out, split_by_sock,
                                           train_classifiers)
-    from daemon.perception.features import FeatureParams
+    from daemon.perception.texture.features import FeatureParams
     from sim.world.dataset import dataset_index, load_dataset
 
     out_dir = Path(out_dir)
@@ -233,7 +235,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     resolution = []
     for scale in scales:
         s_samples = samples if scale == 1.0 else load_samples(root, params=params, scale=scale,
-                                                              modes=("sideways", "heel_up", "heel_down"))
+                                                              modes=FLAT_MODES)
         train, test = split_by_sock(s_samples, rng=np.random.default_rng([0, 0]))
         clf, _ = train_classifiers(train, params=params, seed=0, train_bunched=False)
         ev = evaluate_inside_out(clf, test)
@@ -261,7 +263,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
 
     # the simulator's frames (the closed loop's domain): the data-set-only classifiers of split 0
     # and the shipped models (trained with simulator frames added, `sockd train`)
-    from daemon.perception.classifiers import SockClassifiers
+    from daemon.perception.classify.classifiers import SockClassifiers
 
     n_sim = 3 if quick else 8
     sim = {"dataset_only_split0": sim_renders(clf, n_renders=n_sim)}
@@ -341,15 +343,13 @@ def calibration_probe(knobs: dict, *, out_dir: Path, n_socks: int = 30, seed: in
     baselines on its flat socks, and record the result."""
     from dataclasses import replace
 
-    from daemon.perception.features import FeatureParams
+    from daemon.perception.texture.features import FeatureParams
     from sim.world.dataset import GENERATOR_VERSION, make_dataset
     from sim.world.difficulty import DEFAULT_DIFFICULTY
 
     knobs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in knobs.items()}
     difficulty = replace(DEFAULT_DIFFICULTY, **knobs)
-    import hashlib
-
-    tag = hashlib.sha256(json.dumps(difficulty.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+    tag = difficulty.digest()[:10]
     root = Path(data_root) / f"calibration_{n_socks}_{seed}_{tag}"
     if not (root / "manifest.json").exists():
         make_dataset(root, n_socks=n_socks, seed=seed, difficulty=difficulty, pairing_set=False,
@@ -364,7 +364,7 @@ def calibration_probe(knobs: dict, *, out_dir: Path, n_socks: int = 30, seed: in
                       "generator": GENERATOR_VERSION, "flat_images": len(flat), "splits": n_splits},
              "baselines": {f"{f}.{k}": v["mean"] for f, d in res.items() for k, v in d.items()}}
     if len(samples) > len(flat):   # Table III with the shipped pipeline on the same splits
-        from daemon.classify_training import evaluate_bunched, split_by_sock, train_classifiers
+        from daemon.training.classify import evaluate_bunched, split_by_sock, train_classifiers
 
         rows = []
         for split in range(n_splits):
@@ -382,17 +382,16 @@ def linear_probe(knobs: dict, *, out_dir: Path, n_socks: int = 100, seed: int = 
     800-image set's own images: same seeds) with ``knobs`` changed, its flat socks only (the ones
     Table I measures), MR8 and LBP with the linear kernel only, ``n_splits`` splits as Table I;
     recorded in the calibration file. About 10 min of one core for 100 socks."""
-    import hashlib
     from dataclasses import replace
 
-    from daemon.classify_training import FLAT_MODES
-    from daemon.perception.features import FeatureParams
+
+    from daemon.perception.texture.features import FeatureParams
     from sim.world.dataset import GENERATOR_VERSION, make_dataset
     from sim.world.difficulty import DEFAULT_DIFFICULTY
 
     knobs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in knobs.items()}
     difficulty = replace(DEFAULT_DIFFICULTY, **knobs)
-    tag = hashlib.sha256(json.dumps(difficulty.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+    tag = difficulty.digest()[:10]
     root = Path(data_root) / f"probe_flat_{n_socks}_{seed}_{tag}"
     manifest = root / "manifest.json"
     if not (manifest.exists() and json.loads(manifest.read_text())["generator_version"] == GENERATOR_VERSION):

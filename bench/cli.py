@@ -34,13 +34,7 @@ def run(args) -> int:
     failed = []
     summary = {}
     for name in names:
-        try:
-            module = importlib.import_module(f"bench.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"bench.{name}":
-                log.warning("benchmark %s is not part of this build; skipped", name)
-                continue
-            raise
+        module = importlib.import_module(f"bench.{name}")
         log.info("benchmark %s ...", name)
         t0 = time.perf_counter()
         try:

@@ -80,7 +80,7 @@ def scene_that_segments(n_socks: int, *, seed: int, tries: int = 30) -> tuple[np
     three): those measure the segmentation, not "one sock", so they are skipped and listed.
     Returns (rgb, seed used, seeds skipped); after ``tries`` scenes the last one is used.
     """
-    from daemon.perception.segmentation import segment_socks
+    from daemon.perception.segment.core import segment_socks
 
     skipped = []
     s = seed
@@ -96,7 +96,7 @@ def scene_that_segments(n_socks: int, *, seed: int, tries: int = 30) -> tuple[np
 
 
 def camera_info_bytes() -> bytes:
-    from daemon import rosmsg
+    from schemas import rosmsg
 
     f = PX_PER_MM * 1000.0  # camera 1 m above the table
     k = np.array([[f, 0.0, (WIDTH - 1) / 2], [0.0, f, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])
@@ -150,8 +150,9 @@ class DaemonUnderTest:
                  inventory_path: Path | None = None):
         import zenoh
 
-        from daemon import net
-        from daemon.zenoh_io import image_publisher, shm_image_publisher
+        from schemas import net
+        from daemon.node.zenoh_io import shm_image_publisher
+        from schemas.net import image_publisher
 
         self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
         if key_tag is None:
@@ -193,7 +194,7 @@ class DaemonUnderTest:
         time.sleep(0.2)
 
     def _wait_ready(self, timeout_s: float = 90.0) -> None:
-        from daemon import net
+        from schemas import net
 
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -206,7 +207,7 @@ class DaemonUnderTest:
         raise RuntimeError(f"daemon not ready within {timeout_s} s")
 
     def status(self) -> dict:
-        from daemon import net
+        from schemas import net
 
         for reply in self.session.get(net.REQUEST_STATUS_KEY, payload=b"{}", timeout=10.0):
             return json.loads(reply.ok.payload.to_bytes())
@@ -279,14 +280,14 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
     flipping every round, so a change of the machine's load hits every row alike (paired
     comparison). ``compressed``: a JPEG CompressedImage (quality 90) instead of the raw rgb8
     Image; ``shm``: published through Zenoh shared memory
-    (``daemon.zenoh_io.shm_image_publisher``).
+    (``daemon.node.zenoh_io.shm_image_publisher``).
 
     Per row: end-to-end (put -> our callback), transport in (put -> the daemon's callback) and
     out (the end of the daemon's work on the frame -> our callback: JSON encoding, put, delivery),
     per-stage wall and CPU time as the daemon reports them, and the daemon process's CPU time
     per frame (all its threads: Zenoh's too).
     """
-    from daemon import rosmsg
+    from schemas import rosmsg
 
     frame = bytearray(rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90) if compressed
                       else rosmsg.encode_image(rgb, frame_id=CAMERA))
@@ -342,7 +343,7 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
             "stages_cpu_ms_p50": {k: _pct(v, 50) for k, v in row["cpu"].items()},
             "daemon_process_cpu_ms_per_frame": round(cpu_per_frame_ms, 2),
             # system CPU and page faults: freed frame memory handed back to the kernel and
-            # faulted in again shows here (daemon.zenoh_io.retain_freed_memory)
+            # faulted in again shows here (daemon.node.zenoh_io.retain_freed_memory)
             "daemon_process_system_cpu_ms_per_frame": round(system_ms, 2),
             "daemon_minor_faults_per_frame": round(faults_per_frame, 1),
             # one frame in flight: how many a second this daemon answers back to back
@@ -360,7 +361,7 @@ def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, **optio
 def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_s: float,
              sample_rss_every_s: float | None = None) -> dict:
     """Publish at ``rate_hz`` for ``duration_s``; latency over time, drops, optional RSS samples."""
-    from daemon import rosmsg
+    from schemas import rosmsg
 
     frame = bytearray(rosmsg.encode_image(rgb, frame_id=CAMERA))
     before = dut.status()["frames"]
@@ -412,7 +413,7 @@ def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_
 
 
 def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_frames: int = 5) -> dict:
-    """The daemon's per-frame path without Zenoh: :class:`daemon.service.Daemon` with the real
+    """The daemon's per-frame path without Zenoh: :class:`daemon.node.service.Daemon` with the real
     pipeline fed CDR frames in this process, as the worker runs it (decode, pipeline, messages,
     JSON encoding); wall and CPU time per stage, the messages' sizes, and a cProfile of a few
     frames (what takes the time outside the named stages)."""
@@ -421,11 +422,11 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
 
     import resource
 
-    from daemon import rosmsg
-    from daemon.config import parse_config
-    from daemon.pipeline import Perceiver
-    from daemon.service import Daemon
-    from daemon.zenoh_io import retain_freed_memory
+    from schemas import rosmsg
+    from daemon.node.config import parse_config
+    from daemon.node.pipeline import Perceiver
+    from daemon.node.service import Daemon
+    from daemon.node.zenoh_io import retain_freed_memory
 
     # the heap as ZenohRunner.start sets it in the daemon (process-wide: this bench process)
     heap_retained = retain_freed_memory()
@@ -447,7 +448,7 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     daemon.handle_camera_info(CAMERA, camera_info_bytes())
     data = rosmsg.encode_image(rgb, frame_id=CAMERA)
     walls, cpus, stages, stage_cpu = [], [], {}, {}
-    from daemon.service import dumps
+    from daemon.node.service import dumps
 
     encode_ms = []
     faults = 0
@@ -501,7 +502,7 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
 
 
 def decode_cost(rgb: np.ndarray, *, repeats: int) -> dict:
-    from daemon import rosmsg
+    from schemas import rosmsg
 
     raw = rosmsg.encode_image(rgb)
     jpeg = rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90)

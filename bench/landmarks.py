@@ -9,7 +9,7 @@ mean and std over 5 random equal train/test splits by sock, for four methods: ap
 centre of the maximally responding patch), contour only (beta = 1), model known (the mode given,
 orientation and parity not) and model unknown (side and heel up/down models fitted together on
 non-bunched socks, the best cost wins). Data: the synthetic 800-image set (our sock generator,
-``bench.common.paper_dataset()``). Also: the fit time per sock, model unknown, all
+``daemon.training.datasets.paper_dataset()``). Also: the fit time per sock, model unknown, all
 initialisations (p50 / p95, wall clock on this machine, detector responses included), and on the
 real photographs (``../shared/real-socks/dev/socks-*``) the side-view fits as overlay PNGs.
 """
@@ -59,7 +59,7 @@ def qualitative_hit(labels: np.ndarray, mask: np.ndarray, point_px, name: str, *
 def appearance_landmarks(patch_responses: dict, *, mode: str) -> dict:
     """Appearance only: the centre of the maximally responding patch of each landmark detector
     (``patch_responses``: the fit's raw responses, ``SockObservation.patches``)."""
-    from daemon.perception.sockmodel_train import configuration_of
+    from daemon.training.sockmodel import configuration_of
 
     config = configuration_of(mode)
     out = {}
@@ -75,7 +75,7 @@ def appearance_landmarks(patch_responses: dict, *, mode: str) -> dict:
 
 def _evaluate_image(fitter, shape_fitter, rgb, sample, truth_sock, *, need_contour: bool):
     """Predictions of every method for one sock: method -> {landmark: (x, y) or None}."""
-    from daemon.perception.sockmodel import CannotFit, region_from_mask
+    from daemon.perception.sockmodel.model import CannotFit, region_from_mask
 
     region = region_from_mask(sample.mask)
     ppm = sample.px_per_mm
@@ -135,7 +135,7 @@ def _score(preds, sample, truth_sock):
 
 def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
     """Fit the side-view real photographs; write small overlay PNGs; say where the toe is."""
-    from daemon.perception.segmentation import segment_socks
+    from daemon.perception.segment.core import segment_socks
 
     results = []
     for path in sorted(real_dir.glob("socks-*.jpg")):
@@ -195,7 +195,7 @@ def mode_report(pairs: list[tuple[str, str | None]]) -> dict:
 def repeated_fit_cpu_ms(fitter, root: Path, *, keep, n_images: int, repeats: int) -> list[float]:
     """Least process CPU time (ms) of ``repeats`` model-unknown fits of each of the first
     ``n_images`` non-bunched socks ``keep`` accepts."""
-    from daemon.perception.sockmodel import region_from_mask
+    from daemon.perception.sockmodel.model import region_from_mask
 
     out = []
     for rgb, sample, _ in iter_socks(root, keep=keep):
@@ -218,7 +218,7 @@ def iter_socks(root: Path, *, keep):
     (read from disk on each pass, so 800 full images never sit in memory together)."""
     import cv2 as _cv2
 
-    from daemon.perception.sockmodel_train import samples_from_ground_truth
+    from daemon.training.sockmodel import samples_from_ground_truth
     from sim.world.dataset import dataset_index, read_ground_truth
 
     for entry in dataset_index(root)["images"]:
@@ -233,9 +233,9 @@ def iter_socks(root: Path, *, keep):
 
 def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     """Run the benchmark; ``data``: an existing paper-set folder instead of ``paper_dataset()``."""
-    from bench.common import paper_dataset
-    from daemon.perception.sockmodel import FitSettings, SockModelFitter, with_weights
-    from daemon.perception.sockmodel_train import collect_patches, train_from_patches
+    from daemon.training.datasets import paper_dataset
+    from daemon.perception.sockmodel.model import FitSettings, SockModelFitter, with_weights
+    from daemon.training.sockmodel import collect_patches, train_from_patches
     from sim.world.dataset import dataset_index
 
     out_dir = Path(out_dir)

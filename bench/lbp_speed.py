@@ -1,4 +1,4 @@
-"""LBP speed: ``daemon.perception.lbp.local_binary_pattern`` against
+"""LBP speed: ``daemon.perception.texture.lbp.local_binary_pattern`` against
 ``skimage.feature.local_binary_pattern(P=8, R=1)`` on the same 1280x960 grey frames.
 
 Both run on the same image, interleaved (ours, theirs, ours, theirs, ...) so that a change in the
@@ -68,7 +68,7 @@ def _time_pair(gray: np.ndarray, method: str, repeats: int) -> dict:
     """Ours and scikit-image's ``method`` on ``gray``, interleaved, ``repeats`` runs each."""
     from skimage.feature import local_binary_pattern as skimage_lbp
 
-    from daemon.perception.lbp import local_binary_pattern
+    from daemon.perception.texture.lbp import local_binary_pattern
 
     wall = {"ours": [], "skimage": []}
     cpu = {"ours": [], "skimage": []}
@@ -103,7 +103,7 @@ def measure(*, repeats: int = 21, gray: np.ndarray | None = None,
     ----------
     repeats : int >= 1, runs of each (interleaved)
     gray : (H, W) uint8, optional; the synthetic 1280x960 frame when None
-    methods : methods to time (``daemon.perception.lbp.METHODS``); "default" always first
+    methods : methods to time (``daemon.perception.texture.lbp.METHODS``); "default" always first
 
     Returns
     -------
@@ -116,7 +116,7 @@ def measure(*, repeats: int = 21, gray: np.ndarray | None = None,
     import cv2
     from skimage.feature import local_binary_pattern as skimage_lbp
 
-    from daemon.perception.lbp import METHODS, local_binary_pattern
+    from daemon.perception.texture.lbp import METHODS, local_binary_pattern
 
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
@@ -160,7 +160,7 @@ def _goals_met(frame: dict) -> dict:
 
 
 def main(out_dir: Path, *, quick: bool) -> dict:
-    from daemon.perception.lbp import METHODS
+    from daemon.perception.texture.lbp import METHODS
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -28,7 +28,7 @@ MAX_ACTIONS = 40
 
 
 def _start_daemon(run_dir: Path, port: int):
-    from daemon.run_all import Child
+    from daemon.cli.run import Child
 
     child = Child("daemon", [sys.executable, "-m", "daemon.cli", "daemon", "--listen",
                              f"tcp/127.0.0.1:{port}", "--rerun", "off", "--no-inventory"],
@@ -69,9 +69,9 @@ def _row(seed: int, report: dict) -> dict:
 
 def _oracle_row(seed: int, responder_session, session, looks: list) -> dict:
     """One seed against the ground-truth responder (both Zenoh sessions in this process)."""
-    from sim.bullet import BulletScene
+    from sim.cell.bullet import BulletScene
     from sim.executive import Executive
-    from sim.looks import world_looks
+    from sim.cell.looks import world_looks
     from sim.oracle import OracleResponder
     from sim.scenario import build_table, load_scenario
 
@@ -224,8 +224,8 @@ def fill_oracle_cache(out_dir: Path, *, quick: bool) -> int:
     how many it ran. ``main`` then reuses them."""
     import zenoh
 
-    from daemon import net
-    from daemon.run_all import free_port
+    from schemas import net
+    from daemon.cli.run import free_port
 
     run_dir = Path(out_dir) / "cache" / "loop"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -250,8 +250,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     unchanged (perfect perception does not depend on the daemon)."""
     import zenoh
 
-    from daemon import net
-    from daemon.run_all import free_port
+    from schemas import net
+    from daemon.cli.run import free_port
     from sim.cli import run_scenario
     from sim.scenario import load_scenario
 

@@ -9,7 +9,7 @@ Data
   ``train`` (learns the cue weights and the stray threshold), ``test`` (Table IV subsets),
   ``strays`` (socks without mates, added to 50 test pairs for Fig. 10).
 - real: the photographs in ``../shared/real-socks/dev/`` (piles of 10 socks; single socks
-  photographed twice), segmented with ``daemon.perception.segmentation.segment_socks``.
+  photographed twice), segmented with ``daemon.perception.segment.core.segment_socks``.
 - timing: histogram signatures of the same layout drawn from a random model (Dirichlet designs,
   multiplicative mate noise), because rendering 10,000 socks would take hours; said so in the JSON.
 
@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
-from daemon.perception.pairing import (
+from daemon.perception.pairing.core import (
     COST_POWER,
     CUES,
     FLAT_MODES,
@@ -45,12 +45,11 @@ from daemon.perception.pairing import (
     sock_signature,
     weighted_signatures,
 )
-from daemon.perception.pairing_learn import (
+from daemon.perception.pairing.learn import (
     cue_distances,
     learn_cue_weights_logistic,
     learn_mode_cue_weights,
     learn_stray_threshold,
-    mate_probability,
     precision_recall,
 )
 
@@ -240,7 +239,7 @@ def _real_regions(rgb, segment_socks):
     """Regions and scale of a real photograph, segmented as ``bench/segmentation.py`` does it:
     ``segment_socks(..., **PHOTO_OPTIONS)`` at the scale ``estimate_px_per_mm`` reads from the
     socks' widths (no ruler in the photographs)."""
-    from daemon.perception.segmentation import PHOTO_OPTIONS, estimate_px_per_mm
+    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm
 
     ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
     return segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm
@@ -269,9 +268,9 @@ def _real_inputs(pattern: str):
     if not files:
         return None, f"no {pattern} photographs at {REAL_PHOTOS_DIR}"
     try:
-        from daemon.perception.segmentation import segment_socks
+        from daemon.perception.segment.core import segment_socks
     except ImportError:
-        return None, "daemon.perception.segmentation is not built yet"
+        return None, "daemon.perception.segment.core is not built yet"
     return files, segment_socks
 
 
@@ -576,14 +575,14 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0,
                 random_modes: bool = False, before: dict | None = None) -> dict:
     """Pairing on the simulator's camera: the default scenario's socks (pairs + stray) laid flat,
     sideways and rightside-out on the green cloth, rendered by pybullet at the camera's 2 px/mm
-    (``sim.looks`` textures), segmented by the daemon's ``segment_socks`` and paired with the
+    (``sim.cell.looks`` textures), segmented by the daemon's ``segment_socks`` and paired with the
     learned model (stray threshold included). Scene k uses the scenario seed ``seed + k``.
     ``random_modes``: each sock lies in a random flat mode instead (paired with the true modes
     given, and, when ``before`` is given, also by that model without modes)."""
-    from daemon.perception.segmentation import segment_socks
-    from sim.bullet import BulletScene, CameraSpec
-    from sim.looks import world_looks
-    from sim.rules import frame_to_table, make_layout
+    from daemon.perception.segment.core import segment_socks
+    from sim.cell.bullet import BulletScene, CameraSpec
+    from sim.cell.looks import world_looks
+    from sim.cell.rules import frame_to_table, make_layout
     from sim.scenario import load_scenario
     from sim.world.specs import sample_sock_specs
 

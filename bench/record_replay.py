@@ -8,7 +8,7 @@
    ``sockd record`` records; the bag is then replayed twice with ``--as-fast-as-consumed`` into the
    same daemon. Reports the frames the simulator published and the bag holds, and how many
    perception messages of the replays equal each other and the live run's (timing fields and the
-   frame counter left out, :func:`daemon.replay_cli.comparable`).
+   frame counter left out, :func:`daemon.cli.replay.comparable`).
 
 Results: ``bench/out/record_replay.json`` and ``record_replay.png`` (replay arrival error).
 """
@@ -103,7 +103,7 @@ def _stats_ms(values_s) -> dict:
 def record_throughput(tmp: Path, *, duration_s: float, burst_frames: int) -> dict:
     import zenoh
 
-    from daemon import bag, net, rosmsg
+    from schemas import bag, net, rosmsg
     from bench.daemon_bench import _free_port
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -150,7 +150,7 @@ def record_throughput(tmp: Path, *, duration_s: float, burst_frames: int) -> dic
 def replay_pacing(tmp: Path, *, n_frames: int) -> tuple[dict, dict]:
     import zenoh
 
-    from daemon import bag, net, rosmsg
+    from schemas import bag, net, rosmsg
     from bench.daemon_bench import _free_port, synthetic_frame
 
     rgb, _ = synthetic_frame(2, seed=1, size_wh=(640, 480))
@@ -199,8 +199,8 @@ def replay_pacing(tmp: Path, *, n_frames: int) -> tuple[dict, dict]:
 
 
 def sim_round_trip(tmp: Path, *, max_actions: int) -> dict:
-    from daemon import bag
-    from daemon.replay_cli import comparable
+    from schemas import bag
+    from daemon.cli.replay import comparable
     from bench.daemon_bench import DaemonUnderTest
 
     (tmp / "scenario.toml").write_text(SIM_SCENARIO.format(max_actions=max_actions))

@@ -2,7 +2,7 @@
 
 Data
 ----
-- synthetic paper set (``bench.common.paper_dataset()``, subset ``paper``): one sock per
+- synthetic paper set (``daemon.training.datasets.paper_dataset()``, subset ``paper``): one sock per
   1280x960 image at 3 px/mm on the green cloth. Per image: the number of regions found (1
   expected), the IoU of the best region with the true mask, and the boundary error (mean and
   95th percentile distance, in mm, from the found contour to the true one).
@@ -11,7 +11,7 @@ Data
   to one (Hungarian on IoU); count, mean matched IoU, socks found (IoU > 0.5).
 - real piles: ``../shared/real-socks/dev/piles-*.jpg`` (10 socks each, a grey bed sheet), scaled
   to 1600 px on the long side, segmented with ``PHOTO_OPTIONS``; the scale is estimated from the
-  socks' own widths (:func:`daemon.perception.segmentation.estimate_px_per_mm`, also from other
+  socks' own widths (:func:`daemon.perception.segment.core.estimate_px_per_mm`, also from other
   rough guesses). Count of regions, a one-region-per-sock check (for scoring only: the socks lie
   in one column), the count across scales and with the daemon's default options, and an overlay
   PNG per photo (``bench/out/segmentation_<photo>.png``) to judge the masks by eye.
@@ -162,7 +162,7 @@ def one_per_band(regions, px_per_mm: float) -> bool:
 
 
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
-    from daemon.perception.segmentation import PHOTO_OPTIONS, estimate_px_per_mm
+    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm
 
     files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
@@ -256,7 +256,7 @@ def _timing(segment, root: Path, *, repeats: int) -> dict:
 
 def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> dict:
     """Every measurement above for one segmentation function (``segment(rgb, *, px_per_mm)``)."""
-    from bench.common import paper_dataset
+    from daemon.training.datasets import paper_dataset
     from sim.world.dataset import GENERATOR_VERSION
 
     root = paper_dataset()
@@ -280,7 +280,7 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
 
 
 def main(out_dir: Path, *, quick: bool) -> dict:
-    from daemon.perception.segmentation import segment_socks
+    from daemon.perception.segment.core import segment_socks
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -52,7 +52,7 @@ class Workspace:
     """Where the robot can reach and where its fixtures are (table frame, metres).
 
     The defaults fit the simulator's table (1.8 m x 1.3 m) and its default camera (view 1.28 m x
-    0.96 m, ``sim/camera_defaults.py``): the dowel stands behind the view, the paired bin to its
+    0.96 m, ``schemas/camera.py``): the dowel stands behind the view, the paired bin to its
     right, both out of the camera's sight.
 
     Attributes

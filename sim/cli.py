@@ -34,9 +34,9 @@ def configure_parser(parser) -> None:
 
 def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | None = None):
     """Build the scenario's table and scene and run the executive; returns the LoopReport."""
-    from sim.bullet import BulletScene
+    from sim.cell.bullet import BulletScene
     from sim.executive import Executive
-    from sim.looks import world_looks
+    from sim.cell.looks import world_looks
     from sim.scenario import build_table
 
     cam = scenario.camera_spec()
@@ -86,7 +86,7 @@ def summary_lines(report: dict) -> list[str]:
 def run(args) -> int:
     import zenoh
 
-    from daemon import net
+    from schemas import net
     from sim.scenario import load_scenario
 
     try:

@@ -2,7 +2,7 @@
 
 The closed loop turns every perception error into a failed or wrong grasp, but a failed grasp
 alone does not say which output was wrong. :func:`look_record` compares one perception message
-with the simulator's :class:`sim.rules.Table` at the moment the frame was rendered: which true
+with the simulator's :class:`sim.cell.rules.Table` at the moment the frame was rendered: which true
 sock each perceived region is (by overlap of the perceived contour with the true outlines),
 whether the daemon called it bunched / inside-out / which mode, and how far (mm, on the table)
 each perceived landmark lies from the true one. :func:`pair_record` judges a pair reply against
@@ -17,7 +17,7 @@ import math
 import cv2
 import numpy as np
 
-from sim.rules import Table
+from sim.cell.rules import Table
 
 LANDMARKS = ("opening", "heel", "toe")
 #: share of a true sock's area inside a perceived region above which the region covers it
@@ -29,7 +29,7 @@ CELL_M = 0.004
 def pixel_to_table(points_px, *, k: np.ndarray, height_m: float) -> np.ndarray:
     """Table points ``(N, 2)`` (m, z = 0) of image pixels ``(N, 2)`` seen by the straight-down camera.
 
-    The inverse of :meth:`sim.bullet.BulletScene.table_to_pixel`: image +x is table +x and image
+    The inverse of :meth:`sim.cell.bullet.BulletScene.table_to_pixel`: image +x is table +x and image
     +y is table -y (docs/ARCHITECTURE.md).
     """
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)

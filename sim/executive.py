@@ -1,7 +1,7 @@
 """The robot's task executive: look, ask the daemon for plans over Zenoh, execute them, look again.
 
 Decisions come from the daemon's perception only (what a real robot would know); outcomes come
-from the simulator's ground truth (:mod:`sim.rules`). Order, as in the Berkeley PR2 demo: flatten
+from the simulator's ground truth (:mod:`sim.cell.rules`). Order, as in the Berkeley PR2 demo: flatten
 bunched socks, flip inside-out ones, then pair (the daemon matches the socks in view; the
 executive plans each pair with :func:`primitives.plan_pair` from that frame's perception). Each
 look yields a batch of one primitive for every sock it applies to; then the executive looks again. Retries
@@ -25,10 +25,10 @@ import cv2
 import numpy as np
 
 import primitives
-from daemon import net, rosmsg
+from schemas import net, rosmsg
 from sim import diagnosis
-from sim.mesh import deepest_point, nearest_inside
-from sim.rules import Outcome, Table
+from sim.cell.mesh import deepest_point, nearest_inside
+from sim.cell.rules import Outcome, Table
 
 log = logging.getLogger("sockd.sim")
 
@@ -131,11 +131,9 @@ class CameraStream:
     every duplicate costs the daemon a full pass on a machine it shares with the simulator)."""
 
     def __init__(self, session, *, camera: str, k: np.ndarray, rate_hz: float):
-        from daemon.zenoh_io import image_publisher
-
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
-        self._image_pub = image_publisher(session, net.camera_image_key(camera))
+        self._image_pub = net.image_publisher(session, net.camera_image_key(camera))
         self._info_pub = session.declare_publisher(net.camera_info_key(camera))
         self.camera = camera
         self.k = np.asarray(k, dtype=np.float64)
@@ -349,8 +347,8 @@ class Executive:
     Parameters
     ----------
     session : an open Zenoh session
-    scene : :class:`sim.bullet.BulletScene`
-    table : :class:`sim.rules.Table`
+    scene : :class:`sim.cell.bullet.BulletScene`
+    table : :class:`sim.cell.rules.Table`
     camera : camera name in the daemon's keys
     rate_hz, max_actions, max_attempts_per_sock, perception_timeout_s, request_timeout_s : limits
     """

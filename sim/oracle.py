@@ -1,11 +1,11 @@
 """A ground-truth responder on the daemon's keys: the perception upper bound of the loop.
 
-NOT a daemon and not a product: it reads the simulator's ground truth (:class:`sim.rules.Table`)
+NOT a daemon and not a product: it reads the simulator's ground truth (:class:`sim.cell.rules.Table`)
 and answers exactly as a perfect perception would (perception messages with true modes, sides and
 landmarks; flip / flatten plans from ``primitives``; true mates for pair requests). The loop tests
 use it to check that the executive, the planner and the outcome rules agree, and ``bench/loop.py``
 runs it as the baseline that separates the simulator's own limits from perception errors.
-It decodes every frame and camera info with ``daemon.rosmsg`` (and keeps the first few).
+It decodes every frame and camera info with ``schemas.rosmsg`` (and keeps the first few).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import json
 import threading
 
 import primitives
-from daemon import net, rosmsg
+from schemas import net, rosmsg
 
 
 class OracleResponder:

@@ -11,7 +11,7 @@ Format (every table and key optional; unknown keys are refused, naming the key):
     inside_out_share = 0.35   # share of socks that start inside-out (rounded, at least one if > 0)
     bunched_share = 0.25      # share that start bunched
 
-    [camera]                  # the overhead camera (defaults: sim/camera_defaults.py)
+    [camera]                  # the overhead camera (defaults: schemas/camera.py)
     width_px = 2560
     height_px = 1920
     focal_px = 2000.0
@@ -19,7 +19,7 @@ Format (every table and key optional; unknown keys are refused, naming the key):
     noise_sigma = 2.0
     rate_hz = 0.2             # re-sends per second of the current frame while looking
 
-    [rules]                   # outcome tolerances (sim/rules.py)
+    [rules]                   # outcome tolerances (sim/cell/rules.py)
     opening_tolerance_m = 0.035
     place_tolerance_m = 0.05
 
@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import camera_defaults
-from sim.rules import FLAT_MODES, Rules, Table, make_layout
+from schemas import camera as camera_defaults
+from sim.cell.rules import FLAT_MODES, Rules, Table, make_layout
 
 MODES = (*FLAT_MODES, "bunched")
 #: socks are scattered this far inside the camera's view
@@ -88,7 +88,7 @@ class Scenario:
         return 2 * self.pairs + self.strays
 
     def camera_spec(self):
-        from sim.bullet import CameraSpec  # pybullet-free import of the dataclass module is fine
+        from sim.cell.bullet import CameraSpec  # pybullet-free import of the dataclass module is fine
 
         return CameraSpec(width_px=self.width_px, height_px=self.height_px, focal_px=self.focal_px,
                           height_m=self.height_m, noise_sigma=self.noise_sigma)

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from daemon.perception.types import Landmark, SockFit, SockRegion
-from daemon.pipeline import Perceiver, Stages
+from daemon.node.pipeline import Perceiver, Stages
 
 
 @dataclass(frozen=True)

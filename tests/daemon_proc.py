@@ -14,8 +14,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from daemon_fakes import fake_perceiver  # noqa: E402
 
-from daemon import service_cli  # noqa: E402
-from daemon.config import load_config  # noqa: E402
+from daemon.cli import daemon as service_cli  # noqa: E402
+from daemon.node.config import load_config  # noqa: E402
 
 if __name__ == "__main__":
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

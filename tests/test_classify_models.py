@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from daemon.perception.modelio import FORMAT_VERSION, ModelFormatError, load_model, save_model
-from daemon.perception.svm import KERNELS, load_svm, save_svm, train_svm
+from daemon.perception.classify.svm import KERNELS, load_svm, save_svm, train_svm
 
 MODELS = Path(__file__).resolve().parents[1] / "daemon" / "models"
 
@@ -24,7 +24,7 @@ def _toy(n=240, d=16, seed=0):
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_svm_learns_and_numpy_decision_matches_sklearn(kernel):
     from sklearn.svm import SVC
-    from daemon.perception.svm import kernel_matrix
+    from daemon.perception.classify.svm import kernel_matrix
 
     X, y, g = _toy()
     model, cv = train_svm(X[:180], y[:180], g[:180], kernel=kernel, C_grid=(1.0,), gamma_grid=(1.0,))
@@ -86,7 +86,7 @@ def test_model_files_hold_no_objects(tmp_path):
 
 @pytest.fixture(scope="module")
 def small_run():
-    from daemon.classify_training import small_set_check
+    from daemon.training.classify import small_set_check
     return small_set_check(seed=0)
 
 
@@ -110,10 +110,10 @@ def test_retraining_from_seed_reproduces_the_recorded_check(small_run):
 
 
 def test_shipped_models_load_and_classify():
-    from daemon.classify_training import render_small_set
-    from daemon.perception.classifiers import SockClassifiers
-    from daemon.perception.features import FeatureParams
-    from daemon.perception.segmentation import region_from_mask
+    from daemon.training.classify import render_small_set
+    from daemon.perception.classify.classifiers import SockClassifiers
+    from daemon.perception.texture.features import FeatureParams
+    from daemon.perception.segment.core import region_from_mask
 
     clf = SockClassifiers.load()
     assert clf.params == FeatureParams()

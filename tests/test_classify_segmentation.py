@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.segmentation import region_from_mask, segment_socks, split_touching
+from daemon.perception.segment.core import region_from_mask, segment_socks, split_touching
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
 

@@ -1,10 +1,10 @@
-"""Labelled simulator frames for the classifiers (daemon.classify_sim)."""
+"""Labelled simulator frames for the classifiers (daemon.training.classify_sim)."""
 
 import numpy as np
 import pytest
 
-from daemon.classify_sim import match_regions
-from daemon.perception.segmentation import region_from_mask
+from daemon.training.classify_sim import match_regions
+from daemon.perception.segment.core import region_from_mask
 
 
 def _box(shape, x0, y0, x1, y1):
@@ -29,8 +29,7 @@ def test_match_regions_pairs_by_iou_and_drops_poor_or_duplicate_matches():
 
 @pytest.mark.slow
 def test_sim_frames_are_segmented_and_labelled():
-    pytest.importorskip("pybullet")
-    from daemon.classify_sim import sim_render_items
+    from daemon.training.classify_sim import sim_render_items
 
     stats = {}
     items = list(sim_render_items(n_renders=1, seed=3, socks_per_render=4, stats=stats))
@@ -46,7 +45,7 @@ def test_sim_frames_are_segmented_and_labelled():
 
 
 def test_sim_render_items_rejects_no_frames():
-    from daemon.classify_sim import sim_render_items
+    from daemon.training.classify_sim import sim_render_items
 
     with pytest.raises(ValueError, match="n_renders"):
         next(sim_render_items(n_renders=0, seed=0))
@@ -55,7 +54,7 @@ def test_sim_render_items_rejects_no_frames():
 def test_train_cli_selects_models_and_sim_frames():
     import argparse
 
-    from daemon.train_cli import DEFAULT_SIM_RENDERS, configure_parser, train
+    from daemon.cli.train import DEFAULT_SIM_RENDERS, configure_parser, train
 
     parser = argparse.ArgumentParser()
     configure_parser(parser)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.config import DEFAULTS, ConfigError, apply_overrides, load_config, parse_config
+from daemon.node.config import DEFAULTS, ConfigError, apply_overrides, load_config, parse_config
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -115,7 +115,7 @@ def test_config_is_frozen():
 def test_cli_flags_override(tmp_path):
     import argparse
 
-    from daemon import service_cli
+    from daemon.cli import daemon as service_cli
 
     parser = argparse.ArgumentParser()
     service_cli.configure_parser(parser)
@@ -140,7 +140,7 @@ def test_a_client_listens_only_where_told():
 
 
 def test_tls_and_access_control_pass_through_to_the_zenoh_config(tmp_path):
-    from daemon import net
+    from schemas import net
 
     path = tmp_path / "c.toml"
     path.write_text('[network.zenoh]\n"transport/link/tls/root_ca_certificate" = "/etc/sockd/ca.pem"\n'

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from daemon.geometry import TableProjector, rotation_from_rpy
+from daemon.node.geometry import TableProjector, rotation_from_rpy
 
 K = np.array([[1000.0, 0.0, 320.0], [0.0, 1000.0, 240.0], [0.0, 0.0, 1.0]])
 

@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception import segmentation as seg
-from daemon.zenoh_io import retain_freed_memory
+from daemon.perception.segment import core as seg
+from daemon.node.zenoh_io import retain_freed_memory
 
 FAULTS_SCRIPT = textwrap.dedent("""
     import resource, sys
     import numpy as np
-    from daemon.zenoh_io import retain_freed_memory
+    from daemon.node.zenoh_io import retain_freed_memory
 
     def faults_per_frame(n=10, nbytes=4 * 1024 * 1024, at_once=6):
         # a frame holds several large temporaries at once, then frees them all
@@ -55,7 +55,7 @@ def test_retain_freed_memory_refuses_bad_thresholds():
 
 
 def test_classifier_features_are_not_reused_for_another_frame_at_the_same_address():
-    from daemon.perception.classifiers import SockClassifiers
+    from daemon.perception.classify.classifiers import SockClassifiers
     from tests.daemon_fakes import scene
 
     classifiers = SockClassifiers.load()

@@ -6,10 +6,10 @@ import time
 
 import numpy as np
 
-from daemon import wire
-from daemon.config import parse_config
-from daemon.pipeline import CameraContext, Stages
-from daemon.service import Daemon, FakeTransport
+from schemas import wire
+from daemon.node.config import parse_config
+from daemon.node.pipeline import CameraContext, Stages
+from daemon.node.service import Daemon, FakeTransport
 
 from tests.daemon_fakes import fake_fit, fake_perceiver, scene
 from tests.test_daemon_loop import PERCEPTION, FakeInventory, frame, info

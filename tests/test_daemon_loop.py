@@ -6,9 +6,9 @@ import logging
 import numpy as np
 import pytest
 
-from daemon import net, rosmsg, wire
-from daemon.config import parse_config
-from daemon.service import Daemon, FakeTransport, grasp_message, suitability
+from schemas import net, rosmsg, wire
+from daemon.node.config import parse_config
+from daemon.node.service import Daemon, FakeTransport, grasp_message, suitability
 
 from tests.daemon_fakes import fake_perceiver, scene
 
@@ -311,7 +311,7 @@ def test_inventory_requests_without_inventory_are_unavailable():
 
 
 def test_real_inventory_round_trip(tmp_path):
-    from daemon.inventory import Inventory
+    from daemon.node.inventory import Inventory
 
     with Inventory(tmp_path / "inv.sqlite") as inv:
         daemon, _ = make(inventory=inv)

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from daemon import net, wire
+from schemas import net, wire
 from tests.proc_helpers import REPO, finish, free_port, sockd, stop
 
 pytestmark = pytest.mark.network
@@ -173,7 +173,7 @@ def test_real_daemon_cli_with_sockd_request(tmp_path):
         import zenoh
 
         from bench.daemon_bench import synthetic_frame
-        from daemon import rosmsg
+        from schemas import rosmsg
 
         rgb, _ = synthetic_frame(4, seed=5, size_wh=(960, 720))
         with zenoh.open(net.zenoh_config(connect=[endpoint])) as session:
@@ -271,8 +271,8 @@ def test_busy_listen_port_is_a_clear_error():
 
 
 def test_corrupt_inventory_file_degrades_instead_of_crashing(tmp_path):
-    from daemon import service_cli
-    from daemon.config import parse_config
+    from daemon.cli import daemon as service_cli
+    from daemon.node.config import parse_config
 
     bad = tmp_path / "inv.sqlite"
     bad.write_bytes(b"this is not a database" * 100)

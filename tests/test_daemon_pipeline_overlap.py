@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from daemon.pipeline import CameraContext, FrameCancelled, Perceiver, Stages
+from daemon.node.pipeline import CameraContext, FrameCancelled, Perceiver, Stages
 from tests.daemon_fakes import (fake_bunched, fake_fit, fake_inside_out, fake_perceiver,
                                 fake_segment, scene)
 

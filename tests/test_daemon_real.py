@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from daemon import net, rosmsg, wire
-from daemon.config import parse_config
-from daemon.pipeline import Perceiver
-from daemon.service import Daemon, FakeTransport
+from schemas import net, rosmsg, wire
+from daemon.node.config import parse_config
+from daemon.node.pipeline import Perceiver
+from daemon.node.service import Daemon, FakeTransport
 
 W, H = 640, 480
 PX_PER_MM = 1.0
@@ -14,7 +14,6 @@ PX_PER_MM = 1.0
 
 @pytest.fixture(scope="module")
 def frame():
-    pytest.importorskip("sim.world.scene", reason="the sock world is not in this build")
     from bench.daemon_bench import synthetic_frame
 
     return synthetic_frame(1, seed=0, size_wh=(W, H), px_per_mm=PX_PER_MM)[0]

@@ -5,12 +5,12 @@ import time
 import numpy as np
 import pytest
 
-from daemon import rosmsg
-from daemon.config import parse_config
-from daemon.service import Daemon, FakeTransport
+from schemas import rosmsg
+from daemon.node.config import parse_config
+from daemon.node.service import Daemon, FakeTransport
 from daemon.perception.types import SockFit
-from daemon.pipeline import SockAnalysis
-from daemon.viz import Viz, frame_heat, response_heat, viewer_url
+from daemon.node.pipeline import SockAnalysis
+from daemon.node.viz import Viz, frame_heat, response_heat, viewer_url
 from tests.daemon_fakes import FakeGrid, fake_perceiver, scene
 
 K = np.array([[600.0, 0.0, 159.5], [0.0, 600.0, 119.5], [0.0, 0.0, 1.0]])
@@ -123,7 +123,7 @@ PROC_NET_TCP = """  sl  local_address rem_address   st tx_queue rx_queue tr tm->
 def test_established_connections_counts_only_established_ones_on_the_local_port():
     # 0x2694 = 9876: one listening socket (0A), one established (01), one in TIME_WAIT (06);
     # line 2 is the client side of the connection (local port 0xC350)
-    from daemon.viz import established_connections
+    from daemon.node.viz import established_connections
 
     assert established_connections(PROC_NET_TCP, local_port=9876) == 1
     assert established_connections(PROC_NET_TCP, local_port=50000) == 1
@@ -155,4 +155,4 @@ def test_serve_mode_logs_only_while_a_viewer_is_connected():
         viz.close()
 
 
-VIEWER_WAIT_S = 0.6  # > daemon.viz.VIEWER_CHECK_S
+VIEWER_WAIT_S = 0.6  # > daemon.node.viz.VIEWER_CHECK_S

@@ -7,10 +7,10 @@ import time
 
 import pytest
 
-zenoh = pytest.importorskip("zenoh")
+import zenoh
 
-from daemon import net  # noqa: E402
-from daemon.zenoh_io import ShmImagePublisher, shm_image_publisher  # noqa: E402
+from schemas import net  # noqa: E402
+from daemon.node.zenoh_io import ShmImagePublisher, shm_image_publisher  # noqa: E402
 
 
 def _free_endpoint() -> str:

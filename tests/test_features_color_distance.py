@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from daemon.perception.color import N_BINS, hue_histogram
-from daemon.perception.distance import chi2_distance, chi2_distances, chi2_kernel
+from daemon.perception.texture.color import N_BINS, hue_histogram
+from daemon.perception.texture.distance import chi2_distance, chi2_distances, chi2_kernel
 
 
 def test_hue_histogram_golden():

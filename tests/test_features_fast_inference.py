@@ -4,7 +4,7 @@ decision path, against the float64 reference implementations."""
 import numpy as np
 import pytest
 
-from daemon.perception.distance import ReferenceHistograms, chi2_distances
+from daemon.perception.texture.distance import ReferenceHistograms, chi2_distances
 
 
 def _sparse_histograms(n, d, *, fill, rng):
@@ -49,7 +49,7 @@ def test_reference_histograms_bad_inputs():
 
 @pytest.fixture(scope="module")
 def classifiers():
-    from daemon.perception.classifiers import SockClassifiers
+    from daemon.perception.classify.classifiers import SockClassifiers
 
     try:
         return SockClassifiers.load()
@@ -76,9 +76,9 @@ def test_classifier_fast_decision_matches_svm(classifiers):
 
 def test_classifier_outputs_match_float64_reference_on_a_sock(classifiers):
     from bench.daemon_bench import synthetic_frame
-    from daemon.perception.classifiers import InsideOutResult
-    from daemon.perception.features import bunched_features
-    from daemon.perception.segmentation import segment_socks
+    from daemon.perception.classify.classifiers import InsideOutResult
+    from daemon.perception.texture.features import bunched_features
+    from daemon.perception.segment.core import segment_socks
 
     rgb, _ = synthetic_frame(1, seed=2, size_wh=(640, 480))
     regions = segment_socks(rgb, px_per_mm=1.0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from skimage.feature import local_binary_pattern as skimage_lbp
 
-from daemon.perception.lbp import METHODS, N_BINS, lbp_histogram, local_binary_pattern
+from daemon.perception.texture.lbp import METHODS, N_BINS, lbp_histogram, local_binary_pattern
 
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
 

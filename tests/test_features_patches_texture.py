@@ -4,11 +4,11 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.features import FeatureParams, patch_lbp_features, shape_features, sock_view
-from daemon.perception.hog import hog_descriptor
-from daemon.perception.mr8 import N_RESPONSES, learn_textons, mr8_responses, texton_histogram, texton_map
-from daemon.perception.patches import (PatchSpec, extract_patches, principal_angle_rad, sock_patches)
-from daemon.perception.segmentation import region_from_mask
+from daemon.perception.texture.features import FeatureParams, patch_lbp_features, shape_features, sock_view
+from daemon.perception.texture.hog import hog_descriptor
+from daemon.perception.texture.mr8 import N_RESPONSES, learn_textons, mr8_responses, texton_histogram, texton_map
+from daemon.perception.texture.patches import (PatchSpec, extract_patches, principal_angle_rad, sock_patches)
+from daemon.perception.segment.core import region_from_mask
 
 
 def _ellipse(angle_deg=20.0, shape=(240, 360), axes=(140, 45)):
@@ -135,7 +135,7 @@ def _random_masks(rng, n: int):
 def test_outer_border_points_keep_every_extreme_of_the_mask():
     """The minimum-area rectangle (up to float32 rounding) and the bounding box from the outer
     borders equal those of all the mask's pixels (pairing's canonical_sock relies on it)."""
-    from daemon.perception.patches import outer_border_points
+    from daemon.perception.texture.patches import outer_border_points
 
     assert outer_border_points(np.zeros((4, 5), bool)) is None
     square = np.zeros((6, 6), bool)
@@ -155,7 +155,7 @@ def test_outer_border_points_keep_every_extreme_of_the_mask():
 
 
 def test_size_mm_golden_and_equal_to_all_pixel_extents():
-    from daemon.perception.features import size_mm
+    from daemon.perception.texture.features import size_mm
 
     rect = np.zeros((20, 30), bool)
     rect[5:9, 3:13] = True  # 10 x 4 px, long axis horizontal
@@ -180,7 +180,7 @@ def test_size_mm_golden_and_equal_to_all_pixel_extents():
 
 
 def test_upright_mask_equals_the_all_pixel_reference():
-    from daemon.perception.features import upright_mask
+    from daemon.perception.texture.features import upright_mask
 
     def reference(mask, size_px):
         theta = principal_angle_rad(mask)
@@ -205,7 +205,7 @@ def test_upright_mask_equals_the_all_pixel_reference():
 @pytest.mark.parametrize("interpolation", [cv2.INTER_LINEAR, cv2.INTER_NEAREST])
 @pytest.mark.parametrize("kind", ["uint8", "float32", "rgb"])
 def test_batched_patches_equal_one_warp_per_patch(interpolation, kind):
-    from daemon.perception.patches import _warp_patches
+    from daemon.perception.texture.patches import _warp_patches
 
     rng = np.random.default_rng(3)
     image = rng.integers(0, 256, (90, 120, 3) if kind == "rgb" else (90, 120)).astype(np.uint8)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from daemon.inventory import SCHEMA_VERSION, Inventory, InventoryError, ResightRule
+from daemon.node.inventory import SCHEMA_VERSION, Inventory, InventoryError, ResightRule
 
 D = 12
 RULE = ResightRule(window_s=60.0, radius_m=0.05, radius_px=40.0, max_cost=0.02)
@@ -165,7 +165,7 @@ def test_refuses_corrupt_newer_and_foreign_files(tmp_path):
 
 _WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from daemon.inventory import Inventory
+    from daemon.node.inventory import Inventory
     inv = Inventory(sys.argv[1])
     rng = np.random.default_rng(0)
     i = 0

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from daemon.perception import sockmodel_detect as det
+from daemon.perception.sockmodel import detect as det
 from daemon.perception.modelio import ModelFormatError
-from daemon.perception.sockmodel import SockModelFitter, region_from_mask
-from daemon.perception.sockmodel_train import (LandmarkSample, sample_patches,
+from daemon.perception.sockmodel.model import SockModelFitter, region_from_mask
+from daemon.training.sockmodel import (LandmarkSample, sample_patches,
                                                train_landmark_detectors)
 
 PPM = 3.0
@@ -36,7 +36,7 @@ def _place(rendered, *, pad=40, background=(40, 110, 50), seed=0):
 @pytest.fixture(scope="module")
 def world():
     """Four socks in every mode (rigid, rotated), rendered once for the module (~20 s)."""
-    world_mod = pytest.importorskip("sim.world.render")
+    import sim.world.render as world_mod
     from sim.world.specs import sample_sock_specs
 
     specs = sample_sock_specs(4, rng=7)

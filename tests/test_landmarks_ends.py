@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception import sockmodel_fit as sf
-from daemon.perception.sockmodel import (FitSettings, ModelFit, SockModelFitter, approach_angles,
+from daemon.perception.sockmodel import fit as sf
+from daemon.perception.sockmodel.model import (FitSettings, ModelFit, SockModelFitter, approach_angles,
                                          region_from_mask)
 
 HALF = 50.0                       # half width of the test tube, px

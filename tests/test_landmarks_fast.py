@@ -5,13 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 
-from daemon.perception import sockmodel_detect as det
-from daemon.perception import sockmodel_fit as sf
-from daemon.perception import sockmodel_geometry as geo
-from daemon.perception.sockmodel import FitSettings
+from daemon.perception.sockmodel import detect as det, fit as sf, geometry as geo
+from daemon.perception.sockmodel.model import FitSettings
 
 
 @settings(max_examples=30, deadline=None)
@@ -131,7 +128,7 @@ def _striped_tube(rng):
     gray[:, heel] = (gray[:, heel] * 0.8).astype(np.uint8)
     mask = np.zeros((h, w), bool)
     mask[20:130, 10:590] = True
-    from daemon.perception.lbp import local_binary_pattern
+    from daemon.perception.texture.lbp import local_binary_pattern
 
     hue = np.full((h, w), det.N_COLOUR_BINS - 1, np.uint8)
     sock_hue = np.eye(det.N_COLOUR_BINS)[-1]
@@ -165,8 +162,8 @@ def test_heel_side_features_see_a_darker_middle_and_are_rotation_invariant():
 
 
 def test_heel_side_classifier_trains_saves_and_loads(tmp_path):
-    from daemon.perception.sockmodel_train import train_heel_side
-    from daemon.perception.svm import SvmModel
+    from daemon.training.sockmodel import train_heel_side
+    from daemon.perception.classify.svm import SvmModel
 
     rng = np.random.default_rng(4)
     n_f = len(det.HEEL_SIDE_FEATURES)

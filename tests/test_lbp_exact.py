@@ -5,12 +5,11 @@ integer dtypes) for every method."""
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from skimage.feature import local_binary_pattern as skimage_lbp
 
-from daemon.perception import lbp
-from daemon.perception.lbp import METHODS, local_binary_pattern
+from daemon.perception.texture import lbp
+from daemon.perception.texture.lbp import METHODS, local_binary_pattern
 
 
 def _far_minus_centre_and_sides():

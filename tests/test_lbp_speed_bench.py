@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bench.lbp_speed import _goals_met, measure
-from daemon.perception.lbp import METHODS
+from daemon.perception.texture.lbp import METHODS
 
 
 def test_measure_times_every_method_and_restores_opencv_threads():

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon import bag, rosmsg
-from sim.camera_defaults import TOP_HEIGHT_M
+from schemas import bag, rosmsg
+from schemas.camera import TOP_HEIGHT_M
 from tests.proc_helpers import REPO, free_port, sock_world_frames, sockd, stop
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network]
@@ -42,12 +42,12 @@ CAMERA = "top"
 N_FRAMES = 6
 FRAME_SEED = 5
 PX_PER_MM = 1.0  # the socks' scale in the frames; the camera info gives the daemon the same
-#: entities the live view must show (daemon/viz.py documents the layout) ...
+#: entities the live view must show (daemon/node/viz.py documents the layout) ...
 EXPECTED_ENTITIES = {f"/cameras/{CAMERA}/image{suffix}" for suffix in
                      ("", "/contours", "/model", "/landmarks", "/grasps")} | {f"/cameras/{CAMERA}/classification"}
 #: ... and at least one entity under each of these
 EXPECTED_PREFIXES = (f"/cameras/{CAMERA}/image/masks", f"/timings/{CAMERA}/")
-#: (name, origin) of views in the daemon's blueprint (daemon.viz.blueprint)
+#: (name, origin) of views in the daemon's blueprint (daemon.node.viz.blueprint)
 EXPECTED_VIEWS = {(f"camera {CAMERA}", f"cameras/{CAMERA}/image"), ("stage timings (ms)", "timings")}
 VIEWER_LOAD_TIMEOUT_S = 120  # the 43 MB wasm under the software rasteriser: 10-45 s here
 ENTITY_TIMEOUT_S = 90

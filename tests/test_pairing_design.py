@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.pairing import _symmetrised, chi2_rows, default_layout, sock_signature
-from daemon.perception.pairing_design import (
+from daemon.perception.pairing.core import _symmetrised, chi2_rows, default_layout, sock_signature
+from daemon.perception.pairing.design import (
     DESIGN_CUE_LENGTHS,
     DESIGN_CUES,
     MAX_PERIOD_MM,
@@ -161,7 +161,7 @@ def test_too_small_rejected():
 
 
 def _stitch_bin(period_mm: float) -> int:
-    from daemon.perception.pairing_design import MAX_STITCH_MM, MIN_STITCH_MM, N_STITCH_BINS
+    from daemon.perception.pairing.design import MAX_STITCH_MM, MIN_STITCH_MM, N_STITCH_BINS
 
     edges = np.linspace(np.log(MIN_STITCH_MM), np.log(MAX_STITCH_MM), N_STITCH_BINS + 1)
     return int(np.digitize(np.log(period_mm), edges) - 1)

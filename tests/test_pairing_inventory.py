@@ -9,9 +9,9 @@ import sqlite3
 import numpy as np
 import pytest
 
-from daemon.inventory import APPLICATION_ID, SCHEMA_VERSION, Inventory, InventoryError
-from daemon.perception.pairing import default_layout, load_pairing_model
-from daemon.perception.pairing_learn import mate_probability
+from daemon.node.inventory import APPLICATION_ID, SCHEMA_VERSION, Inventory, InventoryError
+from daemon.perception.pairing.core import default_layout, load_pairing_model
+from daemon.perception.pairing.learn import mate_probability
 
 
 def test_version_1_inventory_is_refused_with_the_reason(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from daemon.perception.pairing import (
+from daemon.perception.pairing.core import (
     SIGNATURE_VERSION,
     default_layout,
     load_pairing_model,
@@ -13,7 +13,7 @@ from daemon.perception.pairing import (
     match_socks,
     save_pairing_model,
 )
-from daemon.perception.pairing_learn import (
+from daemon.perception.pairing.learn import (
     cue_distances,
     fit_nonnegative_logistic,
     learn_cue_weights_logistic,
@@ -135,7 +135,7 @@ def test_shipped_model_matches_the_signature(tmp_path):
 def test_mode_weights_drop_a_cue_that_a_mode_change_scrambles():
     # two renders of one pool: in the second, cue micro_lbp of every sock is redrawn (what a
     # change of flat mode does to an orientation-bound cue); colour keeps identifying mates
-    from daemon.perception.pairing_learn import learn_mode_cue_weights
+    from daemon.perception.pairing.learn import learn_mode_cue_weights
 
     rng = np.random.default_rng(4)
     x, ids = _pool(rng, n_pairs=40, n_strays=10)

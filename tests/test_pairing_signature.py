@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.pairing import (
+from daemon.perception.pairing.core import (
     CUES,
     SIZE_SCALE_MM,
     chi2_rows,
@@ -104,9 +104,9 @@ def _real_singles():
     if not REAL.is_dir():
         pytest.skip(f"real sock photographs not found at {REAL}")
     try:
-        from daemon.perception.segmentation import segment_socks
+        from daemon.perception.segment.core import segment_socks
     except ImportError:
-        pytest.skip("daemon.perception.segmentation is not built yet")
+        pytest.skip("daemon.perception.segment.core is not built yet")
     files = sorted(REAL.glob("socks-colorful-*.jpg"))
     if not files:
         pytest.skip(f"no socks-colorful-*.jpg in {REAL}")
@@ -130,7 +130,7 @@ def test_real_single_socks_are_their_own_nearest_neighbours():
 
 
 def test_soft_hue_golden():
-    from daemon.perception.pairing import _soft_hue
+    from daemon.perception.pairing.core import _soft_hue
 
     h = np.zeros(20)
     h[0] = 0.6

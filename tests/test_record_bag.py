@@ -1,12 +1,12 @@
-"""daemon.bag: rosbag2/MCAP writing and reading, topic-to-key mapping (no network)."""
+"""schemas.bag: rosbag2/MCAP writing and reading, topic-to-key mapping (no network)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from daemon import bag, rosmsg
-from daemon.bag import BagError, TopicInfo
+from schemas import bag, rosmsg
+from schemas.bag import BagError, TopicInfo
 
 
 def _frames(n, *, h=24, w=32, t0_ns=1_700_000_000_000_000_000):
@@ -192,7 +192,7 @@ def test_configured_camera_keys_replace_the_defaults():
 
 
 def test_comparable_drops_only_what_varies_between_replays():
-    from daemon.replay_cli import comparable
+    from daemon.cli.replay import comparable
 
     msg = {"schema": "s", "camera": "top", "seq": 7, "stamp_ns": 5, "received_ns": 99,
            "timings_ms": {"total": 3.0}, "socks": [{"id": "top-7-0", "mode": "sideways"}]}
@@ -246,7 +246,7 @@ def test_recording_queue_is_bounded_in_bytes_and_finishes_after_a_disk_error(tmp
     import threading
     import time
 
-    from daemon.record_cli import _Recording
+    from daemon.cli.record import _Recording
 
     gate = threading.Event()
 

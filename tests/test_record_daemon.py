@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pytest
 
-from daemon import bag, net, rosmsg
-from daemon.replay_cli import comparable
-from sim.camera_defaults import TOP_HEIGHT_M
+from schemas import bag, net, rosmsg
+from daemon.cli.replay import comparable
+from schemas.camera import TOP_HEIGHT_M
 from tests.proc_helpers import finish, free_port, sock_world_frames, sockd, stop
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]
@@ -50,7 +50,7 @@ def write_robot_bag(path, *, n_frames: int) -> list[int]:
 @pytest.fixture
 def running_daemon(tmp_path):
     if not _daemon_available():
-        pytest.skip("sockd daemon is not part of this build (daemon.service_cli)")
+        pytest.skip("sockd daemon is not part of this build (daemon.cli.daemon)")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = sockd("daemon", "--listen", endpoint, "--rerun", "off", "--no-inventory")
     try:
@@ -70,7 +70,7 @@ def running_daemon(tmp_path):
 def _daemon_available() -> bool:
     import importlib.util
 
-    return importlib.util.find_spec("daemon.service_cli") is not None
+    return importlib.util.find_spec("daemon.cli.daemon") is not None
 
 
 def test_replaying_a_robot_bag_twice_gives_the_same_perception(running_daemon, tmp_path):

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from daemon import bag, net, rosmsg
+from schemas import bag, net, rosmsg
 
 from tests.proc_helpers import finish, free_port, sockd, stop, wait_matching
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from daemon import rosmsg
+from schemas import rosmsg
 
 
 @pytest.fixture

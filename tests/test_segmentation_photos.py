@@ -5,8 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.segment_sheet import complete_outlines, grow_into_light, local_sheet_score
-from daemon.perception.segmentation import (
+from daemon.perception.segment.sheet import complete_outlines, grow_into_light, local_sheet_score
+from daemon.perception.segment.core import (
     PHOTO_OPTIONS,
     estimate_px_per_mm,
     segment_socks,

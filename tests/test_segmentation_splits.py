@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.segmentation import (
+from daemon.perception.segment.core import (
     PHOTO_OPTIONS,
     bright_sock_cores,
     estimate_px_per_mm,
@@ -278,7 +278,7 @@ def test_green_striped_sock_on_the_green_cloth_is_one_region():
 
 
 def test_fragments_far_apart_or_too_big_together_stay_apart():
-    from daemon.perception.segmentation import merge_fragments
+    from daemon.perception.segment.core import merge_fragments
 
     labels = np.zeros((200, 600), np.int32)
     labels[50:110, 20:110] = 1     # 5400 px: a fragment

@@ -3,7 +3,7 @@
 The responder stands in for the daemon's wire behaviour only (perception messages, plan and pair
 replies). With perfect perception every scenario must complete, so the test checks that the
 executive, the planner and the outcome rules agree; the frames it receives must decode with
-``daemon.rosmsg`` and carry the intrinsics the simulator renders with.
+``schemas.rosmsg`` and carry the intrinsics the simulator renders with.
 """
 
 from __future__ import annotations
@@ -13,14 +13,13 @@ import socket
 import numpy as np
 import pytest
 
-zenoh = pytest.importorskip("zenoh")
-pytest.importorskip("pybullet")
+import zenoh
 
-from daemon import net
-from sim.bullet import BulletScene
+from schemas import net
+from sim.cell.bullet import BulletScene
 from sim.executive import Executive, swapped_ends
 from sim.oracle import OracleResponder
-from sim.looks import world_looks
+from sim.cell.looks import world_looks
 from sim.scenario import build_table, load_scenario
 
 pytestmark = pytest.mark.network
@@ -374,7 +373,7 @@ def test_flatten_grasps_turn_with_a_relayed_sock_and_follow_a_dragged_one():
         socks = [0]
 
         def apply(self, primitive, points, *, turn_rad):
-            from sim.rules import Outcome
+            from sim.cell.rules import Outcome
             return Outcome(primitive, True, "turned")
 
     exe.scene, exe.table = Scene(), Table()

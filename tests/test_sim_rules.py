@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.mesh import polygon_area, triangulate_polygon
-from sim.rules import Rules, SockLook, SockState, Table, frame_to_table, make_layout, pose_aligning
+from sim.cell.mesh import polygon_area, triangulate_polygon
+from sim.cell.rules import Rules, SockLook, SockState, Table, frame_to_table, make_layout, pose_aligning
 
 
 class Spec:
@@ -237,7 +237,7 @@ def test_relay_turns_the_sock_about_the_grasp_point_and_keeps_its_state():
 
 
 def test_deepest_point_of_an_l_shape_lies_in_its_wider_arm():
-    from sim.mesh import deepest_point
+    from sim.cell.mesh import deepest_point
 
     np.testing.assert_allclose(deepest_point([[0, 0], [10, 0], [10, 4], [0, 4]], cell=0.1), (5, 2), atol=0.15)
     # an L: a 10 x 2 bar and a 4 x 8 foot; the centroid-free answer sits in the foot
@@ -249,7 +249,7 @@ def test_deepest_point_of_an_l_shape_lies_in_its_wider_arm():
 
 
 def test_opening_rim_spans_the_cut_through_the_opening_landmark():
-    from sim.rules import opening_rim_mm
+    from sim.cell.rules import opening_rim_mm
 
     outline = np.array([[0, -45], [250, -45], [250, 45], [0, 45]], dtype=np.float64)
     np.testing.assert_allclose(opening_rim_mm(outline, (6.0, 0.0)), [[6, -39], [6, 39]])
@@ -262,7 +262,7 @@ def test_opening_rim_spans_the_cut_through_the_opening_landmark():
 
 
 def test_a_crowded_table_is_scattered_again_rather_than_overlapping():
-    from sim import rules as rules_mod
+    from sim.cell import rules as rules_mod
 
     n = 8
     calls = []

@@ -14,9 +14,6 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("zenoh")
-pytest.importorskip("pybullet")
-
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "tests" / "data" / "sim_one_pair.toml"
 
@@ -60,9 +57,9 @@ def test_short_scenario_completes_across_processes(tmp_path, extra):
     assert len(pids) == 2 + len(extra)
     assert all(_gone(pid) for pid in pids)
     if "--record" in extra:
-        from daemon.bag import read_bag
+        from schemas.bag import read_bag
 
-        from daemon.rosmsg import decode_image
+        from schemas.rosmsg import decode_image
 
         images = [decode_image(cdr) for t, _, _, cdr in read_bag(tmp_path / "camera.mcap")
                   if t.endswith("/image_raw")]

@@ -1,4 +1,4 @@
-"""``sockd dataset`` and ``bench.common.paper_dataset``: arguments, files, reuse."""
+"""``sockd dataset`` and ``daemon.training.datasets.paper_dataset``: arguments, files, reuse."""
 
 import json
 
@@ -40,7 +40,7 @@ def test_dataset_cli_odd_socks_is_a_clear_error(tmp_path, caplog):
 
 
 def test_paper_dataset_builds_once_and_reuses(tmp_path, monkeypatch):
-    from bench.common import paper_dataset
+    from daemon.training.datasets import paper_dataset
     from sim.world import dataset
     kw = dict(n_socks=2, seed=1, root=tmp_path, px_per_mm=0.6, size_wh=(480, 360), n_piles=0,
               pairing_set=False, workers=1)
@@ -57,7 +57,7 @@ def test_paper_dataset_builds_once_and_reuses(tmp_path, monkeypatch):
 
 
 def test_paper_dataset_refuses_to_overwrite_a_newer_world(tmp_path, monkeypatch):
-    from bench.common import paper_dataset
+    from daemon.training.datasets import paper_dataset
     from sim.world import dataset
     kw = dict(n_socks=2, seed=1, root=tmp_path, px_per_mm=0.6, size_wh=(480, 360), n_piles=0,
               pairing_set=False, workers=1)

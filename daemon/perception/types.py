@@ -6,8 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-MODES = ("sideways", "heel_up", "heel_down", "bunched")
-LANDMARK_NAMES = ("opening", "heel", "toe")
+from schemas.vocab import LANDMARK_NAMES, MODES  # noqa: F401  (re-exported for the core)
 
 
 @dataclass(frozen=True)

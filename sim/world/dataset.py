@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -28,11 +27,11 @@ from sim.world.geometry import MODES
 from sim.world.render import frame_outline_mm, render_sock, sock_layout
 from sim.world.scene import BACKGROUNDS, Scene, compose_scene, rotation_that_fits
 from sim.world.specs import SockSpec, sample_sock_specs
+from schemas.vocab import FLAT_MODES
 
 #: bump whenever a change to the generator changes its images
 GENERATOR_VERSION = "sockd-world-1.6"
 SETS = ("paper", "pairing", "piles")
-FLAT_MODES = ("sideways", "heel_up", "heel_down")
 _SET_CODES = {name: k for k, name in enumerate(SETS)}
 _THUMB_WH = (160, 120)
 _PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1]
@@ -233,7 +232,7 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
 
 def dataset_params(*, n_socks, seed, px_per_mm, n_strays, size_wh, difficulty, pairing_set,
                    n_piles, piles_px_per_mm, pile_socks) -> dict:
-    """The parameters that define a data set (compared by ``bench.common.paper_dataset``)."""
+    """The parameters that define a data set (compared by ``daemon.training.datasets.paper_dataset``)."""
     return {"n_socks": int(n_socks), "seed": int(seed), "px_per_mm": float(px_per_mm),
             "n_strays": int(n_strays), "size_wh": [int(v) for v in size_wh],
             "difficulty": difficulty.to_json(), "pairing_set": bool(pairing_set),

@@ -164,6 +164,13 @@ class WorldDifficulty:
         """The knobs as a JSON-ready dict (tuples become lists)."""
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
+    def digest(self) -> str:
+        """SHA-256 (hex) of the knobs: names a world, its data sets and the models made from it."""
+        import hashlib
+        import json
+
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()
+
     @classmethod
     def from_json(cls, data: dict) -> "WorldDifficulty":
         """Inverse of :meth:`to_json`; unknown keys raise ``ValueError``."""

@@ -22,8 +22,8 @@ import numpy as np
 
 from sim.world.specs import SockShape
 
-MODES = ("sideways", "heel_up", "heel_down", "bunched")
-LANDMARK_NAMES = ("opening", "heel", "toe")
+from schemas.vocab import LANDMARK_NAMES, MODES  # noqa: F401  (re-exported by sim.world)
+
 
 #: landmarks sit this far inside the sock's edge (so a gripper aiming at them lands on cloth)
 LANDMARK_INSET_MM = 6.0

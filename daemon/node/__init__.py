@@ -1,0 +1,1 @@
+"""The running daemon: receive frames and requests, call the pure core, send results."""

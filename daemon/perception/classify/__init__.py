@@ -1,0 +1,1 @@
+"""Inside-out and bunched classifiers and the SVMs behind them."""

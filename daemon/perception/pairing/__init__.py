@@ -1,0 +1,1 @@
+"""Pairing signatures, matching (greedy and certified optimal), strays."""

@@ -1,0 +1,1295 @@
+"""Sock pairing: signatures, chi-squared distances, greedy and certified-optimal matching, strays.
+
+The signature of a flat, rightside-out sock stacks four cues, each normalised on its own
+(paper Sec. V-D): micro texture (LBP histogram of the sock), macro texture (LBP histogram of the
+image downscaled by two), colour (19 hue bins + 1 non-colour bin) and size (length and width of
+the sock's minimum-area rectangle, in millimetres divided by :data:`SIZE_SCALE_MM`). The distance
+between two socks is the sum over cues of ``w_cue * chi2(x_cue, y_cue)`` with
+``chi2(x, y) = sum (x_i - y_i)^2 / (x_i + y_i)`` (0/0 = 0). Because chi2 is homogeneous of degree
+one, the weighted sum equals plain chi2 on the stacked signature with each cue block multiplied by
+its weight: that is how the matching code evaluates it.
+
+Optimal matching at scale (:func:`min_cost_perfect_matching`)
+-------------------------------------------------------------
+Exact minimum-cost perfect matching on the complete graph costs O(n^3) (blossom) and needs all
+n^2 costs. We instead certify optimality with an LP dual bound and only evaluate the costs that
+can matter:
+
+1. *Candidates.* For chi2 costs, the squared Hellinger distance ``h(x, y) = ||sqrt x - sqrt y||^2``
+   is a lower bound: ``(a-b)^2/(a+b) = (sqrt a - sqrt b)^2 (sqrt a + sqrt b)^2/(a+b)`` and
+   ``(sqrt a + sqrt b)^2 >= a + b``, so ``h <= chi2 <= 2h``. ``h`` is a squared Euclidean distance,
+   so it comes from one matrix product. Each sock gets its ``k`` nearest neighbours under ``h`` as
+   candidate edges (symmetrised); their exact chi2 costs are computed.
+2. *Lower bound.* The assignment problem on the symmetric cost matrix (the bipartite double cover,
+   diagonal forbidden) is solved on the candidate edges (``scipy``'s LAPJVsp). Its duals ``u, v``
+   come from shortest paths in the residual graph; ``y_i = (u_i + v_i) / 2`` is then a feasible dual
+   of the fractional perfect-matching LP on the candidate graph: every edge has reduced cost
+   ``r_ij = c_ij - y_i - y_j >= 0``, and ``sum(y)`` is a lower bound on the cost of every perfect
+   matching, because ``cost(M) = sum(y) + sum_{e in M} r_e``.
+3. *Full-graph feasibility.* All n^2 pairs are swept in blocks with the Hellinger bound: a pruned
+   pair with ``h_ij - y_i - y_j >= 0`` has ``r_ij >= 0``. Pairs where the bound cannot show this get
+   their exact cost; any with ``r_ij < 0`` join the candidates and step 2 repeats (column
+   generation). After this, ``sum(y)`` bounds every perfect matching of the FULL graph.
+4. *Gap and relevant edges.* An initial perfect matching ``M0`` is built from the assignment's
+   2-cycles plus a matching of the nodes left in longer cycles. ``g = cost(M0) - sum(y)``. If
+   ``g = 0`` (the assignment is all 2-cycles), ``M0`` is optimal. Otherwise any matching at least
+   as good as ``M0`` uses only edges with ``r_e <= g`` (its reduced costs sum to at most ``g`` and
+   all are ``>= 0``). The same sweep as in step 3 collects every such edge (exact costs); ``M0``
+   lies in this relevant graph, so each connected component has a perfect matching, and an exact
+   solver on each component gives the optimum of the full graph: the 0/1 program (degree = 1 per
+   node) solved by HiGHS branch and cut with a zero gap (``scipy.optimize.milp``), several times
+   faster than networkx's blossom, which stays the independent reference in tests and benchmark.
+
+The result carries ``certified=True`` with the lower bound it was proved against; floating-point
+comparisons use a relative tolerance of 1e-9, so the certified cost is within ``n * 1e-9 * c_max``
+of the exact optimum.
+
+Strays
+------
+``stray_cost=s`` means a sock may stay unpaired at a cost of ``s / 2`` (a pair costing more than
+``s`` is worth less than two strays). For the optimal method this is solved exactly by capping
+edge costs at ``s`` and declaring capped pairs strays; greedy simply stops at the first pair costing
+more than ``s`` (paper: accept pairs best-first until the threshold). The shipped ``s`` is learned
+by :func:`learn_stray_cost` (see there).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from daemon.perception.checks import check_mask, check_positive, check_rgb
+from daemon.perception.pairing.design import DESIGN_CUE_LENGTHS, DESIGN_CUES, design_cues
+from daemon.perception.texture.color import N_BINS as N_COLOR_BINS
+from daemon.perception.texture.color import hue_histogram
+from daemon.perception.texture.lbp import N_BINS as LBP_BINS
+from daemon.perception.texture.lbp import lbp_histogram, local_binary_pattern
+from daemon.perception.texture.patches import outer_border_points
+from schemas.vocab import FLAT_MODES
+
+#: the paper's four cues (Table IV), first in the signature
+PAPER_CUES = ("micro_lbp", "macro_lbp", "color", "size")
+#: cue names in signature order: the paper's, then the design cues of
+#: :mod:`daemon.perception.pairing.design` (colour bands, stripe and pattern spectra, pattern-scale
+#: LBP, shape)
+CUES = PAPER_CUES + DESIGN_CUES
+
+#: version of the signature layout (stored by the inventory; bump when the layout changes)
+SIGNATURE_VERSION = 2
+
+#: size cue unit: millimetres per signature unit (a 250 mm sock becomes 2.5)
+SIZE_SCALE_MM = 100.0
+
+#: socks are resampled to this scale before the texture cues (pose- and zoom-stable LBP)
+CANONICAL_PX_PER_MM = 2.0
+
+#: LBP method of the texture cues (scikit-image's 8-bit operator, radius 1, 256 bins)
+LBP_METHOD = "default"
+
+#: fewest mask pixels (after resampling and erosion) a signature accepts
+MIN_SIGNATURE_PIXELS = 50
+
+#: relative tolerance used in the optimality certificate
+_REL_TOL = 1e-9
+
+#: default number of nearest-neighbour candidates per sock
+DEFAULT_K = 8
+
+#: up to this many socks the assignment bound is solved densely (scipy's linear_sum_assignment)
+_DENSE_ASSIGNMENT_MAX = 2000
+
+#: the matching cost of a pair is its weighted chi2 raised to this power. chi2 is a *squared*
+#: distance (its square root, the triangular discrimination's root, is a metric), and a sum of
+#: squared distances trades one true pair of mates that differ a little more than most for two
+#: wrong pairs of medium distance (world 1.5 test pool: two pairs of look-alike designs,
+#: 2.33 + 3.55 = 5.88 against 3.36 + 2.49 = 5.85, swapped at n = 20..100 while greedy kept
+#: them; their square roots sum to 3.4105 against 3.4110). The learned model is calibrated in
+#: these units (``pairing_learn``), so ``stray_cost``, ``Pair.cost`` and the confidence are too.
+COST_POWER = 0.5
+
+
+def check_cost_power(power) -> float:
+    """``power`` as a float in (0, 1] (a concave increasing transform keeps the lower bounds)."""
+    p = float(power)
+    if not (0.0 < p <= 1.0):
+        raise ValueError(f"cost power must lie in (0, 1] (1: plain chi2, {COST_POWER}: its "
+                         f"square root), got {power}")
+    return p
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One accepted pair of socks.
+
+    ``i < j`` index the input signatures; ``cost`` is their distance; ``confidence`` in [0, 1]:
+    with a learned model (``match_socks(confidence_intercept=b)``, cost in logit units) the mate
+    probability ``sigmoid(b - cost)`` (see :mod:`daemon.perception.pairing.learn`); without one,
+    the ratio margin ``1 - cost / alternative``, where ``alternative`` is the cheapest pairing of
+    either sock with any third sock (1: no rival is close; 0: a rival is as close as the mate).
+    """
+
+    i: int
+    j: int
+    cost: float
+    confidence: float
+
+
+@dataclass(frozen=True)
+class Matching:
+    """Result of :func:`match_socks`.
+
+    Attributes
+    ----------
+    pairs : tuple of Pair, sorted by cost (best first)
+    strays : tuple of int, indices left unpaired, ascending
+    total_cost : float, sum of the accepted pairs' costs
+    method : "greedy" or "optimal"
+    certified : True when the optimal method proved its matching optimal (see module docstring)
+    lower_bound : float, the dual bound it was proved against (nan for greedy)
+    """
+
+    pairs: tuple[Pair, ...]
+    strays: tuple[int, ...]
+    total_cost: float
+    method: str
+    certified: bool = False
+    lower_bound: float = float("nan")
+    stats: dict = field(default_factory=dict, compare=False)
+
+    def partner_of(self) -> dict[int, int]:
+        """Map each paired index to its partner."""
+        out = {}
+        for p in self.pairs:
+            out[p.i] = p.j
+            out[p.j] = p.i
+        return out
+
+
+@dataclass(frozen=True)
+class PerfectMatching:
+    """Result of :func:`min_cost_perfect_matching`: ``mates[i]`` is i's partner (-1: none)."""
+
+    mates: np.ndarray
+    total_cost: float
+    certified: bool
+    lower_bound: float
+    stats: dict
+
+
+# --------------------------------------------------------------------------------------------
+# Signature layout and distances
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SignatureLayout:
+    """Where each cue lies in a stacked signature: ``slices[cue] -> slice``."""
+
+    slices: dict
+
+    @property
+    def length(self) -> int:
+        return max(s.stop for s in self.slices.values())
+
+    def weight_vector(self, cue_weights: dict | None) -> np.ndarray:
+        """(D,) float64 per-element weights from per-cue weights (missing cues weigh 1)."""
+        w = np.ones(self.length, dtype=np.float64)
+        for cue, weight in (cue_weights or {}).items():
+            if cue not in self.slices:
+                raise ValueError(f"unknown cue {cue!r}; known cues are {list(self.slices)}")
+            if not np.isfinite(weight) or weight < 0:
+                raise ValueError(f"cue weight for {cue!r} must be finite and >= 0, got {weight}")
+            w[self.slices[cue]] = weight
+        return w
+
+    def only(self, cue: str) -> dict:
+        """Cue weights that keep one cue and zero the others (pairing by a single cue)."""
+        if cue not in self.slices:
+            raise ValueError(f"unknown cue {cue!r}; known cues are {list(self.slices)}")
+        return {c: (1.0 if c == cue else 0.0) for c in self.slices}
+
+
+def make_layout(n_lbp_bins: int, n_color_bins: int = 20, *,
+                design_lengths: dict | None = None) -> SignatureLayout:
+    """Signature layout: the paper's cues for LBP histograms of ``n_lbp_bins`` bins and a colour
+    histogram of ``n_color_bins``, then the design cues ``{cue: length}`` in order (None: none,
+    the paper's layout alone)."""
+    if n_lbp_bins < 1 or n_color_bins < 1:
+        raise ValueError(f"bin counts must be >= 1, got lbp={n_lbp_bins}, color={n_color_bins}")
+    a = n_lbp_bins
+    b = 2 * n_lbp_bins
+    c = b + n_color_bins
+    slices = {"micro_lbp": slice(0, a), "macro_lbp": slice(a, b),
+              "color": slice(b, c), "size": slice(c, c + 2)}
+    start = c + 2
+    for cue, length in (design_lengths or {}).items():
+        if cue in slices or length < 1:
+            raise ValueError(f"design cue {cue!r} needs a new name and length >= 1, got {length}")
+        slices[cue] = slice(start, start + int(length))
+        start += int(length)
+    return SignatureLayout(slices)
+
+
+def validate_signatures(signatures, *, length: int | None = None) -> np.ndarray:
+    """Check an (n, D) array of signatures; return it as C-contiguous float64.
+
+    Raises ValueError on a wrong shape or length, non-finite or negative values.
+    """
+    x = np.asarray(signatures, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"signatures must be a 2-D (n_socks, D) array, got shape {x.shape}")
+    if length is not None and x.shape[1] != length:
+        raise ValueError(f"signatures must have length {length}, got {x.shape[1]}")
+    if x.shape[1] == 0:
+        raise ValueError("signatures must have at least one element each, got length 0")
+    bad = ~np.isfinite(x).all(axis=1)
+    if bad.any():
+        raise ValueError(f"signatures must be finite; rows {np.flatnonzero(bad)[:10].tolist()} "
+                         "hold NaN or inf")
+    neg = (x < 0).any(axis=1)
+    if neg.any():
+        raise ValueError(f"signatures must be non-negative (histograms, sizes); rows "
+                         f"{np.flatnonzero(neg)[:10].tolist()} hold negative values")
+    return np.ascontiguousarray(x)
+
+
+def chi2_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Chi-squared distance between matching rows: (E, D), (E, D) -> (E,) float64, 0/0 = 0."""
+    s = x + y
+    d = x - y
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.where(s > 0, d * d / np.where(s > 0, s, 1.0), 0.0)
+    return q.sum(axis=1)
+
+
+def _edge_costs(x: np.ndarray, rows: np.ndarray, cols: np.ndarray, *, chunk: int = 20000):
+    """Exact chi2 of the pairs (rows[e], cols[e]) of signatures ``x``, in chunks."""
+    out = np.empty(len(rows), dtype=np.float64)
+    for s in range(0, len(rows), chunk):
+        out[s:s + chunk] = chi2_rows(x[rows[s:s + chunk]], x[cols[s:s + chunk]])
+    return out
+
+
+def pairwise_chi2(x: np.ndarray, *, block_rows: int = 64) -> np.ndarray:
+    """Dense (n, n) chi2 distance matrix of the rows of ``x`` (n, D), diagonal 0. O(n^2 D)."""
+    x = validate_signatures(x)
+    n = len(x)
+    out = np.zeros((n, n), dtype=np.float64)
+    for s in range(0, n, block_rows):
+        a = x[s:s + block_rows, None, :]
+        ssum = a + x[None, :, :]
+        d = a - x[None, :, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = np.where(ssum > 0, d * d / np.where(ssum > 0, ssum, 1.0), 0.0)
+        out[s:s + block_rows] = q.sum(axis=2)
+    np.fill_diagonal(out, 0.0)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Cost oracles: exact costs of chosen pairs, and cheap lower bounds of all pairs by blocks
+# --------------------------------------------------------------------------------------------
+
+
+class _Chi2Oracle:
+    """Costs ``chi2(x_i, x_j) ** power`` of weighted signatures, capped at ``cap``; their lower
+    bound ``h ** power`` from the Hellinger distance by GEMM (valid: ``t -> t ** power`` is
+    increasing).
+
+    With ``cross`` = ``(x_cross, labels)``, a pair whose labels differ (or either is negative)
+    is costed on ``x_cross`` instead (the same socks under the cross-mode cue weights): two
+    weightings, two GEMMs per block, each pair's bound taken from its own weighting.
+    """
+
+    def __init__(self, x: np.ndarray, cap: float | None, power: float = 1.0, cross=None):
+        self.x = x
+        self.n = len(x)
+        self.cap = cap
+        self.power = float(power)
+        self.root = np.sqrt(x)
+        self.sq = x.sum(axis=1)  # = ||sqrt x||^2
+        self.cross = None
+        if cross is not None:
+            xc, labels = cross
+            self.cross = (xc, np.sqrt(xc), xc.sum(axis=1), np.asarray(labels, dtype=np.int64))
+
+    def _same(self, rows, cols):
+        labels = self.cross[3]
+        a, b = labels[rows], labels[cols]
+        return (a == b) & (a >= 0)
+
+    def exact(self, rows, cols):
+        rows = np.asarray(rows)
+        cols = np.asarray(cols)
+        if self.cross is None:
+            c = _edge_costs(self.x, rows, cols)
+        else:
+            same = self._same(rows, cols)
+            c = np.empty(len(rows), dtype=np.float64)
+            c[same] = _edge_costs(self.x, rows[same], cols[same])
+            c[~same] = _edge_costs(self.cross[0], rows[~same], cols[~same])
+        if self.power != 1.0:
+            c = c ** self.power
+        return c if self.cap is None else np.minimum(c, self.cap)
+
+    def _hellinger_block(self, root, sq, start, stop):
+        # ||sqrt a - sqrt b||^2 = sum a + sum b - 2 sqrt(a).sqrt(b)
+        g = root[start:stop] @ root.T
+        lb = sq[start:stop, None] + sq[None, :] - 2.0 * g
+        np.maximum(lb, 0.0, out=lb)
+        # the GEMM loses a little precision: shrink so it stays a valid lower bound
+        lb *= (1.0 - 1e-9)
+        lb -= 1e-12 * (sq[start:stop, None] + sq[None, :])
+        return lb
+
+    def lower_bound_block(self, start: int, stop: int) -> np.ndarray:
+        lb = self._hellinger_block(self.root, self.sq, start, stop)
+        if self.cross is not None:
+            labels = self.cross[3]
+            a = labels[start:stop, None]
+            same = (a == labels[None, :]) & (a >= 0)
+            if not same.all():
+                lbc = self._hellinger_block(self.cross[1], self.cross[2], start, stop)
+                np.copyto(lb, lbc, where=~same)
+        if self.power != 1.0:
+            np.maximum(lb, 0.0, out=lb)
+            lb **= self.power
+        if self.cap is not None:
+            np.minimum(lb, self.cap, out=lb)
+        return lb
+
+
+class _DenseOracle:
+    """Costs from a dense symmetric matrix (tests, small instances); the bound is exact."""
+
+    def __init__(self, cost: np.ndarray):
+        self.c = cost
+        self.n = len(cost)
+
+    def exact(self, rows, cols):
+        return self.c[rows, cols]
+
+    def lower_bound_block(self, start, stop):
+        return self.c[start:stop].copy()
+
+
+# --------------------------------------------------------------------------------------------
+# Greedy
+# --------------------------------------------------------------------------------------------
+
+
+def greedy_matching(cost: np.ndarray, *, stray_cost: float | None = None) -> list[tuple[int, int]]:
+    """Greedy pairing on a dense symmetric (n, n) cost matrix: best pair first, remove both.
+
+    Stops when no pair is left or the next pair costs more than ``stray_cost``. Ties go to the
+    lower index pair (deterministic). Returns ``[(i, j), ...]`` with ``i < j`` in acceptance order.
+    """
+    c = np.asarray(cost, dtype=np.float64)
+    n = len(c)
+    iu, ju = np.triu_indices(n, k=1)
+    w = c[iu, ju]
+    order = np.lexsort((ju, iu, w))
+    alive = np.ones(n, dtype=bool)
+    out = []
+    for e in order:
+        i, j = int(iu[e]), int(ju[e])
+        if not (alive[i] and alive[j]):
+            continue
+        if stray_cost is not None and w[e] > stray_cost:
+            break
+        alive[i] = alive[j] = False
+        out.append((i, j))
+        if len(out) == n // 2:
+            break
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Exact reference (networkx blossom on the full graph)
+# --------------------------------------------------------------------------------------------
+
+
+def _blossom_min_cost_perfect(n_nodes: int, rows, cols, costs) -> np.ndarray:
+    """Exact min-cost perfect matching with networkx on the given edges: mates (n_nodes,) int.
+
+    Raises ValueError when the graph has no perfect matching.
+    """
+    import networkx as nx  # imported lazily: only small residual problems need it
+
+    g = nx.Graph()
+    g.add_nodes_from(range(n_nodes))
+    big = 1.0 + (float(np.max(costs)) if len(costs) else 0.0)
+    # maxcardinality + weight (big - c): perfect first, then minimum total cost
+    g.add_weighted_edges_from((int(a), int(b), big - float(w)) for a, b, w in zip(rows, cols, costs))
+    m = nx.max_weight_matching(g, maxcardinality=True)
+    mates = np.full(n_nodes, -1, dtype=np.int64)
+    for a, b in m:
+        mates[a] = b
+        mates[b] = a
+    if (mates < 0).any():
+        raise ValueError("graph has no perfect matching")
+    return mates
+
+
+def exact_perfect_matching_networkx(cost: np.ndarray) -> tuple[np.ndarray, float]:
+    """Reference: exact min-cost perfect matching of the complete graph with networkx blossom.
+
+    ``cost`` is a dense symmetric (n, n) matrix with n even. O(n^3): fine to ~300 nodes.
+    Returns ``(mates, total_cost)``.
+    """
+    c = np.asarray(cost, dtype=np.float64)
+    n = len(c)
+    if n % 2:
+        raise ValueError(f"a perfect matching needs an even node count, got {n}")
+    iu, ju = np.triu_indices(n, k=1)
+    mates = _blossom_min_cost_perfect(n, iu, ju, c[iu, ju])
+    return mates, float(sum(c[i, mates[i]] for i in range(n) if i < mates[i]))
+
+
+# --------------------------------------------------------------------------------------------
+# Certified optimal perfect matching
+# --------------------------------------------------------------------------------------------
+
+
+def _knn_candidates(oracle, k: int, block_rows: int):
+    """Each node's k nearest neighbours under the oracle's lower bound: (rows, cols), i != j."""
+    n = oracle.n
+    rows, cols = [], []
+    for s in range(0, n, block_rows):
+        lb = oracle.lower_bound_block(s, min(n, s + block_rows))
+        idx = np.arange(s, min(n, s + block_rows))
+        lb[idx - s, idx] = np.inf
+        kk = min(k, n - 1)
+        nn = np.argpartition(lb, kk - 1, axis=1)[:, :kk]
+        rows.append(np.repeat(idx, kk))
+        cols.append(nn.ravel())
+    return np.concatenate(rows), np.concatenate(cols)
+
+
+def _assignment_with_duals(n: int, rows, cols, costs):
+    """Min-cost assignment on the symmetric sparse graph (both directions) and its duals.
+
+    Returns ``(sigma, y)`` with ``sigma[i]`` the column assigned to row i and ``y`` (n,) the
+    symmetrised duals (``c_ij - y_i - y_j >= 0`` on every given edge, up to rounding).
+    Raises ValueError when no full assignment exists on these edges.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    r = np.concatenate([rows, cols])
+    c = np.concatenate([cols, rows])
+    w = np.concatenate([costs, costs])
+    # +1 offset: the sparse solver reads explicit zeros as missing edges; every full
+    # assignment has n edges, so a constant offset does not change the optimum
+    # the edges come as unique pairs i < j, so (r, c) has no duplicates
+    order = np.argsort(r * n + c)
+    r, c, w = r[order], c[order], w[order]
+    uk = r * n + c
+    if n <= _DENSE_ASSIGNMENT_MAX:
+        # dense LAPJV: scipy's sparse LAPJVsp was seen to loop forever on some candidate graphs
+        # of 130 socks (design-cue signatures, world 1.5); a missing edge costs more than any
+        # assignment made of real edges
+        from scipy.optimize import linear_sum_assignment
+
+        big = (float(np.max(w)) + 1.0) * (n + 1) if len(w) else 1.0
+        dense = np.full((n, n), big)
+        dense[r, c] = w
+        rows_a, cols_a = linear_sum_assignment(dense)
+        sigma = np.asarray(cols_a[np.argsort(rows_a)], dtype=np.int64)
+        if (dense[np.arange(n), sigma] >= big).any():
+            raise ValueError("the candidate graph has no full assignment")
+    else:
+        a = csr_matrix((w + 1.0, (r, c)), shape=(n, n))
+        _, sigma = min_weight_full_bipartite_matching(a)
+        sigma = np.asarray(sigma, dtype=np.int64)
+    # duals by shortest paths in the residual graph: forward row i -> col j (c_ij) on every edge,
+    # backward col sigma(i) -> row i (-c_i,sigma(i)); all distances start at 0 (super source)
+    match_cost = np.empty(n)
+    pos = np.searchsorted(uk, np.arange(n) * n + sigma)
+    match_cost[:] = w[pos]
+    d_row = np.zeros(n)
+    d_col = np.zeros(n)
+    scale = max(1.0, float(np.max(np.abs(w))) if len(w) else 1.0)
+    eps = 1e-13 * scale
+    for _ in range(2 * n + 2):
+        cand = d_row[r] + w
+        new_col = d_col.copy()
+        np.minimum.at(new_col, c, cand)
+        new_row = np.minimum(d_row, new_col[sigma] - match_cost)
+        changed = (new_col < d_col - eps).any() or (new_row < d_row - eps).any()
+        d_col, d_row = new_col, new_row
+        if not changed:
+            break
+    else:
+        raise RuntimeError("residual graph kept relaxing: assignment not optimal (rounding?)")
+    u = -d_row
+    v = d_col
+    y = 0.5 * (u + v)
+    return sigma, y
+
+
+def _initial_matching(n: int, sigma: np.ndarray, oracle) -> np.ndarray:
+    """A perfect matching from the assignment: its 2-cycles, then the rest matched exactly
+    (small) or greedily (large) on exact costs."""
+    mates = np.full(n, -1, dtype=np.int64)
+    idx = np.arange(n)
+    two = sigma[sigma] == idx
+    mates[two] = sigma[two]
+    rest = np.flatnonzero(~two)
+    if 0 < len(rest) <= 1500:
+        ri, rj = np.triu_indices(len(rest), k=1)
+        cw = oracle.exact(rest[ri], rest[rj])
+        if len(rest) <= 120:
+            sub = _blossom_min_cost_perfect(len(rest), ri, rj, cw)
+            mates[rest] = rest[sub]
+        else:
+            dense = np.zeros((len(rest), len(rest)))
+            dense[ri, rj] = cw
+            dense[rj, ri] = cw
+            for a, b in greedy_matching(dense):
+                mates[rest[a]] = rest[b]
+                mates[rest[b]] = rest[a]
+    elif len(rest):
+        # very many: any perfect matching is a valid start (only the gap, hence speed, suffers);
+        # keep each cycle's alternate edges where the cycle is even, pair leftovers in order
+        for i in rest:
+            j = sigma[i]
+            if mates[i] < 0 and mates[j] < 0 and i != j:
+                mates[i], mates[j] = j, i
+        left = np.flatnonzero(mates < 0)
+        mates[left[0::2]] = left[1::2]
+        mates[left[1::2]] = left[0::2]
+    return mates
+
+
+def _sweep(oracle, y: np.ndarray, threshold: float, known: set | np.ndarray, block_rows: int):
+    """Every pair i < j whose lower-bounded reduced cost is below ``threshold`` and whose exact
+    cost is not yet known: (rows, cols)."""
+    n = oracle.n
+    rows, cols = [], []
+    for s in range(0, n, block_rows):
+        e = min(n, s + block_rows)
+        lb = oracle.lower_bound_block(s, e)
+        red = lb - y[s:e, None] - y[None, :]
+        bi, bj = np.nonzero(red < threshold)
+        bi = bi + s
+        keep = bi < bj
+        bi, bj = bi[keep], bj[keep]
+        if len(bi):
+            rows.append(bi)
+            cols.append(bj)
+    if not rows:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    keys = r * n + c
+    new = ~np.isin(keys, known)
+    return r[new], c[new]
+
+
+def _perfect_matching_core(oracle, *, k: int = DEFAULT_K, block_rows: int = 1024,
+                           max_rounds: int = 20) -> PerfectMatching:
+    n = oracle.n
+    if n % 2:
+        raise ValueError(f"internal: needs an even node count, got {n}")
+    stats = {"n": n, "k": k, "rounds": 0, "candidate_edges": 0, "swept_exact": 0,
+             "relevant_edges": 0, "largest_component": 2, "assignment_two_cycles": True}
+    if n == 0:
+        return PerfectMatching(np.empty(0, np.int64), 0.0, True, 0.0, stats)
+    r, c = _knn_candidates(oracle, k, block_rows)
+    r, c = np.minimum(r, c), np.maximum(r, c)
+    keys = np.unique(r * n + c)
+    kk = k
+    for rnd in range(max_rounds):
+        stats["rounds"] = rnd + 1
+        er, ec = keys // n, keys % n
+        ew = oracle.exact(er, ec)
+        try:
+            sigma, y = _assignment_with_duals(n, er, ec, ew)
+        except ValueError:
+            # the candidate graph has no full assignment: widen it
+            kk = min(n - 1, 2 * kk)
+            r2, c2 = _knn_candidates(oracle, kk, block_rows)
+            keys = np.union1d(keys, np.minimum(r2, c2) * n + np.maximum(r2, c2))
+            continue
+        scale = max(1.0, float(np.max(ew)) if len(ew) else 1.0)
+        tol = _REL_TOL * scale
+        red_known = ew - y[er] - y[ec]
+        if (red_known < -tol).any():
+            raise RuntimeError(f"dual infeasible on candidate edges by {-red_known.min():.3g}")
+        mates0 = _initial_matching(n, sigma, oracle)
+        lower = float(np.sum(y))
+        half = np.flatnonzero(np.arange(n) < mates0)
+        cost0 = float(np.sum(oracle.exact(half, mates0[half])))
+        gap = max(0.0, cost0 - lower)
+        # sweep: edges that could violate dual feasibility or lie in the relevant graph
+        sr, sc = _sweep(oracle, y, gap + tol, keys, block_rows)
+        stats["swept_exact"] += len(sr)
+        sw = oracle.exact(sr, sc) if len(sr) else np.empty(0)
+        red_s = sw - y[sr] - y[sc]
+        if (red_s < -tol).any():
+            # dual infeasible on the full graph: add those edges and solve again
+            viol = red_s < -tol
+            keys = np.union1d(keys, sr[viol] * n + sc[viol])
+            continue
+        stats["candidate_edges"] = len(keys)
+        stats["assignment_two_cycles"] = bool(np.all(sigma[sigma] == np.arange(n)))
+        if gap <= tol:
+            return PerfectMatching(mates0, cost0, True, lower, stats)
+        # relevant graph: exact-cost edges with reduced cost <= gap
+        keep_k = red_known <= gap + tol
+        keep_s = red_s <= gap + tol
+        gr = np.concatenate([er[keep_k], sr[keep_s]])
+        gc = np.concatenate([ec[keep_k], sc[keep_s]])
+        gw = np.concatenate([ew[keep_k], sw[keep_s]])
+        # M0's own edges have reduced cost <= gap; add them explicitly against rounding
+        gr = np.concatenate([gr, half])
+        gc = np.concatenate([gc, mates0[half]])
+        gw = np.concatenate([gw, oracle.exact(half, mates0[half])])
+        stats["relevant_edges"] = len(gr)
+        mates = _solve_components(n, gr, gc, gw, mates0, stats)
+        total = float(np.sum(oracle.exact(half_of(mates), mates[half_of(mates)])))
+        return PerfectMatching(mates, total, True, lower, stats)
+    raise RuntimeError(f"no certificate after {max_rounds} rounds of column generation")
+
+
+def half_of(mates: np.ndarray) -> np.ndarray:
+    """Indices i with i < mates[i] (one end of each matched pair)."""
+    return np.flatnonzero(np.arange(len(mates)) < mates)
+
+
+def _milp_min_cost_perfect(n_nodes: int, rows, cols, costs) -> np.ndarray:
+    """Exact min-cost perfect matching on the given edges as a 0/1 program (HiGHS branch and
+    cut, zero optimality gap): mates (n_nodes,) int. Raises ValueError when infeasible."""
+    from scipy.optimize import Bounds, LinearConstraint, milp
+    from scipy.sparse import csr_matrix
+
+    e = len(rows)
+    inc = csr_matrix((np.ones(2 * e), (np.concatenate([rows, cols]),
+                                       np.concatenate([np.arange(e), np.arange(e)]))),
+                     shape=(n_nodes, e))
+    res = milp(np.asarray(costs, dtype=np.float64), constraints=LinearConstraint(inc, 1, 1),
+               integrality=np.ones(e), bounds=Bounds(0, 1),
+               options={"mip_rel_gap": 0.0, "presolve": True})
+    if res.status != 0 or res.x is None:
+        raise ValueError(f"no perfect matching found on this graph ({res.message})")
+    take = res.x > 0.5
+    mates = np.full(n_nodes, -1, dtype=np.int64)
+    mates[rows[take]] = cols[take]
+    mates[cols[take]] = rows[take]
+    if (mates < 0).any() or np.abs(res.x - take).max() > 1e-6:
+        raise ValueError("the 0/1 program returned a fractional or imperfect matching")
+    return mates
+
+
+def _solve_components(n, gr, gc, gw, mates0, stats) -> np.ndarray:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    adj = coo_matrix((np.ones(len(gr)), (gr, gc)), shape=(n, n))
+    n_comp, label = connected_components(adj, directed=False)
+    mates = mates0.copy()
+    sizes = np.bincount(label, minlength=n_comp)
+    stats["largest_component"] = int(sizes.max())
+    big = np.flatnonzero(sizes > 2)
+    if len(big) == 0:
+        return mates
+    # unique edges per component
+    a, b = np.minimum(gr, gc), np.maximum(gr, gc)
+    key, first = np.unique(a * n + b, return_index=True)
+    a, b, w = a[first], b[first], gw[first]
+    ecomp = label[a]
+    for comp in big:
+        nodes = np.flatnonzero(label == comp)
+        local = np.full(n, -1, dtype=np.int64)
+        local[nodes] = np.arange(len(nodes))
+        sel = ecomp == comp
+        try:
+            sub = _milp_min_cost_perfect(len(nodes), local[a[sel]], local[b[sel]], w[sel])
+        except ValueError:
+            # HiGHS can stop with a solve error on some degenerate instances: use the blossom
+            stats["blossom_fallbacks"] = stats.get("blossom_fallbacks", 0) + 1
+            sub = _blossom_min_cost_perfect(len(nodes), local[a[sel]], local[b[sel]], w[sel])
+        mates[nodes] = nodes[sub]
+    return mates
+
+
+def min_cost_perfect_matching(signatures=None, *, cost_matrix=None, cap: float | None = None,
+                              k: int = DEFAULT_K, block_rows: int = 1024,
+                              power: float = 1.0, cross=None) -> PerfectMatching:
+    """Certified minimum-cost perfect matching of chi2 signatures (or of a dense cost matrix).
+
+    Parameters
+    ----------
+    signatures : (n, D) float64, non-negative, already cue-weighted; cost = chi2 between rows,
+        raised to ``power`` (0 < power <= 1; :data:`COST_POWER` is the matching cost)
+    cost_matrix : (n, n) float64 symmetric, alternative to ``signatures`` (tests, small inputs)
+    cap : float or None, cap every cost at this value (stray handling)
+    k : candidate neighbours per node (only speed depends on it, not the result)
+    block_rows : rows per block in the all-pairs sweeps (memory ~ block_rows * n * 8 bytes)
+    cross : None or ``(cross_signatures, labels)``: (n, D) float64 signatures under a second
+        weighting and (n,) int labels; a pair whose labels differ, or either label is negative,
+        costs chi2 on ``cross_signatures`` (the cross-mode weights of :func:`match_socks`)
+
+    Returns
+    -------
+    PerfectMatching
+        ``mates`` (n,) int64; for odd n one node gets -1 (matched to a "fake sock" that costs
+        the same with everybody, so the choice of constant never changes the optimum).
+    """
+    if (signatures is None) == (cost_matrix is None):
+        raise ValueError("give exactly one of signatures or cost_matrix")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    power = check_cost_power(power)
+    if signatures is not None:
+        x = validate_signatures(signatures)
+        n = len(x)
+        if cross is not None:
+            xc = validate_signatures(cross[0], length=x.shape[1])
+            labels = np.asarray(cross[1], dtype=np.int64)
+            if len(xc) != n or labels.shape != (n,):
+                raise ValueError(f"cross needs {n} signatures and {n} labels, got {len(xc)} "
+                                 f"and {labels.shape}")
+            cross = (xc, labels)
+        if cap is not None:
+            return _capped_matching(_Chi2Oracle(x, None, power, cross), cap,
+                                    block_rows=block_rows)
+        if n % 2:
+            # fake sock: a zero row plus a constant cost to all is handled by the dense wrapper
+            # below only for small n; for chi2 we add a zero signature and compensate
+            return _odd_with_fake(x, cap=cap, k=k, block_rows=block_rows, power=power,
+                                  cross=cross)
+        oracle = _Chi2Oracle(x, cap, power, cross)
+    else:
+        cm = np.asarray(cost_matrix, dtype=np.float64)
+        if cm.ndim != 2 or cm.shape[0] != cm.shape[1]:
+            raise ValueError(f"cost_matrix must be square (n, n), got shape {cm.shape}")
+        if not np.isfinite(cm).all():
+            raise ValueError("cost_matrix must be finite")
+        if not np.allclose(cm, cm.T):
+            raise ValueError("cost_matrix must be symmetric")
+        n = len(cm)
+        if cap is not None:
+            return _capped_matching(_DenseOracle(cm), cap, block_rows=block_rows)
+        if n % 2:
+            big = np.zeros((n + 1, n + 1))
+            big[:n, :n] = cm
+            pm = _perfect_matching_core(_DenseOracle(big), k=k, block_rows=block_rows)
+            return _drop_fake(pm, n)
+        oracle = _DenseOracle(cm)
+    return _perfect_matching_core(oracle, k=k, block_rows=block_rows)
+
+
+def _capped_matching(oracle, cap: float, *, block_rows: int) -> PerfectMatching:
+    """Exact minimum of ``sum_{e in M} c_e + cap * floor(unmatched / 2)`` over all matchings M.
+
+    This equals the min-cost perfect matching with costs capped at ``cap`` (a capped pair is two
+    strays; odd counts add the free fake sock), and is solved as a maximum-weight matching with
+    weights ``cap - c_e`` on the edges cheaper than ``cap`` only: every such edge is found by the
+    Hellinger-bounded sweep (pairs whose lower bound reaches ``cap`` cannot be cheaper), so the
+    result is exact on the full graph. Components of that sparse graph are solved apart: a single
+    edge is taken, larger ones by HiGHS (0/1 program, degree <= 1, zero gap).
+    """
+    if not np.isfinite(cap) or cap <= 0:
+        raise ValueError(f"cap must be a positive finite number, got {cap}")
+    n = oracle.n
+    zero_y = np.zeros(n)
+    r, c = _sweep(oracle, zero_y, cap, np.empty(0, np.int64), block_rows)
+    w = oracle.exact(r, c) if len(r) else np.empty(0)
+    keep = w < cap
+    r, c, w = r[keep], c[keep], w[keep]
+    mates = np.full(n, -1, dtype=np.int64)
+    stats = {"n": n, "cap": float(cap), "edges_below_cap": int(len(r)), "largest_component": 0}
+    if len(r):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        _, label = connected_components(coo_matrix((np.ones(len(r)), (r, c)), shape=(n, n)),
+                                        directed=False)
+        ecomp = label[r]
+        order = np.argsort(ecomp, kind="stable")
+        bounds = np.flatnonzero(np.diff(ecomp[order])) + 1
+        for sel in np.split(order, bounds):
+            if len(sel) == 1:
+                e = sel[0]
+                mates[r[e]], mates[c[e]] = c[e], r[e]
+                continue
+            nodes = np.unique(np.concatenate([r[sel], c[sel]]))
+            stats["largest_component"] = max(stats["largest_component"], len(nodes))
+            local = np.searchsorted(nodes, np.concatenate([r[sel], c[sel]]))
+            sub = _milp_max_weight(len(nodes), local[:len(sel)], local[len(sel):], cap - w[sel])
+            for a, b in sub:
+                mates[nodes[a]], mates[nodes[b]] = nodes[b], nodes[a]
+    h = half_of(mates)
+    matched = float(np.sum(oracle.exact(h, mates[h]))) if len(h) else 0.0
+    unmatched = int(np.sum(mates < 0))
+    total = matched + cap * (unmatched // 2)
+    return PerfectMatching(mates, total, True, total, stats)
+
+
+def _milp_max_weight(n_nodes: int, rows, cols, weights) -> list[tuple[int, int]]:
+    """Maximum-weight (not necessarily perfect) matching as a 0/1 program (HiGHS, zero gap)."""
+    from scipy.optimize import Bounds, LinearConstraint, milp
+    from scipy.sparse import csr_matrix
+
+    e = len(rows)
+    inc = csr_matrix((np.ones(2 * e), (np.concatenate([rows, cols]),
+                                       np.concatenate([np.arange(e), np.arange(e)]))),
+                     shape=(n_nodes, e))
+    res = milp(-np.asarray(weights, dtype=np.float64), constraints=LinearConstraint(inc, 0, 1),
+               integrality=np.ones(e), bounds=Bounds(0, 1), options={"mip_rel_gap": 0.0})
+    if res.status == 0 and res.x is not None and np.abs(res.x - (res.x > 0.5)).max() <= 1e-6:
+        take = np.flatnonzero(res.x > 0.5)
+        return [(int(rows[t]), int(cols[t])) for t in take]
+    # HiGHS can stop with a solve error on some degenerate instances: use the blossom
+    import networkx as nx
+
+    g = nx.Graph()
+    g.add_weighted_edges_from((int(a), int(b), float(w)) for a, b, w in zip(rows, cols, weights))
+    return [(int(a), int(b)) for a, b in nx.max_weight_matching(g)]
+
+
+class _FakeOracle:
+    """Wraps an oracle of n nodes with a fake node n whose every edge costs 0."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.n = inner.n + 1
+
+    def exact(self, rows, cols):
+        rows = np.asarray(rows)
+        cols = np.asarray(cols)
+        out = np.zeros(len(rows))
+        real = (rows < self.inner.n) & (cols < self.inner.n)
+        if real.any():
+            out[real] = self.inner.exact(rows[real], cols[real])
+        return out
+
+    def lower_bound_block(self, start, stop):
+        m = self.inner.n
+        out = np.zeros((stop - start, self.n))
+        if start < m:
+            out[: min(stop, m) - start, :m] = self.inner.lower_bound_block(start, min(stop, m))
+        return out
+
+
+def _odd_with_fake(x, *, cap, k, block_rows, power=1.0, cross=None) -> PerfectMatching:
+    n = len(x)
+    pm = _perfect_matching_core(_FakeOracle(_Chi2Oracle(x, cap, power, cross)), k=k,
+                                block_rows=block_rows)
+    return _drop_fake(pm, n)
+
+
+def _drop_fake(pm: PerfectMatching, n: int) -> PerfectMatching:
+    mates = pm.mates[:n].copy()
+    mates[mates == n] = -1
+    return PerfectMatching(mates, pm.total_cost, pm.certified, pm.lower_bound, pm.stats)
+
+
+# --------------------------------------------------------------------------------------------
+# Public matching entry point
+# --------------------------------------------------------------------------------------------
+
+
+#: the flat modes a sock lies in (the sock model's ``SockFit.mode`` for a flat sock)
+
+
+def mode_labels(modes, n: int) -> np.ndarray:
+    """(n,) int64 index of each sock's flat mode in :data:`FLAT_MODES`, -1 where unknown
+    (None, "bunched", or ``modes`` None altogether). Other strings raise ValueError."""
+    if modes is None:
+        return np.full(n, -1, dtype=np.int64)
+    modes = list(modes)
+    if len(modes) != n:
+        raise ValueError(f"modes needs one entry per signature ({n}), got {len(modes)}")
+    out = np.full(n, -1, dtype=np.int64)
+    for i, m in enumerate(modes):
+        if m in FLAT_MODES:
+            out[i] = FLAT_MODES.index(m)
+        elif m not in (None, "bunched"):
+            raise ValueError(f"mode of sock {i} must be one of {FLAT_MODES}, 'bunched' or None, "
+                             f"got {m!r}")
+    return out
+
+
+def weighted_signatures(signatures, *, layout: SignatureLayout | None = None,
+                        cue_weights: dict | None = None) -> np.ndarray:
+    """Signatures with each cue block scaled by its weight (chi2 then equals the weighted sum)."""
+    x = validate_signatures(signatures, length=None if layout is None else layout.length)
+    if layout is None or not cue_weights:
+        return x
+    return x * layout.weight_vector(cue_weights)[None, :]
+
+
+def _confidences(x: np.ndarray, pairs: list[tuple[int, int, float]], *, k: int = DEFAULT_K,
+                 power: float = 1.0, cross=None):
+    """Ratio-margin confidence of each pair against each sock's cheapest rival (k candidates)."""
+    n = len(x)
+    if n < 3 or not pairs:
+        return [1.0 for _ in pairs]
+    oracle = _Chi2Oracle(x, None, power, cross)
+    kk = min(k + 1, n - 1)
+    rows, cols = _knn_candidates(oracle, kk, 1024)
+    costs = oracle.exact(rows, cols)
+    rows = rows.reshape(n, kk)
+    cols = cols.reshape(n, kk)
+    costs = costs.reshape(n, kk)
+    out = []
+    for i, j, c in pairs:
+        alt = np.inf
+        for a, b in ((i, j), (j, i)):
+            m = cols[a] != b
+            if m.any():
+                alt = min(alt, float(costs[a][m].min()))
+        if not np.isfinite(alt) or alt <= 0:
+            out.append(0.0 if c > 0 or alt <= 0 else 1.0)
+        else:
+            out.append(float(np.clip(1.0 - c / alt, 0.0, 1.0)))
+    return out
+
+
+def match_socks(signatures, *, method: str = "optimal", stray_cost: float | None = None,
+                cue_weights: dict | None = None, layout: SignatureLayout | None = None,
+                k: int = DEFAULT_K, confidence_intercept: float | None = None,
+                cost_power: float | None = None, modes=None,
+                cross_mode_weights: dict | None = None) -> Matching:
+    """Pair socks by their signatures.
+
+    The cost of a pair is ``chi2_w(x_i, x_j) ** cost_power``, the weighted chi2 raised to
+    :data:`COST_POWER` (see there: why the square root) unless told otherwise.
+
+    Parameters
+    ----------
+    signatures : (n, D) float64, non-negative, from :func:`sock_signature`
+    method : "greedy" (best pair first, remove both, repeat) or "optimal" (certified
+        minimum-cost perfect matching; for odd n one sock pairs with a fake sock: the stray)
+    stray_cost : float or None. None: pair everybody (perfect matching). A float s: a sock may
+        stay unpaired at cost s/2, i.e. no pair costing more than s is accepted (optimal: exact
+        under that penalty; greedy: stop at the first pair over s). ``learned_stray_cost()``
+        gives the learned value.
+    cue_weights : {cue: weight} or None (None: the learned weights when ``layout`` is given,
+        else plain chi2 on the whole signature)
+    layout : SignatureLayout of the signatures (needed for cue weights); default: the layout of
+        :func:`sock_signature` when the length matches it
+    k : candidate neighbours per sock for the optimal method (speed only)
+    confidence_intercept : float or None: the learned model's intercept ``b``
+        (``load_pairing_model()["confidence_intercept"]``, with its cue weights); each pair's
+        confidence is then its mate probability ``sigmoid(b - cost)``. None: the ratio margin.
+    cost_power : float in (0, 1] or None (None: :data:`COST_POWER`); 1 is the plain chi2 sum.
+        ``stray_cost``, ``Pair.cost`` and ``total_cost`` are in these units.
+    modes : None or one flat mode per sock (:data:`FLAT_MODES`: "sideways", "heel_up",
+        "heel_down"; None for unknown), the perception's ``mode``. With ``cross_mode_weights``,
+        two socks of the same known mode are costed with ``cue_weights`` and every other pair
+        (different or unknown modes) with ``cross_mode_weights``.
+    cross_mode_weights : {cue: weight} or None, the learned model's ``cross_mode_cue_weights``
+        (cues that survive a change of silhouette, calibrated with the same intercept). None:
+        ``cue_weights`` for every pair, ``modes`` ignored.
+
+    Returns
+    -------
+    Matching
+    """
+    if method not in ("greedy", "optimal"):
+        raise ValueError(f"method must be 'greedy' or 'optimal', got {method!r}")
+    if stray_cost is not None and (not np.isfinite(stray_cost) or stray_cost <= 0):
+        raise ValueError(f"stray_cost must be a positive finite number or None, got {stray_cost}")
+    power = check_cost_power(COST_POWER if cost_power is None else cost_power)
+    raw = validate_signatures(signatures)
+    if layout is None and cue_weights is not None:
+        layout = default_layout()
+        if raw.shape[1] != layout.length:
+            raise ValueError(f"cue_weights need signatures of length {layout.length} "
+                             f"(the sock_signature layout), got {raw.shape[1]}; pass layout=")
+    x = weighted_signatures(raw, layout=layout, cue_weights=cue_weights)
+    n = len(x)
+    cross = None
+    if cross_mode_weights is not None:
+        if layout is None:
+            layout = default_layout()
+        labels = mode_labels(modes, n)
+        cross = (weighted_signatures(raw, layout=layout, cue_weights=cross_mode_weights), labels)
+    if method == "greedy":
+        dense = pairwise_chi2(x)
+        if cross is not None:
+            lab = cross[1]
+            same = (lab[:, None] == lab[None, :]) & (lab[:, None] >= 0)
+            dense = np.where(same, dense, pairwise_chi2(cross[0]))
+        dense = dense ** power
+        ij = greedy_matching(dense, stray_cost=stray_cost)
+        trip = [(i, j, float(dense[i, j])) for i, j in ij]
+        certified, lower, stats = False, float("nan"), {}
+    else:
+        pm = min_cost_perfect_matching(x, cap=stray_cost, k=k, power=power, cross=cross)
+        h = half_of(pm.mates)
+        cst = (_Chi2Oracle(x, None, power, cross).exact(h, pm.mates[h]) if len(h)
+               else np.empty(0))
+        trip = [(int(i), int(pm.mates[i]), float(c)) for i, c in zip(h, cst)
+                if stray_cost is None or c <= stray_cost]
+        certified, lower, stats = pm.certified, pm.lower_bound, pm.stats
+    trip.sort(key=lambda t: (t[2], t[0], t[1]))
+    if confidence_intercept is not None:
+        if not np.isfinite(confidence_intercept):
+            raise ValueError(f"confidence_intercept must be finite, got {confidence_intercept}")
+        conf = [float(1.0 / (1.0 + np.exp(-(confidence_intercept - c)))) for _, _, c in trip]
+    else:
+        conf = _confidences(x, trip, k=k, power=power, cross=cross)
+    pairs = tuple(Pair(i, j, c, f) for (i, j, c), f in zip(trip, conf))
+    used = {p.i for p in pairs} | {p.j for p in pairs}
+    strays = tuple(i for i in range(n) if i not in used)
+    return Matching(pairs=pairs, strays=strays, total_cost=float(sum(p.cost for p in pairs)),
+                    method=method, certified=certified, lower_bound=lower,
+                    stats=dict(stats, cost_power=power))
+
+
+# --------------------------------------------------------------------------------------------
+# Learning the stray threshold
+# --------------------------------------------------------------------------------------------
+
+
+def learn_stray_cost(signatures, pair_ids, *, cue_weights: dict | None = None,
+                     layout: SignatureLayout | None = None,
+                     cost_power: float | None = None) -> dict:
+    """Learn the stray threshold from training socks with known mates.
+
+    For every training sock with a mate we take two costs: to its mate (``mate``), and to its
+    nearest sock that is not its mate (``rival``). A threshold ``s`` accepts a true pair when its
+    mate cost is <= s and wrongly accepts a stray when a stray's rival cost is <= s. We choose the
+    ``s`` that maximises Youden's J = P(mate <= s) - P(rival <= s) and, among ties, the midpoint of
+    the widest gap, so both kinds of error stay rare.
+
+    Parameters
+    ----------
+    signatures : (n, D) float64
+    pair_ids : length-n sequence; mates share an id, strays have None
+
+    Returns
+    -------
+    dict with ``stray_cost`` and the statistics it came from.
+    """
+    x = weighted_signatures(signatures, layout=layout, cue_weights=cue_weights)
+    ids = list(pair_ids)
+    if len(ids) != len(x):
+        raise ValueError(f"pair_ids needs one entry per signature ({len(x)}), got {len(ids)}")
+    d = pairwise_chi2(x) ** check_cost_power(COST_POWER if cost_power is None else cost_power)
+    np.fill_diagonal(d, np.inf)
+    mate_c, rival_c = [], []
+    for i, pid in enumerate(ids):
+        others = [j for j, q in enumerate(ids) if j != i and pid is not None and q == pid]
+        not_mate = np.array([q is None or q != pid or pid is None for q in ids])
+        not_mate[i] = False
+        if others:
+            mate_c.append(float(d[i, others[0]]))
+        if not_mate.any():
+            rival_c.append(float(d[i][not_mate].min()))
+    if not mate_c or not rival_c:
+        raise ValueError("learn_stray_cost needs at least one pair and one non-mate")
+    mate_c = np.sort(mate_c)
+    rival_c = np.sort(rival_c)
+    cand = np.unique(np.concatenate([mate_c, rival_c]))
+    j = (np.searchsorted(mate_c, cand, side="right") / len(mate_c)
+         - np.searchsorted(rival_c, cand, side="right") / len(rival_c))
+    best = np.flatnonzero(j >= j.max() - 1e-12)
+    lo = cand[best[0]]
+    nxt = cand[cand > lo]
+    hi = nxt[0] if len(nxt) else lo
+    # widen the accepted side up to the next larger observed cost: midpoint of the gap
+    s = 0.5 * (lo + hi)
+    return {"stray_cost": float(s), "youden_j": float(j.max()),
+            "mate_cost_quantiles": np.quantile(mate_c, [0.5, 0.9, 0.99, 1.0]).tolist(),
+            "rival_cost_quantiles": np.quantile(rival_c, [0.0, 0.01, 0.1, 0.5]).tolist(),
+            "n_mates": int(len(mate_c)), "n_rivals": int(len(rival_c))}
+
+
+# --------------------------------------------------------------------------------------------
+# Model file (learned cue weights and stray threshold)
+# --------------------------------------------------------------------------------------------
+
+
+def _default_model_path() -> Path:
+    return Path(__file__).resolve().parents[2] / "models" / "pairing.json"
+
+
+def load_pairing_model(path: str | Path | None = None) -> dict:
+    """Learned pairing parameters from JSON (None: the shipped ``daemon/models/pairing.json``):
+    ``cue_weights`` (logit units per chi2), ``confidence_intercept``, ``stray_cost``, and how they
+    were learned. A model of another signature version raises ValueError."""
+    p = Path(path) if path is not None else _default_model_path()
+    try:
+        model = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"pairing model {p} not found; run `sockd bench --only pairing` "
+                                "to learn it") from None
+    for key in ("cue_weights", "stray_cost"):
+        if key not in model:
+            raise ValueError(f"pairing model {p} lacks {key!r}")
+    version = model.get("signature_version", 1)
+    power = model.get("cost_power", 1.0)
+    if power != COST_POWER:
+        raise ValueError(f"pairing model {p} was calibrated for the cost chi2 ** {power}, this "
+                         f"sockd matches on chi2 ** {COST_POWER} (COST_POWER); rerun `sockd bench "
+                         "--only pairing` to learn it again")
+    if version != SIGNATURE_VERSION:
+        raise ValueError(f"pairing model {p} was learned for signature version {version}, this "
+                         f"sockd computes version {SIGNATURE_VERSION} (layout {list(CUES)}); "
+                         "rerun `sockd bench --only pairing` to learn it again")
+    unknown = set(model["cue_weights"]) - set(CUES)
+    if unknown:
+        raise ValueError(f"pairing model {p} weighs unknown cues {sorted(unknown)}")
+    return model
+
+
+def save_pairing_model(path: str | Path, model: dict) -> None:
+    """Write learned pairing parameters as JSON."""
+    Path(path).write_text(json.dumps(model, indent=2, sort_keys=True) + "\n")
+
+
+def default_layout() -> SignatureLayout:
+    """Layout of :func:`sock_signature`: the paper's cues (256-bin LBP histograms, 20-bin colour,
+    2 sizes), then the design cues (:data:`DESIGN_CUES`)."""
+    return make_layout(LBP_BINS[LBP_METHOD], N_COLOR_BINS, design_lengths=DESIGN_CUE_LENGTHS)
+
+
+# --------------------------------------------------------------------------------------------
+# Signature of one sock
+# --------------------------------------------------------------------------------------------
+
+
+def _code_permutation(bit_map) -> np.ndarray:
+    """(256,) code table moving bit i to bit_map(i): the LBP code of a mirrored/rotated image."""
+    codes = np.arange(256)
+    out = np.zeros(256, dtype=np.intp)
+    for i in range(8):
+        out |= ((codes >> i) & 1) << bit_map(i)
+    return out
+
+
+# bit i samples the neighbour at angle 2 pi i / 8 (x right, y up): mirroring x maps the angle
+# t to pi - t, mirroring y maps it to -t, a half turn to t + pi
+_SYMMETRIES = (_code_permutation(lambda i: (4 - i) % 8), _code_permutation(lambda i: (-i) % 8),
+               _code_permutation(lambda i: (i + 4) % 8))
+
+
+def _symmetrised(hist: np.ndarray) -> np.ndarray:
+    """Average a 256-bin default-LBP histogram over the symmetries of a rectangle (both mirrors
+    and the half turn): the same for a sock, its mirror image (the other foot) and its turn."""
+    return (hist + sum(hist[p] for p in _SYMMETRIES)) / 4.0
+
+
+def canonical_sock(rgb, mask, *, px_per_mm: float):
+    """Cut the sock out, scaled to :data:`CANONICAL_PX_PER_MM` and turned so that its long axis
+    (of the minimum-area rectangle) runs along x.
+
+    Returns
+    -------
+    rgb_c : (h, w, 3) uint8
+    mask_c : (h, w) bool, eroded by one pixel so no background enters the texture statistics
+    size_mm : (2,) float64, (long side, short side) of the minimum-area rectangle, mm
+    """
+    rgb = check_rgb(rgb)
+    mask = check_mask(mask, rgb.shape[:2])
+    px_per_mm = check_positive(px_per_mm, "px_per_mm")
+    m8 = mask.view(np.uint8)
+    n_pixels = int(np.count_nonzero(m8))
+    if n_pixels < 3:
+        raise ValueError(f"sock mask needs at least 3 pixels, got {n_pixels}")
+    # the rectangle and the box depend only on the extremes, which lie on the outer borders
+    pts = outer_border_points(mask)
+    (cx, cy), (w, h), angle = cv2.minAreaRect(pts)
+    size_mm = np.array([max(w, h), min(w, h)], dtype=np.float64) / px_per_mm
+    if w < h:
+        angle += 90.0
+    # crop with a margin, downscale (area averaging: no aliasing), then rotate at the new scale
+    x0, y0, bw, bh = cv2.boundingRect(pts)
+    pad = 4
+    x0, y0 = max(0, x0 - pad), max(0, y0 - pad)
+    x1, y1 = min(rgb.shape[1], x0 + bw + 2 * pad), min(rgb.shape[0], y0 + bh + 2 * pad)
+    crop = rgb[y0:y1, x0:x1]
+    cmask = m8[y0:y1, x0:x1]
+    scale = CANONICAL_PX_PER_MM / px_per_mm
+    nw, nh = max(1, round(crop.shape[1] * scale)), max(1, round(crop.shape[0] * scale))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    crop = cv2.resize(crop, (nw, nh), interpolation=interp)
+    cmask = cv2.resize(cmask * np.uint8(255), (nw, nh), interpolation=interp) >= 128
+    sx, sy = nw / (x1 - x0), nh / (y1 - y0)
+    centre = ((cx - x0) * sx, (cy - y0) * sy)
+    long_px = size_mm[0] * CANONICAL_PX_PER_MM + 2 * pad
+    short_px = size_mm[1] * CANONICAL_PX_PER_MM + 2 * pad
+    out_w, out_h = int(np.ceil(long_px)), int(np.ceil(short_px))
+    rot = cv2.getRotationMatrix2D(centre, angle, 1.0)
+    rot[0, 2] += out_w / 2.0 - centre[0]
+    rot[1, 2] += out_h / 2.0 - centre[1]
+    rgb_c = cv2.warpAffine(crop, rot, (out_w, out_h), flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE)
+    mask_c = cv2.warpAffine(cmask.view(np.uint8) * np.uint8(255), rot, (out_w, out_h),
+                            flags=cv2.INTER_LINEAR, borderValue=0) >= 128
+    mask_c = cv2.erode(mask_c.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    return rgb_c, mask_c, size_mm
+
+
+def sock_signature(rgb, mask, *, px_per_mm: float) -> np.ndarray:
+    """Pairing signature of one flat, rightside-out sock.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 image
+    mask : (H, W) bool, the sock's pixels
+    px_per_mm : float > 0, image scale at the sock
+
+    Returns
+    -------
+    signature : (D,) float64, D = ``default_layout().length``. The paper's cues: micro LBP (256,
+        sums to 1), macro LBP on the image downscaled by two (256, sums to 1), colour (20, sums
+        to 1; the 19 hue bins smoothed circularly with [1/4, 1/2, 1/4], the non-colour bin as
+        is), size (long, short side in units of :data:`SIZE_SCALE_MM`); then the design cues of
+        :func:`daemon.perception.pairing.design.design_cues` (colour bands along the sock, stripe
+        and pattern spectra, pattern-scale LBP, shape), see that module.
+
+    Notes
+    -----
+    Pose: the sock is resampled to :data:`CANONICAL_PX_PER_MM` and turned so its long axis runs
+    along x; the LBP histograms are averaged over both mirrors and the half turn, so a sock, its
+    turned copy and its mirror image (left and right socks of a pair) give the same texture cues.
+    """
+    rgb_c, mask_c, size_mm = canonical_sock(rgb, mask, px_per_mm=px_per_mm)
+    if int(mask_c.sum()) < MIN_SIGNATURE_PIXELS:
+        raise ValueError(f"sock too small for a signature: {int(mask_c.sum())} pixels at "
+                         f"{CANONICAL_PX_PER_MM} px/mm, need {MIN_SIGNATURE_PIXELS}")
+    gray = cv2.cvtColor(rgb_c, cv2.COLOR_RGB2GRAY)
+    micro = _symmetrised(lbp_histogram(local_binary_pattern(gray, method=LBP_METHOD),
+                                       mask=mask_c, method=LBP_METHOD))
+    half = (max(1, gray.shape[1] // 2), max(1, gray.shape[0] // 2))
+    gray2 = cv2.resize(gray, half, interpolation=cv2.INTER_AREA)
+    mask2 = cv2.resize(mask_c.view(np.uint8) * np.uint8(255), half,
+                       interpolation=cv2.INTER_AREA) == 255
+    if not mask2.any():
+        raise ValueError("sock too small for the macro texture cue at half resolution")
+    macro = _symmetrised(lbp_histogram(local_binary_pattern(gray2, method=LBP_METHOD),
+                                       mask=mask2, method=LBP_METHOD))
+    color = _soft_hue(hue_histogram(rgb_c, mask=mask_c))
+    design = design_cues(rgb_c, mask_c, px_per_mm=CANONICAL_PX_PER_MM, symmetrise=_symmetrised)
+    return np.concatenate([micro, macro, color, size_mm / SIZE_SCALE_MM]
+                          + [design[c] for c in DESIGN_CUES])
+
+
+#: circular smoothing of the 19 hue bins: a hue near a bin edge (lighting, white balance, dye
+#: lot) then counts in both neighbours, which made mates' chi2 far less noisy (colour-only
+#: pairing 68% -> 76% at n = 100 on the synthetic test pool)
+_HUE_KERNEL = np.array([0.25, 0.5, 0.25])
+
+
+def _soft_hue(hist: np.ndarray) -> np.ndarray:
+    """(20,) hue histogram with its 19 hue bins smoothed circularly; the non-colour bin kept."""
+    hue = hist[:-1]
+    out = hist.copy()
+    out[:-1] = _HUE_KERNEL[0] * np.roll(hue, 1) + _HUE_KERNEL[1] * hue + _HUE_KERNEL[2] * np.roll(hue, -1)
+    return out

@@ -1,0 +1,1 @@
+"""Segmentation of socks from the background into one region per sock."""

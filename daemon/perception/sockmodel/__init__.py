@@ -1,0 +1,1 @@
+"""The parametrised sock models and their fit by coordinate descent (landmarks)."""

@@ -1,0 +1,1 @@
+"""Offline training: data sets, splits and model fitting (never on the daemon's hot path)."""

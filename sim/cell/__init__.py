@@ -1,0 +1,1 @@
+"""The pybullet work cell: scene, rules of cloth handling, meshes and looks."""
