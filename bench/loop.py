@@ -70,7 +70,8 @@ def _row(seed: int, report: dict) -> dict:
 def _oracle_row(seed: int, responder_session, session, looks: list) -> dict:
     """One seed against the ground-truth responder (both Zenoh sessions in this process)."""
     from sim.cell.bullet import BulletScene
-    from sim.executive import Executive
+    from sim.executive.link import DaemonLink
+    from sim.executive.loop import Executive
     from sim.cell.looks import world_looks
     from sim.oracle import OracleResponder
     from sim.scenario import build_table, load_scenario
@@ -81,7 +82,7 @@ def _oracle_row(seed: int, responder_session, session, looks: list) -> dict:
     oracle = OracleResponder(responder_session, table)
     try:
         with BulletScene(camera=cam, seed=scenario.seed) as scene:
-            report = Executive(session, scene=scene, table=table, rate_hz=scenario.rate_hz,
+            report = Executive(DaemonLink(session), scene=scene, table=table, rate_hz=scenario.rate_hz,
                                max_actions=scenario.max_actions).run().to_json()
     finally:
         oracle.close()

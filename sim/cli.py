@@ -35,7 +35,8 @@ def configure_parser(parser) -> None:
 def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | None = None):
     """Build the scenario's table and scene and run the executive; returns the LoopReport."""
     from sim.cell.bullet import BulletScene
-    from sim.executive import Executive
+    from sim.executive.link import DaemonLink
+    from sim.executive.loop import Executive
     from sim.cell.looks import world_looks
     from sim.scenario import build_table
 
@@ -44,7 +45,7 @@ def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | 
     with BulletScene(camera=cam, seed=scenario.seed) as scene:
         if save_frames is not None:
             _save_every_render(scene, save_frames)
-        exe = Executive(session, scene=scene, table=table, camera=camera, rate_hz=scenario.rate_hz,
+        exe = Executive(DaemonLink(session), scene=scene, table=table, camera=camera, rate_hz=scenario.rate_hz,
                         max_actions=scenario.max_actions,
                         max_attempts_per_sock=scenario.max_attempts_per_sock,
                         perception_timeout_s=scenario.perception_timeout_s,

@@ -17,7 +17,9 @@ import zenoh
 
 from schemas import net
 from sim.cell.bullet import BulletScene
-from sim.executive import Executive, swapped_ends
+from sim.executive.link import DaemonLink
+from sim.executive.loop import Executive
+from sim.executive.policy import swapped_ends
 from sim.oracle import OracleResponder
 from sim.cell.looks import world_looks
 from sim.scenario import build_table, load_scenario
@@ -58,7 +60,7 @@ def run_loop(sessions, scenario, **oracle_kw):
     oracle = OracleResponder(responder_session, table, **oracle_kw)
     try:
         with BulletScene(camera=cam, seed=scenario.seed) as scene:
-            exe = Executive(sim_session, scene=scene, table=table, rate_hz=scenario.rate_hz,
+            exe = Executive(DaemonLink(sim_session), scene=scene, table=table, rate_hz=scenario.rate_hz,
                             max_actions=scenario.max_actions,
                             perception_timeout_s=scenario.perception_timeout_s,
                             request_timeout_s=scenario.request_timeout_s)
@@ -108,7 +110,7 @@ def test_executive_stops_with_a_clear_reason_when_no_daemon_answers(sessions):
     cam = scenario.camera_spec()
     table = build_table(scenario, looks=world_looks(px_per_mm=cam.px_per_mm))
     with BulletScene(camera=cam) as scene:
-        report = Executive(sim_session, scene=scene, table=table, perception_timeout_s=1.0).run()
+        report = Executive(DaemonLink(sim_session), scene=scene, table=table, perception_timeout_s=1.0).run()
     assert report.stop_reason.startswith("error: no perception message")
     assert not report.complete
 
@@ -132,23 +134,42 @@ class _Payload:
 
 
 class _Reply:
-    def __init__(self, body: dict):
-        import json
-
-        self.ok = type("Sample", (), {"payload": _Payload(json.dumps(body).encode())})()
-        self.err = None
+    def __init__(self, raw: bytes, *, ok: bool = True):
+        sample = type("Sample", (), {"payload": _Payload(raw)})()
+        self.ok, self.err = (sample, None) if ok else (None, sample)
 
 
-class _ScriptedSession:
-    """Answers queries from a list of reply bodies, in order (no network)."""
+class _Session:
+    def __init__(self, replies):
+        self.replies, self.asked = list(replies), []
+
+    def get(self, key, payload=None, timeout=None):
+        self.asked.append((key, payload, timeout))
+        return self.replies
+
+
+def test_daemon_link_request_reads_the_first_reply():
+    """The link's request: the first reply's JSON with ok/err, a non-JSON body named, None when silent."""
+    session = _Session([_Reply(b'{"frame_seq": 3}'), _Reply(b'{"other": 1}')])
+    assert DaemonLink(session).request("k", {"a": 1}, timeout_s=2.0) == (True, {"frame_seq": 3})
+    assert session.asked == [("k", b'{"a": 1}', 2.0)]
+    assert DaemonLink(_Session([_Reply(b'{"code": "E_NO_SOCK"}', ok=False)])).request(
+        "k", {}, timeout_s=1.0) == (False, {"code": "E_NO_SOCK"})
+    ok, body = DaemonLink(_Session([_Reply(b"oops")])).request("k", {}, timeout_s=1.0)
+    assert ok and body["code"] == "E_NOT_JSON" and body["message"] == "oops"
+    assert DaemonLink(_Session([])).request("k", {}, timeout_s=1.0) is None
+
+
+class _ScriptedLink:
+    """Answers the executive's requests from a list of reply bodies, in order (no network)."""
 
     def __init__(self, bodies):
         self.bodies = list(bodies)
         self.asked = 0
 
-    def get(self, key, payload=None, timeout=None):
+    def request(self, key, body, *, timeout_s):
         self.asked += 1
-        return [_Reply(self.bodies.pop(0))]
+        return True, self.bodies.pop(0)
 
 
 def test_pair_reply_about_an_older_frame_is_asked_again():
@@ -159,7 +180,7 @@ def test_pair_reply_about_an_older_frame_is_asked_again():
     for s, c in zip(socks, ([-0.2, 0.1, 0.0], [0.3, -0.1, 0.0])):
         s["centroid_table_m"] = c
     msg = {"seq": 7, "socks": socks}
-    session = _ScriptedSession([
+    session = _ScriptedLink([
         {"frame_seq": 6, "pairs": [{"sock_ids": ["o-0", "o-1"], "cost": 0.1}]},   # stale
         {"frame_seq": 7, "pairs": [{"sock_ids": ["n-0", "n-1"], "cost": 0.1}]}])
     exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
@@ -179,7 +200,7 @@ def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
         return {"seq": 1, "socks": [sock]}
 
     def executive():
-        session = _ScriptedSession([{"frame_seq": 1, "pairs": [], "strays": ["u"]}] * 3)
+        session = _ScriptedLink([{"frame_seq": 1, "pairs": [], "strays": ["u"]}] * 3)
         exe = Executive(session, scene=None, table=type("T", (), {"socks": [0]})())
         exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: None})()
         return exe
@@ -214,7 +235,7 @@ def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_nam
 
     replies = [{"frame_seq": 3, "pairs": [{"sock_ids": ids, "cost": 0.1}]}
                for ids in (["a", "b"], ["b", "a"], ["a", "b"], ["b", "a"])]
-    exe = Executive(_ScriptedSession(replies), scene=None, table=type("T", (), {"socks": []})())
+    exe = Executive(_ScriptedLink(replies), scene=None, table=type("T", (), {"socks": []})())
     tried = set()
     for n, b_flipped in enumerate((True, False, True, True)):
         msg = looks(b_flipped)
@@ -254,7 +275,7 @@ def test_a_bunched_sock_a_flatten_left_in_place_is_relayed_then_regrasped_where_
     sock["centroid_table_m"] = [-0.2, 0.1, 0.0]
     plan = primitives.plan_flatten(sock).to_json()
     for tried_at, expected in (((-0.2, 0.1), "relay"), ((-0.2, 0.05), "flatten")):
-        session = _ScriptedSession([{"plan": plan, "frame_seq": 1}])
+        session = _ScriptedLink([{"plan": plan, "frame_seq": 1}])
         exe = Executive(session, scene=_scene_k(), table=type("T", (), {"socks": [0]})())
         exe._attempts.append(("flatten", np.asarray(tried_at)))
         batch = exe.next_actions({"seq": 1, "socks": [sock]})
@@ -275,12 +296,12 @@ def test_a_sock_called_bunched_with_a_low_probability_gets_a_second_look_before_
     sock = _bunch(opening=(-0.28, 0.1))
     plan = primitives.plan_flatten(sock).to_json()
     for p, expected in ((0.7, "relay"), (0.995, "flatten")):
-        exe = Executive(_ScriptedSession([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
+        exe = Executive(_ScriptedLink([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
                         table=type("T", (), {"socks": [0]})())
         (primitive, _, places), = exe.next_actions({"seq": 1, "socks": [{**sock, "bunched_p": p}]})
         assert primitive == expected, p
     # turned and still called bunched as unsure: flattened now (one second look per sock)
-    exe = Executive(_ScriptedSession([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
+    exe = Executive(_ScriptedLink([{"plan": plan, "frame_seq": 1}]), scene=_scene_k(),
                     table=type("T", (), {"socks": [0]})())
     exe._attempts.append(("relay", np.array([-0.2, 0.1])))
     (primitive, _, _), = exe.next_actions({"seq": 1, "socks": [{**sock, "bunched_p": 0.7}]})
@@ -307,7 +328,7 @@ def test_a_bunch_a_flatten_left_in_place_is_regrasped_at_its_far_end_first():
 
 
 def test_bunch_regrasp_points_lie_across_the_bunch_at_shares_of_its_length():
-    from sim.executive import bunch_regrasp_points, polygon_centroid, principal_axis
+    from sim.executive.policy import bunch_regrasp_points, polygon_centroid, principal_axis
 
     outline = np.array([[-0.3, 0.08], [-0.1, 0.08], [-0.1, 0.12], [-0.3, 0.12]])
     np.testing.assert_allclose(np.abs(principal_axis(outline)), (1.0, 0.0), atol=1e-9)
@@ -424,7 +445,7 @@ def test_pairs_the_daemon_rates_near_zero_are_not_binned():
         s["centroid_table_m"] = [s["landmarks"]["opening"]["table_m"][0] + 0.1,
                                  s["landmarks"]["opening"]["table_m"][1], 0.0]
     msg = {"seq": 2, "socks": socks}
-    session = _ScriptedSession([{"frame_seq": 2, "pairs": [
+    session = _ScriptedLink([{"frame_seq": 2, "pairs": [
         {"sock_ids": ["s0", "s1"], "cost": 0.5, "confidence": 0.8},
         {"sock_ids": ["s2", "s3"], "cost": 4.9, "confidence": 0.0}]}])
     exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
@@ -439,7 +460,7 @@ def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_wh
     side = make_sock("s", opening=(0.2, -0.1), toe=(0.4, -0.1), mode="sideways")
     up["centroid_table_m"], side["centroid_table_m"] = [-0.2, 0.1, 0.0], [0.3, -0.1, 0.0]
     msg = {"seq": 4, "socks": [up, side]}
-    session = _ScriptedSession([{"frame_seq": 4, "pairs": [], "strays": ["u", "s"]}] * 2)
+    session = _ScriptedLink([{"frame_seq": 4, "pairs": [], "strays": ["u", "s"]}] * 2)
     exe = Executive(session, scene=None, table=type("T", (), {"socks": []})())
     exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
     (primitive, plan, places), = exe._pairs(msg)
@@ -461,7 +482,7 @@ def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_wh
     exe._carried += [(len(exe._attempts) - 1, np.asarray(p)) for p in places]
     session.bodies.append({"frame_seq": 4, "pairs": [], "strays": ["u", "s"]})
     assert exe._pairs(msg) == []
-    lone = Executive(_ScriptedSession([{"frame_seq": 4, "pairs": [], "strays": ["s"]}]), scene=None,
+    lone = Executive(_ScriptedLink([{"frame_seq": 4, "pairs": [], "strays": ["s"]}]), scene=None,
                      table=type("T", (), {"socks": []})())
     lone._inbox = exe._inbox
     assert lone._pairs(msg) == []
@@ -479,7 +500,7 @@ def test_a_region_without_a_model_fit_is_turned_once_when_nothing_else_is_left()
               "contour_px": [[100, 100], [300, 100], [300, 200], [100, 200]],
               "centroid_table_m": [-0.2, 0.1, 0.0]}
     msg = {"seq": 3, "socks": [stray, merged]}
-    session = _ScriptedSession([{"frame_seq": 3, "pairs": [], "strays": ["s"]}] * 2)
+    session = _ScriptedLink([{"frame_seq": 3, "pairs": [], "strays": ["s"]}] * 2)
     exe = Executive(session, scene=None, table=type("T", (), {"socks": [0, 1, 2]})())
     exe._inbox = type("Inbox", (), {"by_seq": lambda self, seq: msg})()
     (primitive, plan, places), = exe.next_actions(msg)

@@ -1,4 +1,4 @@
-"""The robot's task executive: look, ask the daemon for plans over Zenoh, execute them, look again.
+"""The robot's task executive: look, ask the daemon for plans, execute them, look again.
 
 Decisions come from the daemon's perception only (what a real robot would know); outcomes come
 from the simulator's ground truth (:mod:`sim.cell.rules`). Order, as in the Berkeley PR2 demo: flatten
@@ -14,7 +14,6 @@ get a second look from another pose first (relay). Every look is judged against 
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import threading
@@ -25,45 +24,17 @@ import cv2
 import numpy as np
 
 import primitives
-from schemas import net, rosmsg
+from schemas import net
 from sim import diagnosis
-from sim.cell.mesh import deepest_point, nearest_inside
+from sim.cell.mesh import deepest_point
 from sim.cell.rules import Outcome, Table
+from sim.executive.policy import (BUNCH_REGRASP_SHARES, MIN_PAIR_CONFIDENCE,
+                                  PRIMITIVE_NAMES, REGRASP_CLEARANCE_M, RELAY_GRASP_DEPTH_M,
+                                  RELAY_TURN_RAD, SAME_SOCK_RADIUS_M, STALE_REPLY_WAIT_S,
+                                  STUCK_RADIUS_M, SURE_BUNCHED_P, TRACK_RADIUS_M,
+                                  bunch_regrasp_points, is_flat, sock_xy, swapped_ends, with_opening)
 
 log = logging.getLogger("sockd.sim")
-
-#: two attempts closer than this (m) are counted as attempts on the same sock
-SAME_SOCK_RADIUS_M = 0.06
-#: a sock whose centroid moved less than this (m) since a try at it has not moved
-STUCK_RADIUS_M = 0.02
-#: a failed flatten is regrasped across the bunch at these shares of its length, from the end
-#: nearer the perceived opening (world 1.5: bunches 160-280 mm long, the rolled-back rim across
-#: them 0.2-0.5 of the length from one end; the perceived opening 30-100 mm off it on a third of
-#: the looks): with the 35 mm tolerance the three cover the rim wherever it lies in that range
-BUNCH_REGRASP_SHARES = (0.3, 0.5, 0.7)
-#: regrasp points lie at least this far (m) inside the perceived region
-BUNCH_INSET_M = 0.015
-#: a regrasp point is new when it lies this far (m) from every point tried on the same sock
-REGRASP_CLEARANCE_M = 0.03
-#: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
-#: undone; on the loop benchmark's seeds 0-7 true mates had >= 0.18, non-mates 0.0)
-MIN_PAIR_CONFIDENCE = 0.1
-#: a sock gone from one place and seen at another this near (m) is taken to have moved there
-TRACK_RADIUS_M = 0.30
-#: how long to keep asking when the daemon answers about an older frame than the one looked at
-STALE_REPLY_WAIT_S = 5.0
-#: a sock called bunched with a lower probability gets a second look before its first flatten
-#: (loop benchmark, world 1.5, 139 simulator looks: true bunches 0.988 or more, every one; flat
-#: socks called bunched 0.50-0.82 on 19 of 21, 0.98 on two)
-SURE_BUNCHED_P = 0.9
-#: a sock the daemon is unsure about is turned this far in place for a second look (half round:
-#: another pose for the camera, nearly the same footprint, so it rarely has to slide aside)
-RELAY_TURN_RAD = math.pi
-#: a relay grasps the sock's centroid when it lies this far inside the perceived region (m)
-RELAY_GRASP_DEPTH_M = 0.02
-
-
-PRIMITIVE_NAMES = ("flip", "flatten", "pair", "relay", "smooth")
 
 
 class ExecutiveError(RuntimeError):
@@ -124,239 +95,24 @@ class LoopReport:
                 "pair_records": list(self.pair_records), "refusals": list(self.refusals)}
 
 
-class CameraStream:
-    """Publishes the current frame (CDR Image) and its CameraInfo on a thread: once as soon as it is
-    shown, then again every ``1 / rate_hz`` seconds until :meth:`pause` (the executive pauses the
-    camera once the daemon has perceived the frame, and shows the next one when it looks again;
-    every duplicate costs the daemon a full pass on a machine it shares with the simulator)."""
-
-    def __init__(self, session, *, camera: str, k: np.ndarray, rate_hz: float):
-        if not rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
-        self._image_pub = net.image_publisher(session, net.camera_image_key(camera))
-        self._info_pub = session.declare_publisher(net.camera_info_key(camera))
-        self.camera = camera
-        self.k = np.asarray(k, dtype=np.float64)
-        self.period_s = 1.0 / float(rate_hz)
-        self._lock = threading.Lock()
-        self._frame: tuple[bytes, bytes] | None = None
-        self._paused = True
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self.published = 0
-        self._thread = threading.Thread(target=self._loop, name="sockd-sim-camera", daemon=True)
-        self._thread.start()
-
-    def show(self, rgb: np.ndarray, *, stamp_ns: int) -> None:
-        """Make ``rgb`` the frame being published (sent at once, then at the rate)."""
-        h, w = rgb.shape[:2]
-        image = rosmsg.encode_image(rgb, stamp_ns=stamp_ns, frame_id=self.camera)
-        info = rosmsg.encode_camera_info(width_px=w, height_px=h, k=self.k, stamp_ns=stamp_ns,
-                                         frame_id=self.camera)
-        with self._lock:
-            self._frame = (image, info)
-            self._paused = False
-        self._wake.set()
-
-    def pause(self) -> None:
-        with self._lock:
-            self._paused = True
-
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            with self._lock:
-                frame = None if self._paused else self._frame
-            if frame is not None:
-                self._info_pub.put(frame[1])
-                self._image_pub.put(frame[0])
-                self.published += 1
-            self._wake.wait(self.period_s)
-            self._wake.clear()
-
-    def close(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        self._thread.join(timeout=2.0)
-        self._image_pub.undeclare()
-        self._info_pub.undeclare()
-
-
-class PerceptionInbox:
-    """Keeps the daemon's recent perception messages, by seq, and wakes waiters."""
-
-    def __init__(self, session, *, camera: str, keep: int = 32):
-        self._cond = threading.Condition()
-        self._by_seq: dict[int, dict] = {}
-        self.latest: dict | None = None
-        self._keep = keep
-        self._sub = session.declare_subscriber(net.perception_key(camera), self._on_sample)
-
-    def _on_sample(self, sample) -> None:
-        try:
-            msg = json.loads(sample.payload.to_bytes())
-        except ValueError as exc:
-            log.warning("perception message is not JSON (%s); ignored", exc)
-            return
-        with self._cond:
-            self._by_seq[int(msg.get("seq", -1))] = msg
-            if len(self._by_seq) > self._keep:
-                del self._by_seq[min(self._by_seq)]
-            self.latest = msg
-            self._cond.notify_all()
-
-    def wait_newer(self, stamp_ns: int, *, timeout_s: float) -> dict | None:
-        """The first message about a frame stamped ``stamp_ns`` or later, or None on timeout.
-
-        A message the daemon marks ``"calibrated": false`` (it saw the image before its camera
-        info, so no table points) is skipped: the camera re-sends the frame.
-        """
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                if (self.latest is not None and int(self.latest.get("stamp_ns", -1)) >= stamp_ns
-                        and self.latest.get("calibrated") is not False):
-                    return self.latest
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-
-    def by_seq(self, seq) -> dict | None:
-        with self._cond:
-            return self._by_seq.get(seq)
-
-    def close(self) -> None:
-        self._sub.undeclare()
-
-
-def _request(session, key: str, body: dict, *, timeout_s: float) -> tuple[bool, dict] | None:
-    """One query; ``(ok, reply JSON)`` of the first reply, None when nobody answered."""
-    for reply in session.get(key, payload=json.dumps(body).encode(), timeout=timeout_s):
-        if reply.ok is not None:
-            raw, ok = reply.ok.payload.to_bytes(), True
-        else:
-            raw, ok = reply.err.payload.to_bytes(), False
-        try:
-            return ok, json.loads(raw)
-        except ValueError:
-            return ok, {"code": "E_NOT_JSON", "message": raw.decode(errors="replace")[:200]}
-    return None
-
-
-def _sock_xy(sock: dict):
-    """Where a sock is (its centroid on the table, else its opening): the key for counting tries."""
-    lm = (sock.get("landmarks") or {}).get("opening") or {}
-    for point in (sock.get("centroid_table_m"), lm.get("table_m")):
-        if point is not None:
-            return np.asarray(point, dtype=np.float64)[:2]
-    return None
-
-
-def swapped_ends(sock: dict) -> dict | None:
-    """The sock with its opening and toe landmarks exchanged, or None without a toe table point.
-
-    Telling the opening from the toe is the perception's most common confusion on a flat sock;
-    when a grasp at the perceived opening did not work, the robot tries the other end.
-    """
-    lms = dict(sock.get("landmarks") or {})
-    toe, opening = lms.get("toe"), lms.get("opening")
-    if not toe or toe.get("table_m") is None:
-        return None
-    lms["opening"], lms["toe"] = toe, opening
-    return {**sock, "landmarks": lms}
-
-
-def with_opening(sock: dict, xy_m, approach) -> dict:
-    """The sock with its opening landmark moved to the table point ``xy_m`` and its approach
-    direction (unit ``(2,)``, pointing into the sock) set to ``approach``; the input is unchanged.
-
-    For a regrasp the robot plans itself (a point it has not tried on the same bunch)."""
-    lms = dict(sock.get("landmarks") or {})
-    opening = dict(lms.get("opening") or {})
-    z = 0.0
-    if opening.get("table_m") is not None and len(opening["table_m"]) > 2:
-        z = float(opening["table_m"][2])
-    yaw = float(math.atan2(float(approach[1]), float(approach[0])))
-    opening.update(table_m=[float(xy_m[0]), float(xy_m[1]), z], yaw_table_rad=yaw, theta_rad=yaw)
-    lms["opening"] = opening
-    return {**sock, "landmarks": lms}
-
-
-def polygon_centroid(points) -> np.ndarray:
-    """Area centroid ``(2,)`` of a closed polygon ``(N, 2)`` (the vertex mean when degenerate)."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    q = np.roll(p, -1, axis=0)
-    cross = p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]
-    area = cross.sum() / 2.0
-    if abs(area) < 1e-12:
-        return p.mean(axis=0)
-    return ((p + q) * cross[:, None]).sum(axis=0) / (6.0 * area)
-
-
-def bunch_regrasp_points(region_m, opening_xy, *, shares=BUNCH_REGRASP_SHARES,
-                         inset_m: float = BUNCH_INSET_M) -> list:
-    """Where to regrasp a bunch whose flatten failed: points on its principal axis at ``shares``
-    of its length from the end nearer the perceived opening, each at least ``inset_m`` inside
-    the outline (a point of the axis off the cloth moves to the nearest place on it).
-
-    Parameters
-    ----------
-    region_m : (N, 2) float64, the perceived outline on the table (m), N >= 3
-    opening_xy : (2,) the perceived opening (m)
-    shares : fractions of the length, in the order to try
-    inset_m : how far inside the outline a point must lie (m)
-
-    Returns
-    -------
-    list of ``(xy (2,) float64, approach (2,) float64 unit)``, one per share; the approach points
-    along the bunch, from the near end towards the far one (a pull draws the cloth back over the
-    near end).
-    """
-    region = np.asarray(region_m, dtype=np.float64).reshape(-1, 2)
-    if len(region) < 3:
-        raise ValueError(f"region_m needs at least 3 points, got {len(region)}")
-    axis = principal_axis(region)
-    centre = polygon_centroid(region)
-    t = (region - centre) @ axis
-    t_open = float((np.asarray(opening_xy, dtype=np.float64).reshape(2) - centre) @ axis)
-    t_min, t_max = float(t.min()), float(t.max())
-    near, far = (t_min, t_max) if abs(t_open - t_min) <= abs(t_open - t_max) else (t_max, t_min)
-    along = axis if far > near else -axis          # from the near end to the far end
-    on_axis = np.array([centre + (near + share * (far - near)) * axis for share in shares])
-    inside = nearest_inside(region, on_axis, depth=inset_m, cell=0.002)
-    return [(xy, along.copy()) for xy in inside]
-
-
-def principal_axis(points) -> np.ndarray | None:
-    """Unit direction ``(2,)`` of the longest extent of ``(N, 2)`` points, or None (< 3 points)."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(pts) < 3:
-        return None
-    _, _, vt = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)
-    return vt[0]
-
-
-def _flat(sock: dict) -> bool:
-    return sock.get("mode") not in ("bunched", None)
-
 
 class Executive:
-    """Runs one scenario: ``scene`` (pybullet) shows ``table`` (ground truth); ``session`` reaches
+    """Runs one scenario: ``scene`` (pybullet) shows ``table`` (ground truth); ``link`` reaches
     the daemon.
 
     Parameters
     ----------
-    session : an open Zenoh session
+    link : :class:`sim.executive.link.DaemonLink` (or any object with its three methods)
     scene : :class:`sim.cell.bullet.BulletScene`
     table : :class:`sim.cell.rules.Table`
     camera : camera name in the daemon's keys
     rate_hz, max_actions, max_attempts_per_sock, perception_timeout_s, request_timeout_s : limits
     """
 
-    def __init__(self, session, *, scene, table: Table, camera: str = "top", rate_hz: float = 0.2,
+    def __init__(self, link, *, scene, table: Table, camera: str = "top", rate_hz: float = 0.2,
                  max_actions: int = 60, max_attempts_per_sock: int = 4,
                  perception_timeout_s: float = 180.0, request_timeout_s: float = 30.0):
-        self.session = session
+        self.link = link
         self.scene = scene
         self.table = table
         self.camera = camera
@@ -391,7 +147,7 @@ class Executive:
         self._stamp_ns = max(self._stamp_ns + 1, time.time_ns())
         return self._stamp_ns
 
-    def look(self, stream: CameraStream, inbox: PerceptionInbox) -> dict:
+    def look(self, stream, inbox) -> dict:
         t0 = time.perf_counter()
         self.scene.sync(self.table)
         rgb = self.scene.render()
@@ -413,8 +169,8 @@ class Executive:
         self._look_ids = record["ids"]
         self._track(msg)
         for sock in msg.get("socks", []):
-            xy, p = _sock_xy(sock), sock.get("inside_out_p")
-            if _flat(sock) and xy is not None and isinstance(p, (int, float)):
+            xy, p = sock_xy(sock), sock.get("inside_out_p")
+            if is_flat(sock) and xy is not None and isinstance(p, (int, float)):
                 self._io_seen.append((xy, float(p)))
         for stage, ms in (msg.get("timings_ms") or {}).items():
             if isinstance(ms, (int, float)):
@@ -430,7 +186,7 @@ class Executive:
         new place too. So a sock that keeps being dragged aside is still tried at most
         ``max_attempts_per_sock`` times.
         """
-        now = [xy for xy in (_sock_xy(s) for s in msg.get("socks", [])) if xy is not None]
+        now = [xy for xy in (sock_xy(s) for s in msg.get("socks", [])) if xy is not None]
         before, self._places = self._places, now
         if before is None:
             return
@@ -465,7 +221,7 @@ class Executive:
         return len(near)
 
     def _allowed(self, primitive: str, sock: dict) -> bool:
-        xy = _sock_xy(sock)
+        xy = sock_xy(sock)
         return xy is not None and self._tries_near(primitive, xy) < self.max_attempts_per_sock
 
     def next_actions(self, msg: dict) -> list[tuple[str, primitives.Plan, list]]:
@@ -491,7 +247,7 @@ class Executive:
                                 key=lambda s: -(s.get(score) or 0.0))
             batch = []
             for sock in candidates:
-                xy = _sock_xy(sock)
+                xy = sock_xy(sock)
                 tries = self._tries_near(primitive, xy)
                 if self._needs_second_look(primitive, sock):
                     relay = self._plan_relay(sock)
@@ -529,7 +285,7 @@ class Executive:
         """Inside-out as the daemon said, or unsure from two poses with a mean probability > 0.5."""
         if sock.get("inside_out") is True:
             return True
-        xy = _sock_xy(sock)
+        xy = sock_xy(sock)
         if sock.get("inside_out") is not None or xy is None or not self._tries_near("relay", xy):
             return False
         p = self._mean_inside_out_p(xy)
@@ -538,9 +294,9 @@ class Executive:
     def _wants(self, primitive: str, sock: dict) -> bool:
         if primitive == "flatten":
             return sock.get("mode") == "bunched"
-        if not _flat(sock):
+        if not is_flat(sock):
             return False
-        xy = _sock_xy(sock)
+        xy = sock_xy(sock)
         unsure_once = (sock.get("inside_out") is None and sock.get("inside_out_p") is not None
                        and xy is not None and not self._tries_near("relay", xy))
         return unsure_once or self._believed_inside_out(sock)
@@ -551,7 +307,7 @@ class Executive:
         move: perhaps it is flat), or one called bunched with a probability below
         ``SURE_BUNCHED_P`` before its first flatten. Once per place, and at most once per sock
         in all."""
-        xy = _sock_xy(sock)
+        xy = sock_xy(sock)
         if not self._may_relay(xy):
             return False
         if primitive == "flip":
@@ -622,7 +378,7 @@ class Executive:
         The grasp is at the sock's centroid when that lies well inside its perceived region (the
         sock then turns on the spot), else at the region's deepest point.
         """
-        xy = _sock_xy(sock)
+        xy = sock_xy(sock)
         grasp = xy
         region = self._region_m(sock)
         if region is not None:
@@ -650,8 +406,8 @@ class Executive:
             return None
 
     def _ask_plan(self, key: str, primitive: str, sock: dict) -> primitives.Plan | None:
-        answer = _request(self.session, key, {"camera": self.camera, "sock_id": sock["id"]},
-                          timeout_s=self.request_timeout_s)
+        answer = self.link.request(key, {"camera": self.camera, "sock_id": sock["id"]},
+                                   timeout_s=self.request_timeout_s)
         if answer is None:
             raise ExecutiveError(f"no daemon answered {key} within {self.request_timeout_s:g} s")
         ok, body = answer
@@ -672,7 +428,7 @@ class Executive:
 
     def _refuse(self, primitive: str, sock: dict, code, message, source: str) -> None:
         """Count a plan that could not be made as a try at the sock's place, and record why."""
-        self._attempts.append((primitive, _sock_xy(sock)))
+        self._attempts.append((primitive, sock_xy(sock)))
         self.report.refused += 1
         self.report.refusals.append({"primitive": primitive, "code": code, "source": source,
                                      "id": sock.get("id"), "true": self._look_ids.get(sock.get("id")),
@@ -683,8 +439,8 @@ class Executive:
         # a reply about an older frame is asked again (it would pair socks already binned)
         deadline = time.monotonic() + STALE_REPLY_WAIT_S
         while True:
-            answer = _request(self.session, net.REQUEST_PAIR_KEY,
-                              {"camera": self.camera, "scope": "view"}, timeout_s=self.request_timeout_s)
+            answer = self.link.request(net.REQUEST_PAIR_KEY, {"camera": self.camera, "scope": "view"},
+                                       timeout_s=self.request_timeout_s)
             if answer is None:
                 raise ExecutiveError(f"no daemon answered {net.REQUEST_PAIR_KEY} within "
                                      f"{self.request_timeout_s:g} s")
@@ -716,7 +472,7 @@ class Executive:
             if a is None or b is None:
                 skipped.append(f"{ids}: not in frame {body.get('frame_seq')}")
                 continue
-            if not (_flat(a) and _flat(b)) or self._believed_inside_out(a) or self._believed_inside_out(b):
+            if not (is_flat(a) and is_flat(b)) or self._believed_inside_out(a) or self._believed_inside_out(b):
                 skipped.append(f"{ids}: modes {a.get('mode')}/{b.get('mode')}, inside_out "
                                f"{a.get('inside_out')}/{b.get('inside_out')}")
                 continue
@@ -724,7 +480,7 @@ class Executive:
             if isinstance(confidence, (int, float)) and confidence < MIN_PAIR_CONFIDENCE:
                 skipped.append(f"{ids}: confidence {confidence:.2f} < {MIN_PAIR_CONFIDENCE}")
                 continue
-            if _sock_xy(a) is None or _sock_xy(b) is None:
+            if sock_xy(a) is None or sock_xy(b) is None:
                 skipped.append(f"{ids}: no table point (landmarks {a.get('landmarks')})")
                 continue
             if not (self._allowed("pair", a) and self._allowed("pair", b)):
@@ -732,10 +488,10 @@ class Executive:
                 continue
             # A (grasped first) is the sock further left (then nearer), whatever order the daemon
             # names them in, so the retries below go through the four end choices of one pair
-            if tuple(_sock_xy(b)) < tuple(_sock_xy(a)):
+            if tuple(sock_xy(b)) < tuple(sock_xy(a)):
                 a, b = b, a
             try:
-                batch.append(("pair", self._plan_pair_untried(a, b), [_sock_xy(a), _sock_xy(b)]))
+                batch.append(("pair", self._plan_pair_untried(a, b), [sock_xy(a), sock_xy(b)]))
                 used |= set(ids[:2])
             except primitives.PlanError as exc:
                 log.info("pair %s-%s not planned: %s", a["id"], b["id"], exc)
@@ -781,8 +537,8 @@ class Executive:
         waiting = []
         for sid in reply.get("strays") or []:
             sock = by_id.get(sid)
-            xy = None if sock is None else _sock_xy(sock)
-            if xy is None or not _flat(sock) or self._believed_inside_out(sock):
+            xy = None if sock is None else sock_xy(sock)
+            if xy is None or not is_flat(sock) or self._believed_inside_out(sock):
                 continue
             slipped = self._stuck(xy, "smooth")
             if self._tries_near("smooth", xy) > slipped or slipped >= 2:
@@ -807,7 +563,7 @@ class Executive:
         for sock in sorted(by_id.values(), key=lambda s: str(s.get("id"))):
             if sock.get("mode") is not None or sock.get("contour_px") is None:
                 continue
-            if not self._may_relay(_sock_xy(sock)):
+            if not self._may_relay(sock_xy(sock)):
                 continue
             relay = self._plan_relay(sock)
             if relay is not None:
@@ -892,9 +648,8 @@ class Executive:
     def run(self) -> LoopReport:
         """Run the loop until the daemon's view shows nothing left to do, or a limit is hit."""
         started = time.perf_counter()
-        stream = CameraStream(self.session, camera=self.camera, k=self.scene.camera.k,
-                              rate_hz=self.rate_hz)
-        self._inbox = PerceptionInbox(self.session, camera=self.camera)
+        stream = self.link.camera_stream(camera=self.camera, k=self.scene.camera.k, rate_hz=self.rate_hz)
+        self._inbox = self.link.perception_inbox(camera=self.camera)
         rep = self.report
         try:
             rep.stop_reason = f"max_actions ({self.max_actions}) reached"
