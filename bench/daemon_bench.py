@@ -150,8 +150,8 @@ class DaemonUnderTest:
                  inventory_path: Path | None = None):
         import zenoh
 
-        from schemas import net
         from daemon.node.zenoh_io import shm_image_publisher
+        from schemas import net
         from schemas.net import image_publisher
 
         self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -419,14 +419,13 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     frames (what takes the time outside the named stages)."""
     import cProfile
     import pstats
-
     import resource
 
-    from schemas import rosmsg
     from daemon.node.config import parse_config
     from daemon.node.pipeline import Perceiver
     from daemon.node.service import Daemon
     from daemon.node.zenoh_io import retain_freed_memory
+    from schemas import rosmsg
 
     # the heap as ZenohRunner.start sets it in the daemon (process-wide: this bench process)
     heap_retained = retain_freed_memory()
@@ -448,7 +447,7 @@ def in_process_run(rgb: np.ndarray, *, n_frames: int, warmup: int = 3, profile_f
     daemon.handle_camera_info(CAMERA, camera_info_bytes())
     data = rosmsg.encode_image(rgb, frame_id=CAMERA)
     walls, cpus, stages, stage_cpu = [], [], {}, {}
-    from daemon.node.service import dumps
+    from daemon.node.messages import dumps
 
     encode_ms = []
     faults = 0

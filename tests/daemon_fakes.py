@@ -1,4 +1,5 @@
-"""Fake pipeline stages for the daemon's tests: simple but real computations on the image.
+"""Fakes for the daemon's tests: pipeline stages (simple but real computations on the image) and a
+transport that records what the daemon publishes.
 
 The fake segmenter thresholds non-background pixels (the background is black) and returns one
 SockRegion per connected component; the fake fitter puts the opening at the contour point with the
@@ -8,13 +9,14 @@ with a response grid peaking at the opening.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
-from daemon.perception.types import Landmark, SockFit, SockRegion
 from daemon.node.pipeline import Perceiver, Stages
+from daemon.perception.types import Landmark, SockFit, SockRegion
 
 
 @dataclass(frozen=True)
@@ -90,3 +92,16 @@ def scene(colors=((200, 40, 40), (200, 40, 40), (40, 40, 200)), *, width=320, he
         cx = int((i + 0.5) * width / n)
         cv2.ellipse(img, (cx, height // 2), (max(8, width // (3 * n)), height // 5), 15, 0, 360, color, -1)
     return img
+
+
+@dataclass
+class FakeTransport:
+    """Records everything published, for tests: ``published`` is a list of ``(key, dict)``."""
+
+    published: list[tuple[str, dict]] = field(default_factory=list)
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self.published.append((key, json.loads(payload)))
+
+    def on(self, key: str) -> list[dict]:
+        return [msg for k, msg in self.published if k == key]

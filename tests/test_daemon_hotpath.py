@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.segment import core as seg
 from daemon.node.zenoh_io import retain_freed_memory
+from daemon.perception.segment import core as seg
 
 FAULTS_SCRIPT = textwrap.dedent("""
     import resource, sys

@@ -6,12 +6,11 @@ import time
 
 import numpy as np
 
-from schemas import wire
 from daemon.node.config import parse_config
 from daemon.node.pipeline import CameraContext, Stages
-from daemon.node.service import Daemon, FakeTransport
-
-from tests.daemon_fakes import fake_fit, fake_perceiver, scene
+from daemon.node.service import Daemon
+from schemas import wire
+from tests.daemon_fakes import FakeTransport, fake_fit, fake_perceiver, scene
 from tests.test_daemon_loop import PERCEPTION, FakeInventory, frame, info
 
 

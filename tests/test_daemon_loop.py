@@ -6,11 +6,12 @@ import logging
 import numpy as np
 import pytest
 
-from schemas import net, rosmsg, wire
 from daemon.node.config import parse_config
-from daemon.node.service import Daemon, FakeTransport, grasp_message, suitability
-
-from tests.daemon_fakes import fake_perceiver, scene
+from daemon.node.handlers import suitability
+from daemon.node.messages import grasp_message
+from daemon.node.service import Daemon
+from schemas import net, rosmsg, wire
+from tests.daemon_fakes import FakeTransport, fake_perceiver, scene
 
 WIDTH, HEIGHT = 320, 240
 K = np.array([[600.0, 0.0, (WIDTH - 1) / 2], [0.0, 600.0, (HEIGHT - 1) / 2], [0.0, 0.0, 1.0]])

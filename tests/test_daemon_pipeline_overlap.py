@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from daemon.node.pipeline import CameraContext, FrameCancelled, Perceiver, Stages
-from tests.daemon_fakes import (fake_bunched, fake_fit, fake_inside_out, fake_perceiver,
-                                fake_segment, scene)
+from tests.daemon_fakes import fake_bunched, fake_fit, fake_inside_out, fake_perceiver, fake_segment, scene
 
 CAMERA = CameraContext(name="top", px_per_mm=1.0)
 COLOURS = ((200, 40, 40), (40, 200, 40), (40, 40, 200), (200, 200, 40))

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from schemas import net, rosmsg, wire
 from daemon.node.config import parse_config
 from daemon.node.pipeline import Perceiver
-from daemon.node.service import Daemon, FakeTransport
+from daemon.node.service import Daemon
+from schemas import net, rosmsg, wire
+from tests.daemon_fakes import FakeTransport
 
 W, H = 640, 480
 PX_PER_MM = 1.0

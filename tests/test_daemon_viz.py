@@ -5,13 +5,13 @@ import time
 import numpy as np
 import pytest
 
-from schemas import rosmsg
 from daemon.node.config import parse_config
-from daemon.node.service import Daemon, FakeTransport
-from daemon.perception.types import SockFit
 from daemon.node.pipeline import SockAnalysis
+from daemon.node.service import Daemon
 from daemon.node.viz import Viz, frame_heat, response_heat, viewer_url
-from tests.daemon_fakes import FakeGrid, fake_perceiver, scene
+from daemon.perception.types import SockFit
+from schemas import rosmsg
+from tests.daemon_fakes import FakeGrid, FakeTransport, fake_perceiver, scene
 
 K = np.array([[600.0, 0.0, 159.5], [0.0, 600.0, 119.5], [0.0, 0.0, 1.0]])
 

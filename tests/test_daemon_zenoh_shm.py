@@ -6,11 +6,10 @@ import threading
 import time
 
 import pytest
-
 import zenoh
 
-from schemas import net  # noqa: E402
 from daemon.node.zenoh_io import ShmImagePublisher, shm_image_publisher  # noqa: E402
+from schemas import net  # noqa: E402
 
 
 def _free_endpoint() -> str:

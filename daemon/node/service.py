@@ -2,7 +2,9 @@
 
 :class:`Daemon` receives three kinds of events: camera frames (raw or compressed CDR bytes),
 camera infos and requests. A transport feeds them in and carries the outputs away; the real one is
-:class:`daemon.node.zenoh_io.ZenohTransport`, tests use :class:`FakeTransport` and :meth:`Daemon.feed`.
+:class:`daemon.node.zenoh_io.ZenohTransport`; tests record the outputs (``tests/daemon_fakes.py``)
+and drive the loop with :meth:`Daemon.feed`. Requests go to the handlers of
+:mod:`daemon.node.handlers`; the messages are typed in :mod:`daemon.node.messages`.
 
 Frames never do work where they arrive: :meth:`Daemon.offer_frame` only swaps the camera's one-slot
 inbox (latest frame wins; a frame replaced before the worker took it is counted as dropped) and
@@ -14,32 +16,33 @@ an unexpected exception is logged with its traceback and the loop goes on.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
-
-import numpy as np
 
 from daemon.node.config import Config
 from daemon.node.geometry import TableProjector
+from daemon.node.handlers import HANDLERS
+from daemon.node.messages import (
+    MALFORMED_REQUEST_CODES,
+    REPLY_SCHEMA,
+    STATUS_SCHEMA,
+    Reply,
+    RequestError,
+    dumps,
+    grasp_message,
+)
 from daemon.node.pipeline import PERCEPTION_SCHEMA, CameraContext, FrameCancelled, FrameResult, Perceiver
 from schemas import net, rosmsg
 
 log = logging.getLogger("sockd.daemon")
 
-GRASP_SCHEMA = "sockd.grasp/1"
-STATUS_SCHEMA = "sockd.status/1"
-REPLY_SCHEMA = "sockd.reply/1"
-
 FRAME_RAW = "image"
-#: error codes of requests that are malformed (counted as bad inputs), as opposed to valid
-#: requests the daemon cannot serve now (no frame yet, no suitable sock, ...)
-MALFORMED_REQUEST_CODES = frozenset({"E_BAD_JSON", "E_BAD_REQUEST", "E_TOO_LARGE", "E_UNKNOWN_REQUEST"})
 FRAME_COMPRESSED = "compressed"
 
 
@@ -59,42 +62,8 @@ class Transport(Protocol):
         """Publish a result (JSON bytes) on ``key`` (reliable, high priority)."""
 
 
-@dataclass
-class FakeTransport:
-    """Records everything published, for tests: ``published`` is a list of ``(key, dict)``."""
-
-    published: list[tuple[str, dict]] = field(default_factory=list)
-
-    def publish(self, key: str, payload: bytes) -> None:
-        self.published.append((key, json.loads(payload)))
-
-    def on(self, key: str) -> list[dict]:
-        return [msg for k, msg in self.published if k == key]
 
 
-@dataclass(frozen=True)
-class Reply:
-    """A request's reply: ``ok`` False means an error reply (payload ``{"code", "message"}``)."""
-
-    ok: bool
-    payload: bytes
-
-    def json(self) -> dict:
-        return json.loads(self.payload)
-
-
-class RequestError(Exception):
-    """Raised by a request handler: becomes the error reply ``{"code", "message"}``."""
-
-    def __init__(self, code: str, message: str):
-        super().__init__(message)
-        self.code = code
-        self.message = message
-
-
-def dumps(obj: Any) -> bytes:
-    """JSON bytes; NaN/inf are refused (the wire carries null for unknown numbers)."""
-    return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
 
 
 class RateLimitedLog:
@@ -188,13 +157,7 @@ class Daemon:
         self.request_errors = 0
         self._bad_log = RateLimitedLog(log, interval_s=config.limits.bad_input_log_interval_s, clock=clock)
         self.handlers: dict[str, Callable[[dict], dict]] = {
-            net.REQUEST_PAIR_KEY: self._request_pair,
-            net.REQUEST_FLIP_KEY: self._request_flip,
-            net.REQUEST_FLATTEN_KEY: self._request_flatten,
-            net.REQUEST_STATUS_KEY: self._request_status,
-            net.INVENTORY_LIST_KEY: self._request_inventory_list,
-            net.INVENTORY_CLEAR_KEY: self._request_inventory_clear,
-        }
+            key: functools.partial(handler, self) for key, handler in HANDLERS.items()}
         # camera keys -> (camera, kind) for transports that subscribe by key
         self.frame_keys: dict[str, tuple[str, str]] = {}
         self.info_keys: dict[str, str] = {}
@@ -488,125 +451,23 @@ class Daemon:
             log.exception("request %s failed; the daemon goes on", key)
             return Reply(False, dumps({"code": "E_INTERNAL", "message": f"{type(exc).__name__}: {exc}"}))
 
-    def _fields(self, body: dict, allowed: dict[str, tuple[type, ...]]) -> dict:
-        unknown = sorted(set(body) - set(allowed))
-        if unknown:
-            raise RequestError("E_BAD_REQUEST", f"unknown field {unknown[0]!r}; allowed: {sorted(allowed)}")
-        for name, types in allowed.items():
-            if name in body and not isinstance(body[name], types) or (
-                    name in body and isinstance(body[name], bool) and bool not in types):
-                raise RequestError("E_BAD_REQUEST", f"field {name!r} must be "
-                                   f"{' or '.join(t.__name__ for t in types)}, got {type(body[name]).__name__}")
-        return body
 
-    def _camera_name(self, body: dict) -> str:
+
+    def camera_name(self, body: dict) -> str:
+        """The camera a request names (the first configured one by default)."""
         name = body.get("camera", self.config.cameras[0].name)
         if name not in self.cameras:
             raise RequestError("E_UNKNOWN_CAMERA", f"no camera {name!r}; configured: {sorted(self.cameras)}")
         return name
 
-    def _latest(self, camera: str) -> tuple[dict, FrameResult]:
+    def latest(self, camera: str) -> tuple[dict, FrameResult]:
+        """The last perception message of ``camera`` and its frame result."""
         with self._lock:
             state = self.cameras[camera]
             message, result = state.last_message, state.last_result
         if message is None or result is None:
             raise RequestError("E_NO_FRAME", f"camera {camera!r} has no processed frame yet")
         return message, result
-
-    def _request_pair(self, body: dict) -> dict:
-        body = self._fields(body, {"camera": (str,), "scope": (str,), "method": (str,)})
-        scope = body.get("scope", "view")
-        if scope not in ("view", "inventory"):
-            raise RequestError("E_BAD_REQUEST", f"scope must be 'view' or 'inventory', got {scope!r}")
-        method = body.get("method", "optimal")
-        if method not in ("optimal", "greedy"):
-            raise RequestError("E_BAD_REQUEST", f"method must be 'optimal' or 'greedy', got {method!r}")
-        if "signature" in self.perceiver.degraded:
-            raise RequestError("E_UNAVAILABLE", f"pairing is unavailable: {self.perceiver.degraded['signature']}")
-        if scope == "view":
-            camera = self._camera_name(body)
-            message, result = self._latest(camera)
-            # only flat, rightside-out socks have signatures that pair (paper Sec. V-D)
-            socks = {s["id"]: s for s in message["socks"]}
-            pairable = [a for a in result.analyses if is_pairable(socks[a.id])]
-            self.perceiver.ensure_signatures(result, only=lambda a: is_pairable(socks[a.id]))
-            ids = [a.id for a in pairable]
-            signatures = [a.signature for a in pairable]
-            origin = {"camera": camera, "frame_seq": message["seq"],
-                      "unpairable": [a.id for a in result.analyses if not is_pairable(socks[a.id])]}
-        else:
-            inv = self._require_inventory()
-            try:
-                new_pairs = inv.match(method=method)
-            except FileNotFoundError as exc:
-                raise RequestError("E_UNAVAILABLE", f"inventory pairing needs the learned model: {exc}") from None
-            waiting = [e["id"] for e in inventory_entries(inv, waiting_only=True)]
-            pairs = [{"sock_ids": [p.sock_a, p.sock_b], "a": p.sock_a, "b": p.sock_b, "cost": _num(p.cost),
-                      "confidence": _num(p.confidence)} for p in new_pairs]
-            return {"request": "pair", "scope": "inventory", "camera": None, "frame_seq": None,
-                    "method": method, "pairs": pairs, "strays": waiting,
-                    "all_pairs": [[p.sock_a, p.sock_b] for p in inv.matches()]}
-        pairs, strays = pair_socks(ids, signatures, method=method)
-        if self.viz is not None:
-            self.viz.log_pairs(camera=camera, seq=message["seq"], socks=message["socks"], pairs=pairs)
-        return {"request": "pair", "scope": scope, **origin, "method": method, "pairs": pairs, "strays": strays}
-
-    def _plan_request(self, body: dict, primitive: str) -> dict:
-        import primitives
-
-        body = self._fields(body, {"camera": (str,), "sock_id": (str,)})
-        camera = self._camera_name(body)
-        message, _ = self._latest(camera)
-        socks = message["socks"]
-        planner = primitives.plan_flip if primitive == "flip" else primitives.plan_flatten
-        if "sock_id" in body:
-            chosen = [s for s in socks if s["id"] == body["sock_id"]]
-            if not chosen:
-                raise RequestError("E_NO_SOCK", f"no sock {body['sock_id']!r} in camera {camera!r} frame "
-                                   f"{message['seq']}; it has {[s['id'] for s in socks]}")
-        else:
-            chosen = sorted(socks, key=lambda s: suitability(s, primitive))
-            if not chosen:
-                raise RequestError("E_NO_SOCK", f"camera {camera!r} frame {message['seq']} shows no sock")
-        errors = []
-        for sock in chosen:
-            try:
-                plan = planner(sock)
-                primitives.validate_plan(plan)
-            except primitives.PlanError as exc:
-                errors.append((sock["id"], exc))
-                continue
-            return {"request": primitive, "camera": camera, "frame_seq": message["seq"],
-                    "sock_id": sock["id"], "plan": plan.to_json()}
-        sock_id, exc = errors[0]
-        raise RequestError(getattr(exc, "code", "E_PLAN"),
-                           f"no {primitive} plan for {'sock ' + sock_id if 'sock_id' in body else 'any sock'}: "
-                           f"{getattr(exc, 'message', str(exc))}")
-
-    def _request_flip(self, body: dict) -> dict:
-        return self._plan_request(body, "flip")
-
-    def _request_flatten(self, body: dict) -> dict:
-        return self._plan_request(body, "flatten")
-
-    def _request_status(self, body: dict) -> dict:
-        self._fields(body, {})
-        return {"request": "status", **self.status()}
-
-    def _require_inventory(self):
-        if self.inventory is None:
-            raise RequestError("E_UNAVAILABLE", "the inventory is switched off (inventory.enabled = false)")
-        return self.inventory
-
-    def _request_inventory_list(self, body: dict) -> dict:
-        self._fields(body, {})
-        inv = self._require_inventory()
-        return {"request": "inventory/list", "socks": inventory_entries(inv)}
-
-    def _request_inventory_clear(self, body: dict) -> dict:
-        self._fields(body, {})
-        inv = self._require_inventory()
-        return {"request": "inventory/clear", "removed": int(inv.clear())}
 
     # ---------------------------------------------------------------------------------------
     # Status
@@ -677,125 +538,3 @@ class Daemon:
                 raise ValueError(f"unknown event kind {kind!r}; use frame, info, request or tick")
         self.process_pending()
         return replies
-
-
-# --------------------------------------------------------------------------------------------
-# Pure helpers (used by the handlers; tested directly)
-
-
-def is_pairable(sock: dict) -> bool:
-    """A sock that is not known to be inside out or bunched (its signature can pair)."""
-    return sock.get("inside_out") is not True and sock.get("mode") != "bunched"
-
-
-def suitability(sock: dict, primitive: str) -> tuple:
-    """Sort key: lower is a better sock for ``primitive`` (flip: inside-out, flatten: bunched)."""
-    opening = (sock.get("landmarks") or {}).get("opening")
-    has_target = opening is not None and opening.get("table_m") is not None
-    if primitive == "flip":
-        wanted = sock.get("inside_out") is True
-        p = sock.get("inside_out_p")
-    else:
-        wanted = sock.get("mode") == "bunched"
-        p = sock.get("bunched_p")
-    return (not wanted, not has_target, -(p if p is not None else 0.0), sock["id"])
-
-
-def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> tuple[list[dict], list[str]]:
-    """Match socks by their signatures; returns wire pairs and stray ids.
-
-    Socks without a signature are strays. Fewer than two signatures: no pairs.
-    """
-    usable = [(i, s) for i, s in zip(ids, signatures) if s is not None]
-    strays_no_sig = [i for i, s in zip(ids, signatures) if s is None]
-    if len(usable) < 2:
-        return [], strays_no_sig + [i for i, _ in usable]
-    from daemon.perception.pairing import core as pairing
-
-    stray_cost, cue_weights, layout = learned_pairing(len(usable[0][1]))
-    matching = pairing.match_socks(np.stack([s for _, s in usable]), method=method, stray_cost=stray_cost,
-                                   cue_weights=cue_weights, layout=layout)
-    pairs = []
-    for pair in matching.pairs:
-        a, b = usable[int(pair.i)][0], usable[int(pair.j)][0]
-        # "a"/"b" and "sock_ids" both: the simulator reads either form
-        pairs.append({"sock_ids": [a, b], "a": a, "b": b, "cost": _num(pair.cost),
-                      "confidence": _num(pair.confidence)})
-    strays = strays_no_sig + [usable[int(i)][0] for i in matching.strays]
-    return pairs, strays
-
-
-def learned_pairing(signature_length: int):
-    """``(stray_cost, cue_weights, layout)`` from the shipped pairing model, or plain chi2 with
-    everybody paired when there is no model (logged once)."""
-    from daemon.perception.pairing import core as pairing
-
-    try:
-        model = pairing.load_pairing_model()
-    except (FileNotFoundError, ValueError) as exc:
-        if not _warned.get("pairing_model"):
-            log.warning("degraded: %s; pairing uses plain chi2 and pairs every sock", exc)
-            _warned["pairing_model"] = True
-        return None, None, None
-    layout = pairing.default_layout()
-    if layout.length != signature_length:
-        return float(model["stray_cost"]), None, None
-    return float(model["stray_cost"]), model["cue_weights"], layout
-
-
-_warned: dict[str, bool] = {}
-
-
-def _num(v) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
-def inventory_entries(inventory, *, waiting_only: bool = False) -> list[dict]:
-    """The inventory's socks as JSON (no signatures)."""
-    out = []
-    for r in inventory.list_socks(waiting_only=waiting_only):
-        out.append({
-            "id": int(r.id), "camera": r.camera,
-            "table_m": None if r.table_m is None else [float(v) for v in r.table_m],
-            "px": None if r.px is None else [float(v) for v in r.px],
-            "first_seen_s": float(r.first_seen_s), "last_seen_s": float(r.last_seen_s),
-            "n_sightings": int(r.n_sightings), "inside_out": r.inside_out, "bunched": r.bunched,
-            "flat": r.flat, "mate_id": None if r.mate_id is None else int(r.mate_id),
-            "pair_cost": _num(r.pair_cost) if r.pair_cost is not None else None,
-            "pair_confidence": _num(r.pair_confidence) if r.pair_confidence is not None else None,
-        })
-    return out
-
-
-def grasp_message(perception: dict) -> dict:
-    """Grasp targets for the socks of one perception message (schema grasp.schema.json).
-
-    Each sock with a landmark on the table gets one target: ``flip`` at the opening for an
-    inside-out sock, ``flatten`` for a bunched one, else ``pick`` at the opening (or the toe,
-    then the heel, whichever is known).
-    """
-    targets = []
-    for sock in perception["socks"]:
-        if sock.get("mode") == "bunched":
-            primitive = "flatten"
-        elif sock.get("inside_out") is True:
-            primitive = "flip"
-        else:
-            primitive = "pick"
-        for name in ("opening", "toe", "heel"):
-            lm = (sock.get("landmarks") or {}).get(name)
-            if lm is None or lm.get("table_m") is None:
-                continue
-            targets.append({
-                "sock_id": sock["id"],
-                "primitive": primitive,
-                "landmark": name,
-                "px": lm["px"],
-                "pose_in_table": {"xyz_m": lm["table_m"], "yaw_rad": lm.get("yaw_table_rad")},
-                "approach_theta_rad": lm["theta_rad"],
-                "confidence": lm["confidence"],
-            })
-            break
-    return {"schema": GRASP_SCHEMA, "camera": perception["camera"], "seq": perception["seq"],
-            "stamp_ns": perception["stamp_ns"], "targets": targets}
