@@ -26,9 +26,9 @@ class FakeInventory:
         self.closed = False
 
     def add(self, signature, *, camera, table_m=None, px=None, inside_out=None, bunched=None, flat=None,
-            seen_s=None):
+            seen_s=None, mode=None, scale_calibrated=None):
         self.added.append({"camera": camera, "table_m": table_m, "inside_out": inside_out, "bunched": bunched,
-                           "seen_s": seen_s})
+                           "seen_s": seen_s, "mode": mode, "scale_calibrated": scale_calibrated})
 
     def list_socks(self, *, waiting_only=False):
         return []

@@ -15,7 +15,7 @@ from daemon.perception.pairing.learn import mate_probability
 
 
 def test_version_1_inventory_is_refused_with_the_reason(tmp_path):
-    assert SCHEMA_VERSION == 3
+    assert SCHEMA_VERSION == 4
     path = tmp_path / "v1.sqlite"
     Inventory(path).close()
     con = sqlite3.connect(path)
@@ -48,10 +48,12 @@ def test_full_length_signatures_pair_with_learned_confidence(tmp_path):
 
 
 def _version_2_file(path, sig):
-    """An inventory written by the version-2 schema (no signature_mode column), one sock."""
+    """An inventory written by the version-2 schema (no signature_mode and scale_calibrated
+    columns), one sock."""
     with Inventory(path) as inv:
         inv.add(sig, camera="top", table_m=(0.0, 0.0), flat=True, seen_s=1.0)
     con = sqlite3.connect(path)
+    con.execute("ALTER TABLE socks DROP COLUMN scale_calibrated")
     con.execute("ALTER TABLE socks DROP COLUMN signature_mode")
     con.execute("PRAGMA user_version = 2")
     con.commit()
@@ -66,7 +68,8 @@ def test_version_2_inventory_is_migrated_not_emptied(tmp_path):
         Inventory(path, read_only=True)
     with Inventory(path) as inv:
         (rec,) = inv.list_socks()
-        assert rec.mode is None and np.allclose(rec.signature, sig)
+        assert rec.mode is None and rec.scale_calibrated is None
+        assert np.allclose(rec.signature, sig)
     con = sqlite3.connect(path)
     assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
     con.close()

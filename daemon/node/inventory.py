@@ -7,26 +7,40 @@ across restarts, until a later load brings their mate.
 
 Re-sighting (the same sock seen again is the same entry)
 --------------------------------------------------------
-``add`` first looks for an existing, not-removed entry that the new sighting can be:
+``add`` first looks for an existing, waiting entry that the new sighting can be:
 
 1. ``sock_id=`` given by the caller (the executive knows which sock it just flipped or moved):
    that entry, no questions asked.
 2. Appearance and place: an entry last seen within ``ResightRule.window_s`` seconds, at most
    ``radius_m`` away on the table (or ``radius_px`` in the same camera when no table position is
-   known), whose signature is within ``max_cost`` (chi2, a tight fraction of the stray threshold)
-   of the new one. Of several, the nearest in signature wins.
-3. State change in place: the sighting's state (inside-out / bunched) differs from the entry's (a
-   flip or a flattening changes the appearance, so the signature cannot be compared), and exactly
-   one entry lies within ``radius_m`` / ``radius_px`` inside the window.
+   known), whose signature costs at most ``max_cost`` against the new one. The cost is the
+   matching's own (``pairing.signature_costs`` with the learned weights: the same-mode weights
+   when both flat modes are known and equal, else the cross-mode ones; without the scale cues
+   when either scale was estimated rather than calibrated), and ``max_cost`` a quarter of the
+   learned stray threshold. Of several, the cheapest wins.
+3. State change in place: the sighting's state (inside-out / bunched) differs from the entry's,
+   exactly one entry lies within ``radius_m`` / ``radius_px`` inside the window, and their
+   colours agree (the colour cues alone, which a flip or a flattening keeps, cost at most
+   ``max_state_change_cost``, half the stray threshold).
 
 Otherwise it is a new sock. Why place and time are required: a sock re-posed and photographed
-again differs from itself about as much as from its mate (learned-weight chi2 0.4-2.5 for the
-same synthetic sock in a new pose, mates ~1.2 median), so appearance alone cannot tell "the same
-sock again" from "its mate"; an unmoved sock in the next frame differs only by sensor noise and
-passes rule 2. A sock the robot moved should be re-sighted with ``sock_id=``. A re-sighting updates where/when/state and counts the sighting; the
-stored signature is replaced only by one taken in the pairable state (flat, rightside-out), since
-that is what pairing compares. Matched or removed socks are not re-sighted by rules 2-3 (a matched
-pair has left the table).
+again differs from itself about as much as from its mate, so appearance alone cannot tell "the
+same sock again" from "its mate"; an unmoved sock in the next frame differs only by sensor noise
+and passes rule 2. Why appearance is required too: a robot that shows socks one at a time puts
+each at the same spot, so place and time alone would merge every sock with the one before (real
+single-sock photographs, cross-mode weights without the scale cues: the same photograph
+re-encoded, shifted and 5% brighter costs 0.6-0.9, a mate 3.2-3.7, another sock 4.4 and more).
+A sock the robot moved should be re-sighted with ``sock_id=``. A re-sighting updates
+where/when/state and counts the sighting; the stored signature is replaced only by one taken in
+the pairable state (flat, rightside-out), since that is what pairing compares. Matched or
+removed socks are not re-sighted by rules 2-3 (a matched pair has left the table).
+
+Scale
+-----
+Each signature is stored with whether its image scale was calibrated (CameraInfo and pose) or
+estimated from the frame (``scale_calibrated``; None: unknown, taken as calibrated, as every
+sighting was before schema 4). The scale cues (``pairing.SCALE_CUES``) compare only signatures
+at one scale, so :meth:`Inventory.match` drops them when any waiting sock's scale was estimated.
 
 Durability and concurrency
 --------------------------
@@ -49,12 +63,15 @@ from pathlib import Path
 import numpy as np
 
 from daemon.perception.pairing.core import (
+    COLOUR_CUES,
     FLAT_MODES,
-    chi2_rows,
     default_layout,
     load_pairing_model,
     match_socks,
+    only_cues,
+    signature_costs,
     validate_signatures,
+    without_scale_cues,
 )
 
 #: schema version written by this code; files with a higher one are refused. Version 2: the
@@ -63,8 +80,10 @@ from daemon.perception.pairing.core import (
 #: is refused with a message saying so (never silently emptied or overwritten). Version 3 adds
 #: ``signature_mode``, the flat mode (sideways / heel_up / heel_down) the stored signature was
 #: taken in, which the matching uses to cost socks seen in different modes (a version-2 file is
-#: migrated in place when opened for writing: its signatures are unchanged, their modes unknown)
-SCHEMA_VERSION = 3
+#: migrated in place when opened for writing: its signatures are unchanged, their modes unknown).
+#: Version 4 adds ``scale_calibrated`` (was the signature's image scale calibrated or estimated;
+#: version-2 and -3 files are migrated in place the same way, their scales unknown)
+SCHEMA_VERSION = 4
 #: SQLite application_id marking a sockd inventory ("SOCK")
 APPLICATION_ID = 0x534F434B
 
@@ -85,10 +104,18 @@ CREATE TABLE socks (
     mate_id INTEGER REFERENCES socks(id),
     pair_cost REAL, pair_confidence REAL, matched_s REAL,
     removed INTEGER NOT NULL DEFAULT 0,
-    signature_mode TEXT
+    signature_mode TEXT,
+    scale_calibrated INTEGER
 );
 CREATE INDEX socks_waiting ON socks(removed, mate_id);
 """
+
+
+#: schema version -> (what it lacks, the statement that moves it one version up)
+_MIGRATIONS = {
+    2: ("signature modes", "ALTER TABLE socks ADD COLUMN signature_mode TEXT"),
+    3: ("signature scales", "ALTER TABLE socks ADD COLUMN scale_calibrated INTEGER"),
+}
 
 
 class InventoryError(RuntimeError):
@@ -99,13 +126,16 @@ class InventoryError(RuntimeError):
 class ResightRule:
     """When a new sighting is an old sock (see module docstring).
 
-    ``max_cost`` None: a quarter of the learned stray threshold (or 0.05 without a model).
+    Costs are in the matching's units (``pairing.signature_costs``). ``max_cost`` None: a
+    quarter of the learned stray threshold (0.2 without a model); ``max_state_change_cost``
+    None: half of it (0.4 without a model), on the colour cues alone.
     """
 
     window_s: float = 300.0
     radius_m: float = 0.10
     radius_px: float = 120.0
     max_cost: float | None = None
+    max_state_change_cost: float | None = None
 
 
 @dataclass(frozen=True)
@@ -128,6 +158,7 @@ class SockRecord:
     pair_confidence: float | None
     matched_s: float | None
     mode: str | None = None  # flat mode of the stored signature (None: unknown)
+    scale_calibrated: bool | None = None  # the stored signature's scale (None: unknown)
 
     @property
     def waiting(self) -> bool:
@@ -239,20 +270,21 @@ class Inventory:
                                  "the paper-only layout (534 values), which this sockd no longer "
                                  "computes, so its socks cannot be paired with new sightings; "
                                  "move the file away and let the socks be seen again")
-        if version == 2 and "socks" in tables:
+        if version in _MIGRATIONS and "socks" in tables:
             if self.read_only:
-                raise InventoryError(f"inventory {self.path} has schema version 2 (no signature "
-                                     "modes); open it once for writing (the daemon does) to "
-                                     f"migrate it to version {SCHEMA_VERSION}")
+                raise InventoryError(f"inventory {self.path} has schema version {version} (no "
+                                     f"{_MIGRATIONS[version][0]}); open it once for writing (the "
+                                     f"daemon does) to migrate it to version {SCHEMA_VERSION}")
             db.execute("BEGIN IMMEDIATE")
             try:
-                db.execute("ALTER TABLE socks ADD COLUMN signature_mode TEXT")
-                db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                while version in _MIGRATIONS:
+                    db.execute(_MIGRATIONS[version][1])
+                    version += 1
+                db.execute(f"PRAGMA user_version = {version}")
                 db.execute("COMMIT")
             except BaseException:
                 db.execute("ROLLBACK")
                 raise
-            version = SCHEMA_VERSION
         if version < SCHEMA_VERSION or "socks" not in tables:
             raise InventoryError(f"inventory {self.path} has schema version {version} without a "
                                  f"migration to {SCHEMA_VERSION}")
@@ -291,28 +323,34 @@ class Inventory:
     @staticmethod
     def _record(row) -> SockRecord:
         (sid, blob, n, _pairable, camera, tx, ty, px, py, first, last, n_seen, inside_out,
-         bunched, flat, mate, cost, conf, matched, _removed, mode) = row
+         bunched, flat, mate, cost, conf, matched, _removed, mode, scale) = row
         sig = np.frombuffer(blob, dtype="<f8", count=n).copy()
         return SockRecord(id=sid, signature=sig, camera=camera,
                           table_m=None if tx is None else (tx, ty),
                           px=None if px is None else (px, py), first_seen_s=first,
                           last_seen_s=last, n_sightings=n_seen, inside_out=_opt_bool(inside_out),
                           bunched=_opt_bool(bunched), flat=_opt_bool(flat), mate_id=mate,
-                          pair_cost=cost, pair_confidence=conf, matched_s=matched, mode=mode)
+                          pair_cost=cost, pair_confidence=conf, matched_s=matched, mode=mode,
+                          scale_calibrated=_opt_bool(scale))
 
-    def _resight_max_cost(self) -> float:
-        if self.resight.max_cost is not None:
-            return self.resight.max_cost
+    def _resight_costs(self) -> tuple[float, float, dict | None]:
+        """(max_cost, max_state_change_cost, model or None) of the re-sighting rules."""
         try:
-            return 0.25 * float(load_pairing_model()["stray_cost"])
+            model = load_pairing_model()
         except FileNotFoundError:
-            return 0.05
+            model = None
+        stray = 0.8 if model is None else float(model["stray_cost"])
+        r = self.resight
+        return (0.25 * stray if r.max_cost is None else r.max_cost,
+                0.5 * stray if r.max_state_change_cost is None else r.max_state_change_cost,
+                model)
 
     # ---- operations ----------------------------------------------------------------------
 
     def add(self, signature, *, camera: str, table_m=None, px=None, inside_out: bool | None = None,
             bunched: bool | None = None, flat: bool | None = None, seen_s: float | None = None,
-            sock_id: int | None = None, mode: str | None = None) -> Sighting:
+            sock_id: int | None = None, mode: str | None = None,
+            scale_calibrated: bool | None = None) -> Sighting:
         """Record a sighting of a sock: a new entry, or a re-sighting of an old one.
 
         Parameters
@@ -327,6 +365,9 @@ class Inventory:
         sock_id : the entry this sighting is known to be (skips recognition)
         mode : the sock's flat mode ("sideways", "heel_up", "heel_down"; the perception's
             ``mode``), "bunched" or None (unknown); kept with the signature for the matching
+        scale_calibrated : was the image scale the signature was taken at calibrated (True) or
+            estimated from the frame (False; the perception message's ``calibrated``); None:
+            unknown, taken as calibrated
         """
         sig = validate_signatures(np.asarray(signature, dtype=np.float64).reshape(1, -1))[0]
         if not camera or not isinstance(camera, str):
@@ -356,23 +397,25 @@ class Inventory:
                     raise ValueError(f"sock_id {sock_id} is not in the inventory")
                 target, rule = int(sock_id), "sock_id"
             else:
-                target, rule = self._recognise(db, sig, camera, tm, pp, now, inside_out, bunched)
+                target, rule = self._recognise(db, sig, camera, tm, pp, now, inside_out, bunched,
+                                               flat_mode, scale_calibrated)
             blob = sig.astype("<f8").tobytes()
             if target is None:
                 cur = db.execute(
                     "INSERT INTO socks (signature, signature_len, signature_pairable, camera, "
                     "table_x_m, table_y_m, px_x, px_y, first_seen_s, last_seen_s, inside_out, "
-                    "bunched, flat, signature_mode) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "bunched, flat, signature_mode, scale_calibrated) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (blob, len(sig), int(pairable), camera, *(tm or (None, None)),
                      *(pp or (None, None)), now, now, _int(inside_out), _int(bunched), _int(flat),
-                     flat_mode))
+                     flat_mode, _int(scale_calibrated)))
                 return Sighting(int(cur.lastrowid), True, "new")
             old_pairable = db.execute("SELECT signature_pairable FROM socks WHERE id = ?",
                                       (target,)).fetchone()[0]
             if pairable or not old_pairable:
                 db.execute("UPDATE socks SET signature = ?, signature_pairable = ?, "
-                           "signature_mode = ? WHERE id = ?",
-                           (blob, int(pairable), flat_mode, target))
+                           "signature_mode = ?, scale_calibrated = ? WHERE id = ?",
+                           (blob, int(pairable), flat_mode, _int(scale_calibrated), target))
             db.execute(
                 "UPDATE socks SET camera = ?, table_x_m = COALESCE(?, table_x_m), "
                 "table_y_m = COALESCE(?, table_y_m), px_x = COALESCE(?, px_x), "
@@ -383,14 +426,14 @@ class Inventory:
                  _int(bunched), _int(flat), target))
             return Sighting(target, False, rule)
 
-    def _recognise(self, db, sig, camera, tm, pp, now, inside_out, bunched):
+    def _recognise(self, db, sig, camera, tm, pp, now, inside_out, bunched, mode, scale):
         rows = db.execute(
             "SELECT id, signature, signature_len, signature_pairable, camera, table_x_m, "
-            "table_y_m, px_x, px_y, inside_out, bunched FROM socks "
-            "WHERE removed = 0 AND mate_id IS NULL AND last_seen_s >= ?",
+            "table_y_m, px_x, px_y, inside_out, bunched, signature_mode, scale_calibrated "
+            "FROM socks WHERE removed = 0 AND mate_id IS NULL AND last_seen_s >= ?",
             (now - self.resight.window_s,)).fetchall()
         near = []
-        for sid, blob, n, pairable, cam, tx, ty, px, py, io, bu in rows:
+        for sid, blob, n, pairable, cam, tx, ty, px, py, io, bu, md, sc in rows:
             if tm is not None and tx is not None:
                 close = math.hypot(tm[0] - tx, tm[1] - ty) <= self.resight.radius_m
             elif pp is not None and px is not None and cam == camera:
@@ -398,21 +441,33 @@ class Inventory:
             else:
                 close = False
             if close:
-                near.append((sid, blob, n, io, bu))
+                near.append((sid, np.frombuffer(blob, dtype="<f8", count=n), io, bu, md, sc))
         if not near:
             return None, "new"
-        max_cost = self._resight_max_cost()
+        max_cost, max_change_cost, model = self._resight_costs()
+        full = model is not None and len(sig) == default_layout().length
         best, best_cost = None, math.inf
-        for sid, blob, n, io, bu in near:
-            old = np.frombuffer(blob, dtype="<f8", count=n)
-            c = float(chi2_rows(old[None, :], sig[None, :])[0])
+        costs = []
+        for sid, old, io, bu, md, sc in near:
+            if full:
+                same_mode = mode is not None and md == mode
+                w = model["cue_weights" if same_mode else "cross_mode_cue_weights"]
+                if scale is False or sc == 0:
+                    w = without_scale_cues(w)
+                c = float(signature_costs(sig, old[None, :], cue_weights=w)[0])
+                colour = float(signature_costs(sig, old[None, :], cue_weights=only_cues(
+                    model["cross_mode_cue_weights"], COLOUR_CUES))[0])
+            else:
+                c = colour = float(signature_costs(sig, old[None, :])[0])
+            costs.append(colour)
             if c <= max_cost and c < best_cost:
                 best, best_cost = sid, c
         if best is not None:
             return int(best), "appearance"
-        changed = [sid for sid, _, _, io, bu in near
-                   if (inside_out is not None and io is not None and bool(io) != inside_out)
-                   or (bunched is not None and bu is not None and bool(bu) != bunched)]
+        changed = [sid for (sid, _, io, bu, _, _), colour in zip(near, costs)
+                   if ((inside_out is not None and io is not None and bool(io) != inside_out)
+                       or (bunched is not None and bu is not None and bool(bu) != bunched))
+                   and colour <= max_change_cost]
         if len(near) == 1 and len(changed) == 1:
             return int(changed[0]), "state_change"
         return None, "new"
@@ -439,7 +494,8 @@ class Inventory:
                 intercept = model.get("confidence_intercept")
         when = time.time() if matched_s is None else float(matched_s)
         with self._write() as db:
-            rows = db.execute("SELECT id, signature, signature_len, signature_mode FROM socks "
+            rows = db.execute("SELECT id, signature, signature_len, signature_mode, "
+                              "scale_calibrated FROM socks "
                               "WHERE removed = 0 AND mate_id IS NULL AND signature_pairable = 1 "
                               "ORDER BY id").fetchall()
             if len(rows) < 2:
@@ -450,6 +506,10 @@ class Inventory:
             if sigs.shape[1] == default_layout().length:
                 layout = default_layout()
             cross = cross_mode_weights if layout is not None else None
+            if layout is not None and any(r[4] == 0 for r in rows):
+                # a scale estimated frame by frame: the scale cues compare nothing
+                cue_weights = without_scale_cues(cue_weights)
+                cross = None if cross is None else without_scale_cues(cross)
             m = match_socks(sigs, method=method, stray_cost=stray_cost,
                             cue_weights=cue_weights if layout is not None else None, layout=layout,
                             confidence_intercept=intercept if layout is not None else None,

@@ -442,7 +442,8 @@ class Daemon:
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
                                    flat=None if s["mode"] is None else s["mode"] != "bunched",
-                                   seen_s=message["received_ns"] / 1e9)
+                                   seen_s=message["received_ns"] / 1e9, mode=s["mode"],
+                                   scale_calibrated=bool(message["calibrated"]))
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
                 self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
@@ -532,6 +533,7 @@ class Daemon:
             self.perceiver.ensure_signatures(result, only=lambda a: is_pairable(socks[a.id]))
             ids = [a.id for a in pairable]
             signatures = [a.signature for a in pairable]
+            modes = [socks[i]["mode"] for i in ids]
             origin = {"camera": camera, "frame_seq": message["seq"],
                       "unpairable": [a.id for a in result.analyses if not is_pairable(socks[a.id])]}
         else:
@@ -546,7 +548,7 @@ class Daemon:
             return {"request": "pair", "scope": "inventory", "camera": None, "frame_seq": None,
                     "method": method, "pairs": pairs, "strays": waiting,
                     "all_pairs": [[p.sock_a, p.sock_b] for p in inv.matches()]}
-        pairs, strays = pair_socks(ids, signatures, method=method)
+        pairs, strays = pair_socks(ids, signatures, method=method, modes=modes)
         if self.viz is not None:
             self.viz.log_pairs(camera=camera, seq=message["seq"], socks=message["socks"], pairs=pairs)
         return {"request": "pair", "scope": scope, **origin, "method": method, "pairs": pairs, "strays": strays}
@@ -701,20 +703,25 @@ def suitability(sock: dict, primitive: str) -> tuple:
     return (not wanted, not has_target, -(p if p is not None else 0.0), sock["id"])
 
 
-def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> tuple[list[dict], list[str]]:
+def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal",
+               modes: list | None = None) -> tuple[list[dict], list[str]]:
     """Match socks by their signatures; returns wire pairs and stray ids.
 
-    Socks without a signature are strays. Fewer than two signatures: no pairs.
+    Socks without a signature are strays. Fewer than two signatures: no pairs. ``modes``: each
+    sock's perception ``mode`` (socks in different or unknown flat modes are costed with the
+    learned cross-mode weights).
     """
-    usable = [(i, s) for i, s in zip(ids, signatures) if s is not None]
+    usable = [(i, s, m) for i, s, m in zip(ids, signatures, modes or [None] * len(ids))
+              if s is not None]
     strays_no_sig = [i for i, s in zip(ids, signatures) if s is None]
     if len(usable) < 2:
-        return [], strays_no_sig + [i for i, _ in usable]
+        return [], strays_no_sig + [i for i, _, _ in usable]
     from daemon.perception.pairing import core as pairing
 
-    stray_cost, cue_weights, layout = learned_pairing(len(usable[0][1]))
-    matching = pairing.match_socks(np.stack([s for _, s in usable]), method=method, stray_cost=stray_cost,
-                                   cue_weights=cue_weights, layout=layout)
+    options = learned_pairing(len(usable[0][1]))
+    if options.get("cross_mode_weights") is not None:
+        options["modes"] = [m for _, _, m in usable]
+    matching = pairing.match_socks(np.stack([s for _, s, _ in usable]), method=method, **options)
     pairs = []
     for pair in matching.pairs:
         a, b = usable[int(pair.i)][0], usable[int(pair.j)][0]
@@ -725,9 +732,10 @@ def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> 
     return pairs, strays
 
 
-def learned_pairing(signature_length: int):
-    """``(stray_cost, cue_weights, layout)`` from the shipped pairing model, or plain chi2 with
-    everybody paired when there is no model (logged once)."""
+def learned_pairing(signature_length: int) -> dict:
+    """``match_socks`` options from the shipped pairing model (stray threshold, same- and
+    cross-mode weights, calibrated intercept), or ``{}`` (plain chi2, everybody paired) when
+    there is no model (logged once)."""
     from daemon.perception.pairing import core as pairing
 
     try:
@@ -736,11 +744,13 @@ def learned_pairing(signature_length: int):
         if not _warned.get("pairing_model"):
             log.warning("degraded: %s; pairing uses plain chi2 and pairs every sock", exc)
             _warned["pairing_model"] = True
-        return None, None, None
+        return {}
     layout = pairing.default_layout()
     if layout.length != signature_length:
-        return float(model["stray_cost"]), None, None
-    return float(model["stray_cost"]), model["cue_weights"], layout
+        return {"stray_cost": float(model["stray_cost"])}
+    return {"stray_cost": float(model["stray_cost"]), "cue_weights": model["cue_weights"],
+            "layout": layout, "cross_mode_weights": model.get("cross_mode_cue_weights"),
+            "confidence_intercept": model.get("confidence_intercept")}
 
 
 _warned: dict[str, bool] = {}

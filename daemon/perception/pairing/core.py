@@ -81,6 +81,17 @@ CUES = PAPER_CUES + DESIGN_CUES
 #: version of the signature layout (stored by the inventory; bump when the layout changes)
 SIGNATURE_VERSION = 2
 
+#: cues measured in millimetres at the image scale the caller passes (the minimum-area
+#: rectangle's sides; geodesic length, area and mean width): they compare only signatures taken
+#: at one scale, a calibrated camera's or one frame's estimate. With scales estimated frame by
+#: frame (a photograph without CameraInfo) their error swamps every other cue: real single
+#: socks photographed twice differ in the shape term alone by 0.6 chi2 (x 190 as learned).
+SCALE_CUES = ("size", "shape")
+
+#: the cues a change of the sock's state (turned rightside out, flattened) leaves: its colours,
+#: where they sit along the sock, and small areas of another colour
+COLOUR_CUES = ("color", "color_bands", "color_presence")
+
 #: size cue unit: millimetres per signature unit (a 250 mm sock becomes 2.5)
 SIZE_SCALE_MM = 100.0
 
@@ -920,6 +931,52 @@ def mode_labels(modes, n: int) -> np.ndarray:
             raise ValueError(f"mode of sock {i} must be one of {FLAT_MODES}, 'bunched' or None, "
                              f"got {m!r}")
     return out
+
+
+def without_scale_cues(cue_weights: dict) -> dict:
+    """``cue_weights`` with the :data:`SCALE_CUES` weighing 0 (signatures whose image scales
+    differ or were estimated apart)."""
+    return {**cue_weights, **{c: 0.0 for c in SCALE_CUES}}
+
+
+def only_cues(cue_weights: dict, cues) -> dict:
+    """``cue_weights`` keeping ``cues`` and weighing every other cue 0."""
+    unknown = set(cues) - set(CUES)
+    if unknown:
+        raise ValueError(f"unknown cues {sorted(unknown)}; known cues are {list(CUES)}")
+    return {c: (float(cue_weights.get(c, 0.0)) if c in cues else 0.0) for c in CUES}
+
+
+def signature_costs(signature, others, *, cue_weights: dict | None = None,
+                    layout: SignatureLayout | None = None,
+                    cost_power: float | None = None) -> np.ndarray:
+    """Matching cost of one signature against each of ``others``, in :func:`match_socks`'s units
+    (``chi2_w ** cost_power``).
+
+    Parameters
+    ----------
+    signature : (D,) float64, non-negative
+    others : (n, D) float64, non-negative
+    cue_weights : {cue: weight} or None (plain chi2); needs ``layout`` (default: the
+        :func:`sock_signature` layout)
+    cost_power : float in (0, 1] or None (:data:`COST_POWER`)
+
+    Returns
+    -------
+    (n,) float64
+    """
+    power = check_cost_power(COST_POWER if cost_power is None else cost_power)
+    y = validate_signatures(others)
+    x = validate_signatures(np.asarray(signature, dtype=np.float64).reshape(1, -1),
+                            length=y.shape[1])
+    if cue_weights is not None:
+        layout = default_layout() if layout is None else layout
+        if y.shape[1] != layout.length:
+            raise ValueError(f"cue_weights need signatures of length {layout.length} (the "
+                             f"layout's), got {y.shape[1]}")
+        w = layout.weight_vector(cue_weights)[None, :]
+        x, y = x * w, y * w
+    return chi2_rows(np.repeat(x, len(y), axis=0), y) ** power
 
 
 def weighted_signatures(signatures, *, layout: SignatureLayout | None = None,
