@@ -31,17 +31,19 @@ import cv2
 import numpy as np
 
 from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
-from daemon.perception.pairing.core import (
+from daemon.perception.pairing.matching import (
     COST_POWER,
-    CUES,
-    FLAT_MODES,
-    PAPER_CUES,
-    SIGNATURE_VERSION,
-    default_layout,
     exact_perfect_matching_networkx,
+    FLAT_MODES,
     match_socks,
     pairwise_chi2,
-    save_pairing_model,
+)
+from daemon.perception.pairing.modelfile import save_pairing_model
+from daemon.perception.pairing.signature import (
+    CUES,
+    default_layout,
+    PAPER_CUES,
+    SIGNATURE_VERSION,
     sock_signature,
     weighted_signatures,
 )
@@ -161,7 +163,7 @@ def _signature_code_digest() -> str:
     """sha256 of the source files the signature is computed by (a cache key part)."""
     root = REPO / "daemon" / "perception"
     h = hashlib.sha256()
-    for name in ("pairing.py", "pairing_design.py", "lbp.py", "color.py", "checks.py"):
+    for name in ("pairing/signature.py", "pairing/design.py", "lbp.py", "color.py", "checks.py"):
         h.update((root / name).read_bytes())
     return h.hexdigest()[:16]
 

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.pairing.core import _symmetrised, chi2_rows, default_layout, sock_signature
+from daemon.perception.pairing.matching import chi2_rows
+from daemon.perception.pairing.signature import default_layout, sock_signature, _symmetrised
 from daemon.perception.pairing.design import (
     DESIGN_CUE_LENGTHS,
     DESIGN_CUES,

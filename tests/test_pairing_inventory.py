@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from daemon.node.inventory import APPLICATION_ID, SCHEMA_VERSION, Inventory, InventoryError
-from daemon.perception.pairing.core import default_layout, load_pairing_model
+from daemon.perception.pairing.modelfile import load_pairing_model
+from daemon.perception.pairing.signature import default_layout
 from daemon.perception.pairing.learn import mate_probability
 
 

@@ -5,14 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from daemon.perception.pairing.core import (
-    SIGNATURE_VERSION,
-    default_layout,
-    load_pairing_model,
-    make_layout,
-    match_socks,
-    save_pairing_model,
-)
+from daemon.perception.pairing.matching import match_socks
+from daemon.perception.pairing.modelfile import load_pairing_model, save_pairing_model
+from daemon.perception.pairing.signature import default_layout, make_layout, SIGNATURE_VERSION
 from daemon.perception.pairing.learn import (
     cue_distances,
     fit_nonnegative_logistic,

@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from daemon.perception.pairing.core import (
-    COST_POWER,
+from daemon.perception.pairing.learn import learn_stray_cost
+from daemon.perception.pairing.matching import (
     chi2_rows,
+    COST_POWER,
     exact_perfect_matching_networkx,
     greedy_matching,
     half_of,
-    learn_stray_cost,
     match_socks,
     min_cost_perfect_matching,
     pairwise_chi2,
-    validate_signatures,
 )
+from daemon.perception.pairing.signature import validate_signatures
 
 
 def _pairs_instance(n_socks: int, *, dim: int, noise: float, rng) -> np.ndarray:
@@ -234,7 +234,7 @@ def test_bad_signatures_rejected():
 
 
 def test_solver_failure_falls_back_to_blossom(monkeypatch):
-    import daemon.perception.pairing.core as pairing
+    import daemon.perception.pairing.matching as pairing
 
     def broken(*args, **kwargs):
         raise ValueError("simulated HiGHS solve error")
@@ -256,7 +256,7 @@ def test_solver_failure_falls_back_to_blossom(monkeypatch):
 @given(n=st.integers(2, 30), seed=st.integers(0, 2**32 - 1), k=st.integers(1, 5),
        cap_quantile=st.sampled_from([None, 0.3]), method=st.sampled_from(["optimal", "greedy"]))
 def test_cross_mode_matching_equals_exact_on_the_mixed_cost(n, seed, k, cap_quantile, method):
-    from daemon.perception.pairing.core import FLAT_MODES, mode_labels
+    from daemon.perception.pairing.matching import FLAT_MODES, mode_labels
 
     rng = np.random.default_rng(seed)
     x = _pairs_instance(n, dim=8, noise=0.4, rng=rng)
@@ -279,7 +279,7 @@ def test_cross_mode_matching_equals_exact_on_the_mixed_cost(n, seed, k, cap_quan
         else:
             assert pm.total_cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
     else:
-        from daemon.perception.pairing.core import SignatureLayout
+        from daemon.perception.pairing.signature import SignatureLayout
 
         layout = SignatureLayout({f"c{i}": slice(i, i + 1) for i in range(8)})
         ratio = {f"c{i}": float(xc[0, i] / x[0, i]) for i in range(8)}
@@ -290,7 +290,7 @@ def test_cross_mode_matching_equals_exact_on_the_mixed_cost(n, seed, k, cap_quan
 
 
 def test_mode_labels_validation():
-    from daemon.perception.pairing.core import mode_labels
+    from daemon.perception.pairing.matching import mode_labels
 
     assert mode_labels(["sideways", "heel_up", "heel_down", None, "bunched"], 5).tolist() == [
         0, 1, 2, -1, -1]

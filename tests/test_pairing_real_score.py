@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bench.pairing import regions_of_points, score_pile
-from daemon.perception.pairing.core import Matching, Pair
+from daemon.perception.pairing.matching import Matching, Pair
 
 
 def _matching(pairs):

@@ -20,13 +20,13 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon import net, rosmsg
-from daemon.config import parse_config
-from daemon.inventory import Inventory
-from daemon.perception.pairing import sock_signature
-from daemon.perception.segmentation import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
-from daemon.pipeline import Perceiver, Stages
-from daemon.service import Daemon, FakeTransport
+from daemon.node.config import parse_config
+from daemon.node.inventory import Inventory
+from daemon.node.pipeline import Perceiver, Stages
+from daemon.node.service import Daemon, FakeTransport
+from daemon.perception.pairing.signature import sock_signature
+from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+from schemas import net, rosmsg
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -8,14 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.pairing.core import (
-    CUES,
-    SIZE_SCALE_MM,
-    chi2_rows,
-    default_layout,
-    match_socks,
-    sock_signature,
-)
+from daemon.perception.pairing.matching import chi2_rows, match_socks
+from daemon.perception.pairing.signature import CUES, default_layout, SIZE_SCALE_MM, sock_signature
 
 LAYOUT = default_layout()
 REAL = Path(__file__).resolve().parents[2] / "shared" / "real-socks" / "dev"
@@ -130,7 +124,7 @@ def test_real_single_socks_are_their_own_nearest_neighbours():
 
 
 def test_soft_hue_golden():
-    from daemon.perception.pairing.core import _soft_hue
+    from daemon.perception.pairing.signature import _soft_hue
 
     h = np.zeros(20)
     h[0] = 0.6

@@ -62,14 +62,12 @@ from pathlib import Path
 
 import numpy as np
 
-from daemon.perception.pairing.core import (
+from daemon.perception.pairing.matching import FLAT_MODES, match_socks, signature_costs
+from daemon.perception.pairing.modelfile import load_pairing_model
+from daemon.perception.pairing.signature import (
     COLOUR_CUES,
-    FLAT_MODES,
     default_layout,
-    load_pairing_model,
-    match_socks,
     only_cues,
-    signature_costs,
     validate_signatures,
     without_scale_cues,
 )

@@ -398,7 +398,7 @@ def build_real_stages(perception, *, models_dir: str | None = None) -> tuple[Sta
     config, or its model file missing or unreadable in ``models_dir``).
     """
     from daemon.perception.classify.classifiers import SockClassifiers
-    from daemon.perception.pairing.core import sock_signature
+    from daemon.perception.pairing.signature import sock_signature
     from daemon.perception.segment.core import segment_socks
     from daemon.perception.sockmodel.model import CannotFit, SockModelFitter
 

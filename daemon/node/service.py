@@ -716,12 +716,12 @@ def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal",
     strays_no_sig = [i for i, s in zip(ids, signatures) if s is None]
     if len(usable) < 2:
         return [], strays_no_sig + [i for i, _, _ in usable]
-    from daemon.perception.pairing import core as pairing
+    from daemon.perception.pairing.matching import match_socks
 
     options = learned_pairing(len(usable[0][1]))
     if options.get("cross_mode_weights") is not None:
         options["modes"] = [m for _, _, m in usable]
-    matching = pairing.match_socks(np.stack([s for _, s, _ in usable]), method=method, **options)
+    matching = match_socks(np.stack([s for _, s, _ in usable]), method=method, **options)
     pairs = []
     for pair in matching.pairs:
         a, b = usable[int(pair.i)][0], usable[int(pair.j)][0]
@@ -736,16 +736,17 @@ def learned_pairing(signature_length: int) -> dict:
     """``match_socks`` options from the shipped pairing model (stray threshold, same- and
     cross-mode weights, calibrated intercept), or ``{}`` (plain chi2, everybody paired) when
     there is no model (logged once)."""
-    from daemon.perception.pairing import core as pairing
+    from daemon.perception.pairing.modelfile import load_pairing_model
+    from daemon.perception.pairing.signature import default_layout
 
     try:
-        model = pairing.load_pairing_model()
+        model = load_pairing_model()
     except (FileNotFoundError, ValueError) as exc:
         if not _warned.get("pairing_model"):
             log.warning("degraded: %s; pairing uses plain chi2 and pairs every sock", exc)
             _warned["pairing_model"] = True
         return {}
-    layout = pairing.default_layout()
+    layout = default_layout()
     if layout.length != signature_length:
         return {"stray_cost": float(model["stray_cost"])}
     return {"stray_cost": float(model["stray_cost"]), "cue_weights": model["cue_weights"],

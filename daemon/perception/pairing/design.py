@@ -298,7 +298,7 @@ def design_cues(rgb_c: np.ndarray, mask_c: np.ndarray, *, px_per_mm: float,
     mask_c : (h, w) bool, its pixels
     px_per_mm : float > 0, scale of the crop
     symmetrise : callable mapping a 256-bin default-LBP histogram to its average over the mirror
-        and turn symmetries (``daemon.perception.pairing.core``'s)
+        and turn symmetries (``daemon.perception.pairing.signature``'s)
 
     Returns
     -------

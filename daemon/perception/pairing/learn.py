@@ -12,7 +12,7 @@ is fitted by L-BFGS-B on: every mate pair (positives) and, per training sock, it
 :data:`HARD_NEGATIVES` nearest non-mates under the unweighted, unit-scaled sum of the cues
 (the rivals that matter for matching) plus as many random non-mates. The two classes are weighted
 to equal total weight, with a small L2 penalty. That gives the cues' relative weights. The
-matching cost is the square root of that weighted chi2 (``pairing.COST_POWER``: chi2 is a squared
+matching cost is the square root of that weighted chi2 (``pairing.matching.COST_POWER``: chi2 is a squared
 distance, and summed squared distances let two mediocre wrong pairs beat one true pair), so a
 second one-feature logistic model ``sigmoid(b - a * sqrt(sum_c w_c d_c))`` calibrates it on the
 same pairs; the weights are scaled by ``a ** 2``. The matching cost is then in logit units and
@@ -32,15 +32,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from daemon.perception.pairing.core import (
+from daemon.perception.pairing.matching import (
     COST_POWER,
-    SignatureLayout,
     check_cost_power,
     chi2_rows,
     match_socks,
     mode_labels,
     pairwise_chi2,
+)
+from daemon.perception.pairing.signature import (
+    SignatureLayout,
     validate_signatures,
+    weighted_signatures,
 )
 
 #: nearest non-mates per training sock used as hard negatives
@@ -170,7 +173,7 @@ def learn_cue_weights_logistic(signatures, pair_ids, *, layout: SignatureLayout,
 
     Two steps: the relative cue weights ``w`` from the logistic model on the per-cue distances
     (linear in them), then the calibration of the matching cost ``(sum_c w_c d_c) ** p``
-    (``p = cost_power``, default :data:`~daemon.perception.pairing.core.COST_POWER`): a one-feature
+    (``p = cost_power``, default :data:`~daemon.perception.pairing.matching.COST_POWER`): a one-feature
     logistic model ``sigmoid(b - a * cost)`` on the same pairs. The returned weights are
     ``a ** (1 / p) * w``, so that ``match_socks(..., cost_power=p)`` gives costs in logit units and
     ``sigmoid(b - cost)`` is the calibrated mate probability.
@@ -333,3 +336,57 @@ def learn_stray_threshold(signatures, pair_ids, *, cue_weights: dict, layout: Si
                     "(just above the perfect matching's pair costs: a coarse sweep, then all "
                     "between the best and the next coarse one); the largest recall whose "
                     "precision reaches the target"}
+
+
+def learn_stray_cost(signatures, pair_ids, *, cue_weights: dict | None = None,
+                     layout: SignatureLayout | None = None,
+                     cost_power: float | None = None) -> dict:
+    """Learn the stray threshold from training socks with known mates.
+
+    For every training sock with a mate we take two costs: to its mate (``mate``), and to its
+    nearest sock that is not its mate (``rival``). A threshold ``s`` accepts a true pair when its
+    mate cost is <= s and wrongly accepts a stray when a stray's rival cost is <= s. We choose the
+    ``s`` that maximises Youden's J = P(mate <= s) - P(rival <= s) and, among ties, the midpoint of
+    the widest gap, so both kinds of error stay rare.
+
+    Parameters
+    ----------
+    signatures : (n, D) float64
+    pair_ids : length-n sequence; mates share an id, strays have None
+
+    Returns
+    -------
+    dict with ``stray_cost`` and the statistics it came from.
+    """
+    x = weighted_signatures(signatures, layout=layout, cue_weights=cue_weights)
+    ids = list(pair_ids)
+    if len(ids) != len(x):
+        raise ValueError(f"pair_ids needs one entry per signature ({len(x)}), got {len(ids)}")
+    d = pairwise_chi2(x) ** check_cost_power(COST_POWER if cost_power is None else cost_power)
+    np.fill_diagonal(d, np.inf)
+    mate_c, rival_c = [], []
+    for i, pid in enumerate(ids):
+        others = [j for j, q in enumerate(ids) if j != i and pid is not None and q == pid]
+        not_mate = np.array([q is None or q != pid or pid is None for q in ids])
+        not_mate[i] = False
+        if others:
+            mate_c.append(float(d[i, others[0]]))
+        if not_mate.any():
+            rival_c.append(float(d[i][not_mate].min()))
+    if not mate_c or not rival_c:
+        raise ValueError("learn_stray_cost needs at least one pair and one non-mate")
+    mate_c = np.sort(mate_c)
+    rival_c = np.sort(rival_c)
+    cand = np.unique(np.concatenate([mate_c, rival_c]))
+    j = (np.searchsorted(mate_c, cand, side="right") / len(mate_c)
+         - np.searchsorted(rival_c, cand, side="right") / len(rival_c))
+    best = np.flatnonzero(j >= j.max() - 1e-12)
+    lo = cand[best[0]]
+    nxt = cand[cand > lo]
+    hi = nxt[0] if len(nxt) else lo
+    # widen the accepted side up to the next larger observed cost: midpoint of the gap
+    s = 0.5 * (lo + hi)
+    return {"stray_cost": float(s), "youden_j": float(j.max()),
+            "mate_cost_quantiles": np.quantile(mate_c, [0.5, 0.9, 0.99, 1.0]).tolist(),
+            "rival_cost_quantiles": np.quantile(rival_c, [0.0, 0.01, 0.1, 0.5]).tolist(),
+            "n_mates": int(len(mate_c)), "n_rivals": int(len(rival_c))}
