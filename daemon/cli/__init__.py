@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
-import sys
 
 #: subcommand name -> module implementing it
 SUBCOMMANDS: dict[str, str] = {

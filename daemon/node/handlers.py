@@ -50,6 +50,7 @@ def request_pair(daemon, body: dict) -> dict:
         daemon.perceiver.ensure_signatures(result, only=lambda a: is_pairable(socks[a.id]))
         ids = [a.id for a in pairable]
         signatures = [a.signature for a in pairable]
+        modes = [socks[i]["mode"] for i in ids]
         origin = {"camera": camera, "frame_seq": message["seq"],
                   "unpairable": [a.id for a in result.analyses if not is_pairable(socks[a.id])]}
     else:
@@ -64,7 +65,7 @@ def request_pair(daemon, body: dict) -> dict:
         return {"request": "pair", "scope": "inventory", "camera": None, "frame_seq": None,
                 "method": method, "pairs": pairs, "strays": waiting,
                 "all_pairs": [[p.sock_a, p.sock_b] for p in inv.matches()]}
-    pairs, strays = pair_socks(ids, signatures, method=method)
+    pairs, strays = pair_socks(ids, signatures, method=method, modes=modes)
     if daemon.viz is not None:
         daemon.viz.log_pairs(camera=camera, seq=message["seq"], socks=message["socks"], pairs=pairs)
     return {"request": "pair", "scope": scope, **origin, "method": method, "pairs": pairs, "strays": strays}
@@ -167,20 +168,25 @@ def suitability(sock: dict, primitive: str) -> tuple:
     return (not wanted, not has_target, -(p if p is not None else 0.0), sock["id"])
 
 
-def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> tuple[list[dict], list[str]]:
+def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal",
+               modes: list | None = None) -> tuple[list[dict], list[str]]:
     """Match socks by their signatures; returns wire pairs and stray ids.
 
-    Socks without a signature are strays. Fewer than two signatures: no pairs.
+    Socks without a signature are strays. Fewer than two signatures: no pairs. ``modes``: each
+    sock's perception ``mode`` (socks in different or unknown flat modes are costed with the
+    learned cross-mode weights).
     """
-    usable = [(i, s) for i, s in zip(ids, signatures) if s is not None]
+    usable = [(i, s, m) for i, s, m in zip(ids, signatures, modes or [None] * len(ids))
+              if s is not None]
     strays_no_sig = [i for i, s in zip(ids, signatures) if s is None]
     if len(usable) < 2:
-        return [], strays_no_sig + [i for i, _ in usable]
-    from daemon.perception.pairing import core as pairing
+        return [], strays_no_sig + [i for i, _, _ in usable]
+    from daemon.perception.pairing.matching import match_socks
 
-    stray_cost, cue_weights, layout = learned_pairing(len(usable[0][1]))
-    matching = pairing.match_socks(np.stack([s for _, s in usable]), method=method, stray_cost=stray_cost,
-                                   cue_weights=cue_weights, layout=layout)
+    options = learned_pairing(len(usable[0][1]))
+    if options.get("cross_mode_weights") is not None:
+        options["modes"] = [m for _, _, m in usable]
+    matching = match_socks(np.stack([s for _, s, _ in usable]), method=method, **options)
     pairs = []
     for pair in matching.pairs:
         a, b = usable[int(pair.i)][0], usable[int(pair.j)][0]
@@ -191,22 +197,26 @@ def pair_socks(ids: list[str], signatures: list, *, method: str = "optimal") -> 
     return pairs, strays
 
 
-def learned_pairing(signature_length: int):
-    """``(stray_cost, cue_weights, layout)`` from the shipped pairing model, or plain chi2 with
-    everybody paired when there is no model (logged once)."""
-    from daemon.perception.pairing import core as pairing
+def learned_pairing(signature_length: int) -> dict:
+    """``match_socks`` options from the shipped pairing model (stray threshold, same- and
+    cross-mode weights, calibrated intercept), or ``{}`` (plain chi2, everybody paired) when
+    there is no model (logged once)."""
+    from daemon.perception.pairing.modelfile import load_pairing_model
+    from daemon.perception.pairing.signature import default_layout
 
     try:
-        model = pairing.load_pairing_model()
+        model = load_pairing_model()
     except (FileNotFoundError, ValueError) as exc:
         if not _warned.get("pairing_model"):
             log.warning("degraded: %s; pairing uses plain chi2 and pairs every sock", exc)
             _warned["pairing_model"] = True
-        return None, None, None
-    layout = pairing.default_layout()
+        return {}
+    layout = default_layout()
     if layout.length != signature_length:
-        return float(model["stray_cost"]), None, None
-    return float(model["stray_cost"]), model["cue_weights"], layout
+        return {"stray_cost": float(model["stray_cost"])}
+    return {"stray_cost": float(model["stray_cost"]), "cue_weights": model["cue_weights"],
+            "layout": layout, "cross_mode_weights": model.get("cross_mode_cue_weights"),
+            "confidence_intercept": model.get("confidence_intercept")}
 
 
 _warned: dict[str, bool] = {}

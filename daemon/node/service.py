@@ -405,7 +405,8 @@ class Daemon:
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
                                    flat=None if s["mode"] is None else s["mode"] != "bunched",
-                                   seen_s=message["received_ns"] / 1e9)
+                                   seen_s=message["received_ns"] / 1e9, mode=s["mode"],
+                                   scale_calibrated=bool(message["calibrated"]))
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
                 self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
