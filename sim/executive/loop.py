@@ -345,8 +345,8 @@ class Executive:
         a bunch is as often off as the first. A sock a flatten left where it was (a bunch
         grasped off its rim is dragged; a flat sock the daemon takes for a bunch slips and stays)
         is tried at its two ends first, the far one from the perceived opening first: most
-        likely a flat sock whose opening was seen at its toe (world 1.5: every flat sock called
-        bunched lay heel up or heel down)."""
+        likely a flat sock whose opening was seen at its toe (flat socks called bunched are
+        mostly heel up or heel down)."""
         opening = (sock.get("landmarks") or {}).get("opening") or {}
         region = self._region_m(sock)
         if opening.get("table_m") is None or region is None:

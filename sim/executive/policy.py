@@ -17,24 +17,23 @@ SAME_SOCK_RADIUS_M = 0.06
 #: a sock whose centroid moved less than this (m) since a try at it has not moved
 STUCK_RADIUS_M = 0.02
 #: a failed flatten is regrasped across the bunch at these shares of its length, from the end
-#: nearer the perceived opening (world 1.5: bunches 160-280 mm long, the rolled-back rim across
-#: them 0.2-0.5 of the length from one end; the perceived opening 30-100 mm off it on a third of
-#: the looks): with the 35 mm tolerance the three cover the rim wherever it lies in that range
+#: nearer the perceived opening: a bunch's rolled-back rim lies 0.2-0.5 of its length from one
+#: end and the perceived opening is often a few centimetres off it, so with the primitive's 35 mm
+#: tolerance the three points cover the rim wherever it lies in that range
 BUNCH_REGRASP_SHARES = (0.3, 0.5, 0.7)
 #: regrasp points lie at least this far (m) inside the perceived region
 BUNCH_INSET_M = 0.015
 #: a regrasp point is new when it lies this far (m) from every point tried on the same sock
 REGRASP_CLEARANCE_M = 0.03
-#: pairs the daemon gives a lower confidence than this are not binned (a wrong pair cannot be
-#: undone; on the loop benchmark's seeds 0-7 true mates had >= 0.18, non-mates 0.0)
+#: pairs the daemon gives a lower confidence than this are not binned: a wrong pair cannot be
+#: undone, and true mates come with clearly higher confidences than non-mates
 MIN_PAIR_CONFIDENCE = 0.1
 #: a sock gone from one place and seen at another this near (m) is taken to have moved there
 TRACK_RADIUS_M = 0.30
 #: how long to keep asking when the daemon answers about an older frame than the one looked at
 STALE_REPLY_WAIT_S = 5.0
-#: a sock called bunched with a lower probability gets a second look before its first flatten
-#: (loop benchmark, world 1.5, 139 simulator looks: true bunches 0.988 or more, every one; flat
-#: socks called bunched 0.50-0.82 on 19 of 21, 0.98 on two)
+#: a sock called bunched with a lower probability gets a second look before its first flatten:
+#: true bunches come with probabilities near 1, flat socks mistaken for bunches mostly well below
 SURE_BUNCHED_P = 0.9
 #: a sock the daemon is unsure about is turned this far in place for a second look (half round:
 #: another pose for the camera, nearly the same footprint, so it rarely has to slide aside)
