@@ -37,7 +37,8 @@ WIDTH, HEIGHT = 1280, 960
 #: socks are rendered at this scale; the camera info says the same (f = 1000 px at 1 m)
 PX_PER_MM = 1.0
 CAMERA = "top"
-GOALS = {"p50_ms_one_sock": 150.0, "p99_ms_one_sock": 300.0, "memory_growth_mb": 50.0, "transport_ms": 5.0}
+GOALS = {"p50_ms_one_sock": 100.0, "p99_ms_one_sock": 200.0, "p50_ms_ten_socks": 300.0,
+         "p50_ms_phone_photo_ten_socks": 1500.0, "memory_growth_mb": 50.0, "transport_ms": 5.0}
 
 
 def _free_port() -> int:
@@ -49,9 +50,9 @@ def _free_port() -> int:
 
 
 def synthetic_frame(n_socks: int, *, seed: int, size_wh: tuple[int, int] = (WIDTH, HEIGHT),
-                    px_per_mm: float = PX_PER_MM) -> tuple[np.ndarray, int]:
-    """A scene of ``n_socks`` flat socks from the sock world (default 1280x960 at 1 px/mm);
-    returns (rgb, seed used).
+                    px_per_mm: float = PX_PER_MM, background: str = "green_cloth") -> tuple[np.ndarray, int]:
+    """A scene of ``n_socks`` flat socks from the sock world (default 1280x960 at 1 px/mm on the
+    green cloth); returns (rgb, seed used).
 
     Some seeds make the world's spec sampler refuse a mate (ValueError); the next seed is tried.
     """
@@ -65,7 +66,7 @@ def synthetic_frame(n_socks: int, *, seed: int, size_wh: tuple[int, int] = (WIDT
             specs = sample_sock_specs(n_socks, rng=rng, n_strays=n_socks % 2)
             socks = [render_sock(sp, mode="sideways", inside_out=False, px_per_mm=px_per_mm, rng=rng)
                      for sp in specs]
-            scene = compose_scene(socks, rng=rng, size_wh=size_wh)
+            scene = compose_scene(socks, rng=rng, size_wh=size_wh, background=background)
         except ValueError as exc:
             log.info("sock world refused seed %d (%s); trying the next", s, exc)
             continue
@@ -73,26 +74,32 @@ def synthetic_frame(n_socks: int, *, seed: int, size_wh: tuple[int, int] = (WIDT
     raise RuntimeError(f"the sock world refused seeds {seed}..{seed + 49}")
 
 
-def scene_that_segments(n_socks: int, *, seed: int, tries: int = 30) -> tuple[np.ndarray, int, list[int]]:
-    """A :func:`synthetic_frame` whose socks the shipped segmentation finds as ``n_socks`` regions.
+def scene_set(n_socks: int, *, first_seed: int, n_scenes: int) -> tuple[list[np.ndarray], list[dict]]:
+    """``n_scenes`` different :func:`synthetic_frame` scenes of ``n_socks`` socks, the world's
+    backgrounds in turn; returns the images and, per scene, its seed and background.
 
-    Some scenes are hard for the segmentation (a green-striped sock on the green cloth splits in
-    three): those measure the segmentation, not "one sock", so they are skipped and listed.
-    Returns (rgb, seed used, seeds skipped); after ``tries`` scenes the last one is used.
+    Every scene counts, also those the segmentation gets wrong: the latency is measured over what
+    a camera shows, and each row records how many socks the daemon found.
     """
-    from daemon.perception.segment.core import segment_socks
+    from sim.world.scene import BACKGROUNDS
 
-    skipped = []
-    s = seed
-    for _ in range(tries):
-        rgb, used = synthetic_frame(n_socks, seed=s)
-        if len(segment_socks(rgb, px_per_mm=PX_PER_MM)) == n_socks:
-            return rgb, used, skipped
-        skipped.append(used)
-        s = used + 1
-    log.warning("no scene of %d socks segmented into %d regions in %d tries; using seed %d",
-                n_socks, n_socks, tries, skipped[-1])
-    return rgb, skipped[-1], skipped[:-1]
+    scenes, about = [], []
+    seed = first_seed
+    for k in range(n_scenes):
+        background = BACKGROUNDS[k % len(BACKGROUNDS)]
+        rgb, used = synthetic_frame(n_socks, seed=seed, background=background)
+        scenes.append(rgb)
+        about.append({"seed": used, "background": background})
+        seed = used + 1
+    return scenes, about
+
+
+def real_pile_jpegs() -> tuple[list[bytes], list[str]]:
+    """The real pile photographs' JPEG files, unchanged (``../shared/real-socks/dev``), or none."""
+    from bench.common import REAL_PHOTOS_DIR
+
+    paths = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg")) if REAL_PHOTOS_DIR.is_dir() else []
+    return [p.read_bytes() for p in paths], [p.name for p in paths]
 
 
 def camera_info_bytes() -> bytes:
@@ -144,10 +151,12 @@ class DaemonUnderTest:
     ``key_tag``: the daemon reads its camera on ``bench/<tag>/...`` instead of the default keys,
     so several daemons can run side by side without seeing each other's frames.
     ``inventory_path``: run with the SQLite inventory there (default: ``--no-inventory``).
+    ``camera_info``: send the synthetic camera's CameraInfo once (False: the daemon must estimate
+    the scale from each frame, as with a phone photograph).
     """
 
     def __init__(self, *, rerun: str = "off", extra: tuple[str, ...] = (), key_tag: str | None = None,
-                 inventory_path: Path | None = None):
+                 inventory_path: Path | None = None, camera_info: bool = True):
         import zenoh
 
         from daemon.node.zenoh_io import shm_image_publisher
@@ -190,8 +199,9 @@ class DaemonUnderTest:
         self.pub_compressed = image_publisher(self.session, self.compressed_key)
         self.pub_shm = shm_image_publisher(self.session, self.image_key)
         self._wait_ready()
-        self.session.put(self.info_key, camera_info_bytes())
-        time.sleep(0.2)
+        if camera_info:
+            self.session.put(self.info_key, camera_info_bytes())
+            time.sleep(0.2)
 
     def _wait_ready(self, timeout_s: float = 90.0) -> None:
         from schemas import net
@@ -271,10 +281,15 @@ def _summary(values) -> dict:
 WARMUP_FRAMES = 5
 
 
-def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames: int,
+def latency_runs(duts: dict[str, DaemonUnderTest], scenes, *, n_frames: int,
                  warmup: int = WARMUP_FRAMES, timeout_s: float = 120.0, compressed: bool = False,
-                 shm: bool = False) -> dict[str, dict]:
+                 shm: bool = False, jpeg_files: list[bytes] | None = None) -> dict[str, dict]:
     """One frame in flight at a time: publish, wait for its perception message.
+
+    ``scenes``: one RGB image or a list of them; frame ``i`` shows scene ``i mod len(scenes)``, so
+    the figures hold over many different scenes, not one repeated. ``jpeg_files``: publish these
+    JPEG files' own bytes as CompressedImage instead (a phone or camera driver's output, not
+    re-encoded); ``scenes`` is then ignored.
 
     With several daemons (each on its own keys) the frames alternate between them, the order
     flipping every round, so a change of the machine's load hits every row alike (paired
@@ -289,8 +304,13 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
     """
     from schemas import rosmsg
 
-    frame = bytearray(rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90) if compressed
-                      else rosmsg.encode_image(rgb, frame_id=CAMERA))
+    if jpeg_files is not None:
+        frames = [bytearray(rosmsg.encode_compressed_bytes(data, frame_id=CAMERA)) for data in jpeg_files]
+        compressed = True
+    else:
+        scenes = [scenes] if isinstance(scenes, np.ndarray) else list(scenes)
+        frames = [bytearray(rosmsg.encode_compressed_image(rgb, fmt="jpeg", quality=90) if compressed
+                            else rosmsg.encode_image(rgb, frame_id=CAMERA)) for rgb in scenes]
     rows = {name: {"e2e": [], "in": [], "out": [], "stages": {}, "cpu": {}, "socks": []} for name in duts}
     load_before = os.getloadavg()[0]
     cpu_start: dict[str, tuple[float, float]] = {}
@@ -300,6 +320,7 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
         if i == warmup:
             cpu_start = {name: proc_cpu_split_s(dut.proc.pid) for name, dut in duts.items()}
             faults_start = {name: proc_minor_faults(dut.proc.pid) for name, dut in duts.items()}
+        frame = frames[i % len(frames)]
         for name in (names if i % 2 == 0 else names[::-1]):
             dut = duts[name]
             stamp = time.time_ns()
@@ -330,7 +351,9 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
         cpu_per_frame_ms = user_ms + system_ms
         faults_per_frame = (proc_minor_faults(dut.proc.pid) - faults_start[name]) / n_frames
         out[name] = {
-            "input": "CompressedImage jpeg q90" if compressed else "Image rgb8", "bytes": len(frame),
+            "input": ("CompressedImage of the JPEG files" if jpeg_files is not None
+                      else "CompressedImage jpeg q90" if compressed else "Image rgb8"),
+            "scenes": len(frames), "bytes_mean": round(float(np.mean([len(f) for f in frames]))),
             "publisher": "zenoh shared memory" if shm else "bytes put",
             "daemon_args": dut.args, "frames": n_frames, "warmup_frames": warmup,
             "interleaved_with": [n for n in names if n != name],
@@ -353,9 +376,9 @@ def latency_runs(duts: dict[str, DaemonUnderTest], rgb: np.ndarray, *, n_frames:
     return out
 
 
-def latency_run(dut: DaemonUnderTest, rgb: np.ndarray, *, n_frames: int, **options) -> dict:
+def latency_run(dut: DaemonUnderTest, scenes, *, n_frames: int, **options) -> dict:
     """:func:`latency_runs` with one daemon."""
-    return latency_runs({"dut": dut}, rgb, n_frames=n_frames, **options)["dut"]
+    return latency_runs({"dut": dut}, scenes, n_frames=n_frames, **options)["dut"]
 
 
 def rate_run(dut: DaemonUnderTest, rgb: np.ndarray, *, rate_hz: float, duration_s: float,
@@ -595,13 +618,16 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     from sim.world.dataset import GENERATOR_VERSION
 
     t_bench = time.monotonic()
-    one, seed_one, skipped_one = scene_that_segments(1, seed=1)
-    ten, seed_ten, skipped_ten = scene_that_segments(10, seed=100)
+    ones, about_one = scene_set(1, first_seed=1, n_scenes=6 if quick else 24)
+    tens, about_ten = scene_set(10, first_seed=100, n_scenes=3 if quick else 12)
+    one = ones[0]  # the single-scene rows (decode cost, in-process profile, sustained rate, soak)
+    real_jpegs, real_names = real_pile_jpegs()
     result: dict = {
-        "data": {"source": "synthetic (sim.world: rendered flat sideways socks composed on green cloth)",
+        "data": {"source": "synthetic (sim.world: rendered flat sideways socks on the world's backgrounds, "
+                           "many scenes per row); real: the pile photographs of ../shared/real-socks/dev "
+                           "as their own JPEG files, no CameraInfo",
                  "image": f"{WIDTH}x{HEIGHT} rgb8 sensor_msgs/Image CDR, {PX_PER_MM} px/mm",
-                 "seeds": {"one_sock": seed_one, "ten_socks": seed_ten},
-                 "seeds_skipped_segmentation_miscount": {"one_sock": skipped_one, "ten_socks": skipped_ten}},
+                 "scenes": {"one_sock": about_one, "ten_socks": about_ten, "real_piles": real_names}},
         "quick": quick, "goals": GOALS,
         "generator_version": GENERATOR_VERSION,
         "code": _git_head(),
@@ -620,14 +646,14 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     try:
         result["degraded_stages"] = dut.status()["degraded"]
         log.info("latency, one sock (the default path: CDR Image bytes over Zenoh) ...")
-        result["latency"]["one_sock"] = latency_run(dut, one, n_frames=n_one)
+        result["latency"]["one_sock"] = latency_run(dut, ones, n_frames=n_one)
         log.info("latency, one sock, published through shared memory ...")
-        result["latency"]["one_sock_shm_publisher"] = latency_run(dut, one, n_frames=n_side, shm=True)
+        result["latency"]["one_sock_shm_publisher"] = latency_run(dut, ones, n_frames=n_side, shm=True)
         result["shm_publisher_fallbacks"] = getattr(dut.pub_shm, "fallbacks", None)
         log.info("latency, one sock, JPEG CompressedImage input ...")
-        result["latency"]["one_sock_jpeg"] = latency_run(dut, one, n_frames=n_side, compressed=True)
+        result["latency"]["one_sock_jpeg"] = latency_run(dut, ones, n_frames=n_side, compressed=True)
         log.info("latency, ten socks ...")
-        result["latency"]["ten_socks"] = latency_run(dut, ten, n_frames=n_ten)
+        result["latency"]["ten_socks"] = latency_run(dut, tens, n_frames=n_ten)
         log.info("sustained 30 Hz for %.0f s ...", sustained_s)
         result["sustained"] = rate_run(dut, one, rate_hz=30.0, duration_s=sustained_s)
         log.info("soak 30 Hz for %.0f s ...", soak_s)
@@ -637,12 +663,24 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     finally:
         result["shutdown"] = dut.close()
 
+    if real_jpegs:
+        log.info("latency, real phone photographs of piles (JPEG files as sent, no CameraInfo) ...")
+        dut = DaemonUnderTest(camera_info=False)
+        try:
+            result["latency"]["real_pile_photos"] = latency_run(
+                dut, None, jpeg_files=real_jpegs, n_frames=2 * len(real_jpegs) if quick else 6 * len(real_jpegs),
+                warmup=1)
+        finally:
+            result["shutdown_real"] = dut.close()
+    else:
+        result["latency"]["real_pile_photos"] = {"skipped": "../shared/real-socks/dev is absent"}
+
     log.info("overlap off / on, frames interleaved ...")
     duts = {"overlap_off": DaemonUnderTest(key_tag="off", extra=("--set", "perception.overlap=false")),
             "overlap_on": DaemonUnderTest(key_tag="on", extra=("--set", "perception.overlap=true"))}
     try:
-        overlap = {"one_sock": latency_runs(duts, one, n_frames=n_pair),
-                   "ten_socks": latency_runs(duts, ten, n_frames=n_pair_ten)}
+        overlap = {"one_sock": latency_runs(duts, ones, n_frames=n_pair),
+                   "ten_socks": latency_runs(duts, tens, n_frames=n_pair_ten)}
         # throughput: each alone at 30 Hz (latest wins), one after the other
         overlap["sustained_30hz"] = {name: rate_run(d, one, rate_hz=30.0, duration_s=overlap_rate_s)
                                      for name, d in duts.items()}
@@ -658,7 +696,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         duts = {"no_inventory": DaemonUnderTest(key_tag="noinv"),
                 "inventory": DaemonUnderTest(key_tag="inv", inventory_path=Path(tmp) / "inventory.sqlite")}
         try:
-            inv = latency_runs(duts, one, n_frames=n_pair)
+            inv = latency_runs(duts, ones, n_frames=n_pair)
             inv["inventory_status"] = duts["inventory"].status()["inventory"]
         finally:
             inv["shutdown"] = {name: d.close() for name, d in duts.items()}
@@ -667,14 +705,19 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     log.info("latency with Rerun serving and no viewer ...")
     dut = DaemonUnderTest(rerun="serve")
     try:
-        result["latency"]["one_sock_rerun_serve"] = latency_run(dut, one, n_frames=n_serve)
+        result["latency"]["one_sock_rerun_serve"] = latency_run(dut, ones, n_frames=n_serve)
     finally:
         result["shutdown_rerun_serve"] = dut.close()
-    lat1 = result["latency"]["one_sock"]
+    lat1, lat10 = result["latency"]["one_sock"], result["latency"]["ten_socks"]
+    phone = result["latency"]["real_pile_photos"].get("end_to_end_ms", {}).get("p50")
     result["verdict"] = {
         "p50_ms_one_sock": lat1["end_to_end_ms"]["p50"], "p99_ms_one_sock": lat1["end_to_end_ms"]["p99"],
         "p50_goal_met": lat1["end_to_end_ms"]["p50"] < GOALS["p50_ms_one_sock"],
         "p99_goal_met": lat1["end_to_end_ms"]["p99"] < GOALS["p99_ms_one_sock"],
+        "p50_ms_ten_socks": lat10["end_to_end_ms"]["p50"],
+        "p50_ten_socks_goal_met": lat10["end_to_end_ms"]["p50"] < GOALS["p50_ms_ten_socks"],
+        "p50_ms_phone_photo_ten_socks": phone,
+        "p50_phone_photo_goal_met": None if phone is None else phone < GOALS["p50_ms_phone_photo_ten_socks"],
         "loadavg_1min_during_one_sock": lat1["loadavg_1min"],
         "transport_p50_ms": lat1["transport_total_ms"]["p50"],
         "transport_p50_ms_in_out": [lat1["transport_in_ms"]["p50"], lat1["transport_out_ms"]["p50"]],

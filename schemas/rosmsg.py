@@ -194,9 +194,21 @@ def encode_compressed_image(rgb: np.ndarray, *, stamp_ns: int = 0, frame_id: str
     ok, encoded = cv2.imencode(ext, np.ascontiguousarray(rgb[..., ::-1]), params)
     if not ok:
         raise ValueError("OpenCV could not encode the image")
+    return encode_compressed_bytes(encoded.reshape(-1), stamp_ns=stamp_ns, frame_id=frame_id, fmt=fmt)
+
+
+def encode_compressed_bytes(data: bytes | np.ndarray, *, stamp_ns: int = 0, frame_id: str = "camera",
+                            fmt: str = "jpeg") -> bytes:
+    """Serialise already compressed image bytes (a camera's or a phone's JPEG file, unchanged) as a
+    ``sensor_msgs/msg/CompressedImage`` in CDR."""
+    if fmt not in COMPRESSED_FORMATS:
+        raise ValueError(f"fmt must be one of {COMPRESSED_FORMATS}, got {fmt!r}")
+    buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray)) else np.asarray(data)
+    if buf.dtype != np.uint8 or buf.ndim != 1 or buf.size == 0:
+        raise ValueError(f"needs non-empty 1-D uint8 bytes, got {buf.dtype} {buf.shape}")
     ts = typestore()
     Compressed = ts.types[COMPRESSED_IMAGE_TYPE]
-    msg = Compressed(header=_header(stamp_ns, frame_id), format=fmt, data=encoded.reshape(-1))
+    msg = Compressed(header=_header(stamp_ns, frame_id), format=fmt, data=buf)
     return bytes(ts.serialize_cdr(msg, COMPRESSED_IMAGE_TYPE))
 
 

@@ -33,6 +33,21 @@ def test_compressed_png_round_trip_is_exact(rgb):
     np.testing.assert_array_equal(frame.rgb, rgb)
 
 
+def test_compressed_bytes_are_carried_unchanged(rgb):
+    import cv2
+
+    ok, png = cv2.imencode(".png", rgb[..., ::-1])
+    data = rosmsg.encode_compressed_bytes(png.tobytes(), stamp_ns=7, frame_id="phone", fmt="png")
+    frame = rosmsg.decode_compressed_image(data)
+    np.testing.assert_array_equal(frame.rgb, rgb)
+    assert (frame.stamp_ns, frame.frame_id) == (7, "phone")
+    assert data == rosmsg.encode_compressed_image(rgb, stamp_ns=7, frame_id="phone", fmt="png")
+    with pytest.raises(ValueError, match="non-empty"):
+        rosmsg.encode_compressed_bytes(b"")
+    with pytest.raises(ValueError, match="fmt"):
+        rosmsg.encode_compressed_bytes(png.tobytes(), fmt="gif")
+
+
 def test_camera_info_round_trip():
     k = np.array([[800.0, 0, 640], [0, 800.0, 480], [0, 0, 1]])
     info = rosmsg.decode_camera_info(rosmsg.encode_camera_info(width_px=1280, height_px=960, k=k))
