@@ -15,7 +15,8 @@ from pathlib import Path
 HELP = "run the benchmarks (results as JSON and PNG under bench/out/)"
 
 #: in run order: later ones may reuse the data sets earlier ones made
-BENCHMARKS = ("world", "lbp_speed", "classify", "landmarks", "segmentation", "pairing", "daemon_bench", "loop", "record_replay")
+BENCHMARKS = ("world", "lbp_speed", "classify", "landmarks", "segmentation", "pairing", "daemon_bench", "loop",
+              "record_replay", "real")
 
 log = logging.getLogger("sockd.bench")
 
