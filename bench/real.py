@@ -279,8 +279,8 @@ class RealDaemon:
 
     def __init__(self, inventory_path: Path):
         from bench.daemon_bench import DaemonUnderTest
-        from daemon import net
-        from daemon.config import parse_config
+        from daemon.node.config import parse_config
+        from schemas import net
 
         self.dut = DaemonUnderTest(inventory_path=inventory_path, camera_info=False)
         self.grasps: dict[int, dict] = {}
@@ -312,7 +312,7 @@ class RealDaemon:
 
         Frames are spaced by the daemon's ``inventory.add_interval_s``, so that every
         photograph is one sighting."""
-        from daemon import rosmsg
+        from schemas import rosmsg
 
         time.sleep(max(0.0, self._t_last + self._add_interval_s + 0.1 - time.monotonic()))
         recorded = self.status()["inventory"]["sightings_recorded"]
@@ -357,7 +357,7 @@ def _code_commit() -> str | None:
 def run_views(daemon: RealDaemon, root: Path, labels: dict, names: Sequence[str], *, quick: bool,
               out_dir: Path) -> dict[str, dict]:
     """Every photograph once: perception + grasp messages and the view pair reply, scored."""
-    from daemon import net, wire
+    from schemas import net, wire
 
     rows = {}
     for name in names:
@@ -389,7 +389,7 @@ def run_views(daemon: RealDaemon, root: Path, labels: dict, names: Sequence[str]
 def run_one_at_a_time(daemon: RealDaemon, root: Path, labels: dict, names: Sequence[str], *,
                       quick: bool) -> dict:
     """Show single-sock photographs one after another, then pair the inventory; scored."""
-    from daemon import net, wire
+    from schemas import net, wire
 
     ok, cleared = daemon.ask(net.INVENTORY_CLEAR_KEY)
     if not ok:
