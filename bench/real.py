@@ -243,8 +243,18 @@ def total(rows: Sequence[dict]) -> dict:
             if group in r:
                 for k, v in r[group].items():
                     t.setdefault(group, {})[k] = t.get(group, {}).get(k, 0) + v
-    lat = [r["latency_ms"] for r in rows if r.get("latency_ms") is not None]
-    t["latency_ms_p50"] = None if not lat else round(float(np.median(lat)), 1)
+    several = [r for r in rows if r["n_socks"] > 1]
+    singles = [r for r in rows if r["n_socks"] == 1]
+    t["several_socks"] = {"photos": len(several), "count_right": sum(r["n_regions"] == r["n_socks"] for r in several),
+                          "exact": sum(r["verdict"] == "exact" for r in several)}
+    t["single_sock"] = {"photos": len(singles), "one_region": sum(r["n_regions"] == 1 for r in singles),
+                        "exact": sum(r["verdict"] == "exact" for r in singles)}
+    by_size: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("latency_ms") is not None:
+            by_size.setdefault("x".join(map(str, r["image_size"])), []).append(r["latency_ms"])
+    t["latency_ms_p50_by_image_size"] = {k: {"p50": round(float(np.median(v)), 1), "n": len(v)}
+                                         for k, v in sorted(by_size.items())}
     scales = [r["px_per_mm"] for r in rows]
     t["px_per_mm_range"] = None if not scales else [min(scales), max(scales)]
     return t
