@@ -221,8 +221,10 @@ def score_photo(label: dict, msg: dict, pair_reply: dict | None) -> tuple[dict, 
            "touching_flagged": sum(bool(r["touching_others"]) for r in regions),
            "merges_flagged": sum(1 for r, ks in zip(regions, m["points_of_region"])
                                  if len(ks) >= 2 and r["touching_others"]),
-           "inside_out": inside, "pose": pose, "toe_end": toe,
-           "px_per_mm": msg["px_per_mm"], "calibrated": msg["calibrated"],
+           "inside_out": inside, "regions_called_inside_out": sum(r["inside_out"] is True for r in regions),
+           "pose": pose, "toe_end": toe,
+           # the scale and whatever the message says about it (an estimate's uncertainty, say)
+           **{k: v for k, v in msg.items() if k.startswith("px_per_mm")}, "calibrated": msg["calibrated"],
            "size_mm_matched": [r["size_mm"] for r, _ in matched]}
     if pair_reply is not None:
         pairs = [tuple(p["sock_ids"]) for p in pair_reply["pairs"]]
@@ -237,7 +239,7 @@ def total(rows: Sequence[dict]) -> dict:
     for r in rows:
         t["verdicts"][r["verdict"]] = t["verdicts"].get(r["verdict"], 0) + 1
         for k in ("n_socks", "n_regions", "exact", "merged", "missed", "extra", "merges",
-                  "touching_flagged", "merges_flagged"):
+                  "touching_flagged", "merges_flagged", "regions_called_inside_out"):
             t[k] = t.get(k, 0) + r[k]
         for group in ("inside_out", "pose", "toe_end", "view_pairs"):
             if group in r:
@@ -514,10 +516,11 @@ def draw_overlay(path: Path, jpeg: bytes, label: dict, msg: dict, m: dict, pairs
         i, j = sock_of.get(a), sock_of.get(b)
         right = i is not None and j is not None and i != j and groups[i] == groups[j]
         cv2.line(img, tuple(centre[a]), tuple(centre[b]), (0, 200, 0) if right else (0, 0, 255), 3)
-    text = (f"{row['n_regions']} regions / {row['n_socks']} socks ({row['verdict']}), "
-            f"{msg['px_per_mm']:.2f} px/mm{'' if msg['calibrated'] else ' est.'}")
-    cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 4)
-    cv2.putText(img, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1)
+    lines = (f"{row['n_regions']} regions / {row['n_socks']} socks ({row['verdict']})",
+             f"{msg['px_per_mm']:.2f} px/mm {'calibrated' if msg['calibrated'] else 'not calibrated'}")
+    for k, text in enumerate(lines):
+        cv2.putText(img, text, (8, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 4)
+        cv2.putText(img, text, (8, 20 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
     pil = Image.fromarray(img[..., ::-1])
     for colours in (128, 64, 32):
         buf = io.BytesIO()

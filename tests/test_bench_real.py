@@ -122,6 +122,7 @@ def test_score_photo_golden():
     assert row["toe_end"] == {"scored": 2, "right": 1, "no_toe": 0}
     assert row["view_pairs"] == {"true": 1, "right": 1, "wrong": 1, "proposed": 2, "unpairable": 1}
     assert row["touching_flagged"] == 1 and row["merges_flagged"] == 0
+    assert row["regions_called_inside_out"] == 1 and row["px_per_mm"] == 2.0 and row["calibrated"] is False
     t = real.total([dict(row, latency_ms=10.0, image_size=[100, 50]), dict(row, latency_ms=30.0, image_size=[100, 50])])
     assert t["exact"] == 6 and t["toe_end"]["right"] == 2
     assert t["latency_ms_p50_by_image_size"] == {"100x50": {"p50": 20.0, "n": 2}}
