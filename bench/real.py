@@ -329,7 +329,7 @@ class RealDaemon:
         time.sleep(max(0.0, self._t_last + self._add_interval_s + 0.1 - time.monotonic()))
         recorded = self.status()["inventory"]["sightings_recorded"]
         stamp = time.time_ns()
-        frame = bytearray(rosmsg.encode_compressed_data(jpeg, stamp_ns=stamp, frame_id="top", fmt="jpeg"))
+        frame = bytearray(rosmsg.encode_compressed_bytes(jpeg, stamp_ns=stamp, frame_id="top", fmt="jpeg"))
         t_put = self.dut.publish(frame, stamp, compressed=True)
         got = self.dut.wait_for(stamp, PHOTO_TIMEOUT_S)
         if got is None:
