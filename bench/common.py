@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: the real photographs (read in place, never copied into the repository)
-REAL_PHOTOS_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
+from bench.real_data import DEFAULT_REAL_SOCKS_DIR, real_socks_dir
+
+#: the real photographs' dev folder (read in place, never copied into the repository); where the
+#: photo folder is: bench.real_data.real_socks_dir ($SOCKD_REAL_SOCKS or ../shared/real-socks)
+REAL_PHOTOS_DIR = (real_socks_dir() or DEFAULT_REAL_SOCKS_DIR) / "dev"
 #: processing size (long side) of the real photographs (they are ~4000 px)
 REAL_LONG_SIDE_PX = 1600
 

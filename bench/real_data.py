@@ -50,6 +50,8 @@ from functools import lru_cache
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+#: where the photographs are when ``$SOCKD_REAL_SOCKS`` is not set
+DEFAULT_REAL_SOCKS_DIR = REPO.parent / "shared" / "real-socks"
 LABELS_PATH = REPO / "bench" / "real_labels.json"
 LABELS_FORMAT = "sockd.real_labels/1"
 ENV_VAR = "SOCKD_REAL_SOCKS"
@@ -75,13 +77,12 @@ def real_socks_dir() -> Path | None:
         if not path.is_dir():
             raise FileNotFoundError(f"${ENV_VAR} is set to {env!r}, which is not a folder")
         return path
-    path = REPO.parent / "shared" / "real-socks"
-    return path if path.is_dir() else None
+    return DEFAULT_REAL_SOCKS_DIR if DEFAULT_REAL_SOCKS_DIR.is_dir() else None
 
 
 def where_looked() -> str:
     """The places :func:`real_socks_dir` tries, for skip messages."""
-    return f"${ENV_VAR} (unset) and {REPO.parent / 'shared' / 'real-socks'}"
+    return f"${ENV_VAR} (unset) and {DEFAULT_REAL_SOCKS_DIR}"
 
 
 def scene_photos(root: Path) -> list[str]:
