@@ -22,7 +22,8 @@ Scores, per photograph and totalled per half of the split (tune / check):
   design are one pair: right), with the inventory's merges of one sighting into an earlier one;
 - inside out (every sock here is right side out: ``inside_out: true`` is a confident wrong
   answer, null is unsure), bunched vs flat against the label, toe end (the fitted toe nearer the
-  labelled toe than the labelled opening) on flat socks with both ends labelled, the scale the
+  labelled toe than the labelled opening; the opening likewise) on flat socks with both ends
+  labelled, the scale the
   daemon used, and latency from publish to the perception message.
 
 Writes ``bench/out/real.json`` and an overlay ``bench/out/real_<stem>.png`` per photograph
@@ -168,10 +169,11 @@ def score_inventory_pairs(pairs: Sequence[tuple[int, int]], entry_of: dict[int, 
     return {"true": len(truth), "right": len(right), "wrong": wrong, "proposed": len(pairs)}
 
 
-def toe_end_right(toe_fit: Sequence[float], toe_label: Sequence[float], opening_label: Sequence[float]) -> bool:
-    """Whether a fitted toe lies nearer the labelled toe than the labelled opening (pixels)."""
-    t = np.asarray(toe_fit, dtype=np.float64)
-    return bool(np.hypot(*(t - toe_label)) < np.hypot(*(t - opening_label)))
+def end_right(fitted: Sequence[float], this_end: Sequence[float], other_end: Sequence[float]) -> bool:
+    """Whether a fitted end landmark (toe or opening) lies nearer the labelled point of its own
+    end than the other end's (pixels)."""
+    f = np.asarray(fitted, dtype=np.float64)
+    return bool(np.hypot(*(f - this_end)) < np.hypot(*(f - other_end)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -193,7 +195,7 @@ def score_photo(label: dict, msg: dict, pair_reply: dict | None) -> tuple[dict, 
     matched = [(r, socks[k]) for r, k in zip(regions, m["sock_of_region"]) if k is not None]
     inside = {"right": 0, "unsure": 0, "confident_wrong": 0}
     pose = {"bunched_right": 0, "bunched_total": 0, "flat_right": 0, "flat_total": 0, "no_answer": 0}
-    toe = {"scored": 0, "right": 0, "no_toe": 0}
+    ends = {name: {"scored": 0, "right": 0, "not_fitted": 0} for name in ("toe", "opening")}
     for r, s in matched:
         want_inside = s["side"] == "inside"
         if r["inside_out"] is None:
@@ -210,19 +212,23 @@ def score_photo(label: dict, msg: dict, pair_reply: dict | None) -> tuple[dict, 
         if r["mode"] is not None and called_bunched == (key == "bunched"):
             pose[f"{key}_right"] += 1
         if s["pose"] == "flat" and not s["truncated"] and s["toe_px"] and s["opening_px"]:
-            toe["scored"] += 1
-            lm = r["landmarks"].get("toe")
-            if lm is None:
-                toe["no_toe"] += 1
-            elif toe_end_right(lm["px"], np.multiply(s["toe_px"], scale), np.multiply(s["opening_px"], scale)):
-                toe["right"] += 1
+            for name, other in (("toe", "opening"), ("opening", "toe")):
+                ends[name]["scored"] += 1
+                lm = r["landmarks"].get(name)
+                if lm is None:
+                    ends[name]["not_fitted"] += 1
+                elif end_right(lm["px"], np.multiply(s[f"{name}_px"], scale), np.multiply(s[f"{other}_px"], scale)):
+                    ends[name]["right"] += 1
     out = {"n_socks": len(socks), "n_regions": len(regions), "verdict": m["verdict"],
            **{k: m[k] for k in ("exact", "merged", "missed", "extra", "merges")},
            "touching_flagged": sum(bool(r["touching_others"]) for r in regions),
            "merges_flagged": sum(1 for r, ks in zip(regions, m["points_of_region"])
                                  if len(ks) >= 2 and r["touching_others"]),
            "inside_out": inside, "regions_called_inside_out": sum(r["inside_out"] is True for r in regions),
-           "pose": pose, "toe_end": toe,
+           "pose": pose, "toe_end": ends["toe"], "opening_end": ends["opening"],
+           # the classifiers' probabilities on the socks found alone (calibration on real socks)
+           "inside_out_p_matched": [r["inside_out_p"] for r, _ in matched],
+           "bunched_p_matched": [r["bunched_p"] for r, _ in matched],
            # the scale and whatever the message says about it (an estimate's uncertainty, say)
            **{k: v for k, v in msg.items() if k.startswith("px_per_mm")}, "calibrated": msg["calibrated"],
            "size_mm_matched": [r["size_mm"] for r, _ in matched]}
@@ -241,7 +247,7 @@ def total(rows: Sequence[dict]) -> dict:
         for k in ("n_socks", "n_regions", "exact", "merged", "missed", "extra", "merges",
                   "touching_flagged", "merges_flagged", "regions_called_inside_out"):
             t[k] = t.get(k, 0) + r[k]
-        for group in ("inside_out", "pose", "toe_end", "view_pairs"):
+        for group in ("inside_out", "pose", "toe_end", "opening_end", "view_pairs"):
             if group in r:
                 for k, v in r[group].items():
                     t.setdefault(group, {})[k] = t.get(group, {}).get(k, 0) + v

@@ -76,9 +76,10 @@ def test_inventory_pairs_by_design_across_photographs():
     assert real.score_inventory_pairs([(3, 4)], entry_of, shown)["right"] == 1
 
 
-def test_toe_end_right():
-    assert real.toe_end_right((90, 10), (100, 0), (0, 0))
-    assert not real.toe_end_right((40, 0), (100, 0), (0, 0))
+def test_end_right():
+    assert real.end_right((90, 10), (100, 0), (0, 0))
+    assert not real.end_right((40, 0), (100, 0), (0, 0))
+    assert not real.end_right((50, 0), (100, 0), (0, 0))  # halfway: not right
 
 
 def test_one_at_a_time_order_never_repeats_a_design_while_others_wait():
@@ -119,7 +120,9 @@ def test_score_photo_golden():
     assert row["inside_out"] == {"right": 1, "unsure": 1, "confident_wrong": 1}
     assert row["pose"] == {"bunched_right": 1, "bunched_total": 1, "flat_right": 2, "flat_total": 2,
                            "no_answer": 0}
-    assert row["toe_end"] == {"scored": 2, "right": 1, "no_toe": 0}
+    assert row["toe_end"] == {"scored": 2, "right": 1, "not_fitted": 0}
+    assert row["opening_end"] == {"scored": 2, "right": 0, "not_fitted": 2}
+    assert row["inside_out_p_matched"] == [0.5, 0.5, 0.5] and row["bunched_p_matched"] == [0.1, 0.1, 0.1]
     assert row["view_pairs"] == {"true": 1, "right": 1, "wrong": 1, "proposed": 2, "unpairable": 1}
     assert row["touching_flagged"] == 1 and row["merges_flagged"] == 0
     assert row["regions_called_inside_out"] == 1 and row["px_per_mm"] == 2.0 and row["calibrated"] is False
