@@ -37,8 +37,9 @@ PATH relative to the photo folder (``"dev/piles-straight_line-20260101_090737.jp
 The split (fixed for the whole team, by scene)
 ----------------------------------------------
 tune: the white pile scene, colorful sock12 and sock14, socksort confluent / databricks / github,
-the sock-graveyard original with its processed copy; check: the mixed pile scene, colorful sock15,
-socksort google / mongo / streamset, sock-graveyard ``test_proc_*``. Constants and thresholds are
+the sock-graveyard original with its processed copy and ``test_proc_1`` (byte for byte that copy);
+check: the mixed pile scene, colorful sock15, socksort google / mongo / streamset, sock-graveyard
+``test_proc_2``. Constants and thresholds are
 chosen on ``tune`` only; results are reported on both.
 """
 
