@@ -81,6 +81,12 @@ def real_socks_dir() -> Path | None:
     return DEFAULT_REAL_SOCKS_DIR if DEFAULT_REAL_SOCKS_DIR.is_dir() else None
 
 
+def real_socks_path(*parts: str) -> Path:
+    """``real_socks_dir() / parts``; where the folder is absent, the default place (which does not
+    exist, so a caller's ``exists()`` check skips with :func:`where_looked` in its message)."""
+    return (real_socks_dir() or DEFAULT_REAL_SOCKS_DIR).joinpath(*parts)
+
+
 def where_looked() -> str:
     """The places :func:`real_socks_dir` tries, for skip messages."""
     return f"${ENV_VAR} (unset) and {DEFAULT_REAL_SOCKS_DIR}"

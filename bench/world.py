@@ -18,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.real_data import real_socks_path
+
 log = logging.getLogger("sockd.bench.world")
 
-REAL_KNIT = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "knit"
+REAL_KNIT = real_socks_path("knit")
 #: the real close-ups show stitches of ~1.5 mm at roughly this magnification
 CLOSEUP_PX_PER_MM = 10.0
 

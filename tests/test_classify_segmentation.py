@@ -1,15 +1,15 @@
 """Segmentation: synthetic multi-sock scenes (green cloth and a grey sheet), touching socks,
 the real photographs (skipped when ../shared/real-socks is absent), bad inputs."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from bench.real_data import real_socks_path
 from daemon.perception.segment.core import region_from_mask, segment_socks, split_touching
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
+REAL = real_socks_path("dev")
 
 
 @pytest.fixture(scope="module")

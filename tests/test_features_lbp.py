@@ -2,15 +2,15 @@
 
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
 from skimage.feature import local_binary_pattern as skimage_lbp
 
+from bench.real_data import real_socks_path
 from daemon.perception.texture.lbp import METHODS, N_BINS, lbp_histogram, local_binary_pattern
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
+REAL = real_socks_path("dev")
 
 
 def test_golden_bright_centre():

@@ -13,13 +13,13 @@ is tested is the inventory, the handler and the signatures on real photographs.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from bench.real_data import real_socks_dir, where_looked
 from daemon.node.config import parse_config
 from daemon.node.inventory import Inventory
 from daemon.node.pipeline import Perceiver, Stages
@@ -29,18 +29,13 @@ from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, se
 from schemas import net, rosmsg
 from tests.daemon_fakes import FakeTransport
 
-REPO = Path(__file__).resolve().parents[1]
 
 
-def real_socks_dir() -> Path:
-    """``$SOCKD_REAL_SOCKS``, else ``<repo>/../shared/real-socks``, else the shared folder."""
-    env = os.environ.get("SOCKD_REAL_SOCKS")
-    for p in ([Path(env)] if env else []) + [REPO.parent / "shared" / "real-socks",
-                                             Path("/work/shared/real-socks")]:
-        if p.is_dir():
-            return p
-    pytest.skip("real sock photographs not found (set SOCKD_REAL_SOCKS or put them at "
-                "../shared/real-socks)")
+def real_socks_root() -> Path:
+    root = real_socks_dir()
+    if root is None:
+        pytest.skip(f"real sock photographs not found (looked at {where_looked()})")
+    return root
 
 
 #: shown in this order, a minute apart, at about the same spot: every sock follows another
@@ -71,7 +66,7 @@ def _frame(rgb, t_s):
 
 
 def test_real_socks_one_at_a_time_pair_with_their_mates(tmp_path):
-    folder = real_socks_dir()
+    folder = real_socks_root()
     config = parse_config({"inventory": {"add_interval_s": 0.0}})
     perceiver = Perceiver(Stages(segment=_segment, signature=sock_signature),
                           lazy_signatures=True)

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 
+from bench.real_data import real_socks_path
 from daemon.perception.pairing.matching import chi2_rows, match_socks
-from daemon.perception.pairing.signature import CUES, default_layout, SIZE_SCALE_MM, sock_signature
+from daemon.perception.pairing.signature import CUES, SIZE_SCALE_MM, default_layout, sock_signature
 
 LAYOUT = default_layout()
-REAL = Path(__file__).resolve().parents[2] / "shared" / "real-socks" / "dev"
+REAL = real_socks_path("dev")
 
 
 def _knit_like(rng, h, w):

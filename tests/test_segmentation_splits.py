@@ -3,12 +3,12 @@ outline accuracy, the scale estimate, speed, the real pile photographs (skipped 
 ../shared/real-socks is absent) and bad options."""
 
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from bench.real_data import real_socks_path
 from daemon.perception.segment.core import (
     PHOTO_OPTIONS,
     bright_sock_cores,
@@ -19,7 +19,7 @@ from daemon.perception.segment.core import (
     split_side_by_side,
 )
 
-REAL = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "dev"
+REAL = real_socks_path("dev")
 
 
 def _sock_mask(shape, centre, *, length_px, width_px, angle_deg=0.0):

@@ -1,19 +1,18 @@
 """Sock world appearance: inside and outside micro-textures differ measurably (LBP), same side stays
 close; design layer golden values; the outside texture is plausible against real knit close-ups."""
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from skimage.feature import local_binary_pattern
 
+from bench.real_data import real_socks_path
 from sim.world import Design, render_sock, sample_sock_specs
-from sim.world.appearance import (body_patches, design_colour, hash01, knit_stitches, purl_bumps,
-                                  soft_clip)
+from sim.world.appearance import body_patches, design_colour, hash01, knit_stitches, purl_bumps, soft_clip
 from sim.world.specs import SockShape
 
-REAL_KNIT = Path(__file__).resolve().parents[1].parent / "shared" / "real-socks" / "knit"
+REAL_KNIT = real_socks_path("knit")
 SHAPE = SockShape(leg_length_mm=120.0, foot_length_mm=160.0, width_mm=90.0,
                   heel_angle_rad=np.deg2rad(115.0), heel_size_mm=45.0, toe_radius_mm=35.0,
                   cuff_length_mm=30.0, toe_length_mm=40.0)
