@@ -5,11 +5,15 @@ For each configuration (side, heel up/down, bunched) and landmark (opening, heel
 * qualitative: the prediction's 1 mm neighbourhood contains the right micro-texture label;
 * quantitative: the distance (cm) from the prediction to the annotated landmark;
 
-mean and std over 5 random equal train/test splits by sock, for four methods: appearance only (the
+mean and std over 5 random splits by pair (mates always on one side), for four methods: appearance only (the
 centre of the maximally responding patch), contour only (beta = 1), model known (the mode given,
 orientation and parity not) and model unknown (side and heel up/down models fitted together on
 non-bunched socks, the best cost wins). Data: the synthetic 800-image set (our sock generator,
-``daemon.training.datasets.paper_dataset()``). Also: the fit time per sock, model unknown, all
+``daemon.training.datasets.paper_dataset()``), ground-truth masks. The pairs are split once into
+*tuning* pairs, on which every fit setting is chosen, and *report* pairs (``REPORT_PAIRS``), which
+no choice looked at: each split trains the detectors on a random half of the tuning pairs and
+scores the report pairs (``score_on="tuning"`` scores the tuning pairs the detectors did not see,
+for choosing settings). Also: the fit time per sock, model unknown, all
 initialisations (p50 / p95, wall clock on this machine, detector responses included), and on the
 real photographs (``../shared/real-socks/dev/socks-*``) the side-view fits as overlay PNGs.
 """
@@ -39,6 +43,39 @@ PAPER_MODEL_KNOWN = {"side": {"opening": 0.980, "heel": 0.858, "toe": 1.000},
                      "heel_up_down": {"opening": 0.947, "toe": 0.970},
                      "bunched": {"opening": 0.730}}
 LABEL_OF = {"opening": 2, "heel": 3, "toe": 4}
+#: pairs of the 100-sock set whose two socks no fit setting was ever tuned on: the settings up
+#: to world 1.6 were chosen on the 59 socks that the earlier by-sock splits (seeds 1000-1004,
+#: 10 test socks each) never tested, and these are the pairs whose both socks were test socks
+#: there. Every other pair is a tuning pair.
+REPORT_PAIRS = (6, 7, 9, 24, 29, 31, 49)
+
+
+def real_socks_dir() -> Path:
+    """The real photographs: ``$SOCKD_REAL_SOCKS``, else ``<repo>/../shared/real-socks``, else
+    ``/work/shared/real-socks`` (the first that exists; the last when none does)."""
+    env = os.environ.get("SOCKD_REAL_SOCKS")
+    candidates = ([Path(env)] if env else []) + [REAL_PHOTOS_DIR.parent,
+                                                 Path("/work/shared/real-socks")]
+    return next((c for c in candidates if c.is_dir()), candidates[-1])
+
+
+def pair_split(pair_ids, *, rng: np.random.Generator, score_on: str = "report"):
+    """One split by pair: (training pairs, scored pairs).
+
+    The detectors train on a random half of the tuning pairs; ``score_on="report"`` scores every
+    report pair in the set, ``"tuning"`` the tuning pairs left out of training.
+    """
+    if score_on not in ("report", "tuning"):
+        raise ValueError(f"score_on must be 'report' or 'tuning', got {score_on!r}")
+    pair_ids = sorted(set(int(p) for p in pair_ids))
+    tuning = np.array([p for p in pair_ids if p not in REPORT_PAIRS])
+    if len(tuning) < 2:
+        raise ValueError(f"need at least 2 tuning pairs to train and score, got {len(tuning)}")
+    shuffled = rng.permutation(tuning)
+    train = set(shuffled[:len(tuning) // 2].tolist())
+    scored = ({p for p in pair_ids if p in REPORT_PAIRS} if score_on == "report"
+              else set(shuffled[len(tuning) // 2:].tolist()))
+    return train, scored
 
 
 def qualitative_hit(labels: np.ndarray, mask: np.ndarray, point_px, name: str, *,
@@ -231,8 +268,10 @@ def iter_socks(root: Path, *, keep):
                 yield rgb, sample, sock
 
 
-def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
-    """Run the benchmark; ``data``: an existing paper-set folder instead of ``paper_dataset()``."""
+def main(out_dir: Path, *, quick: bool, data: Path | None = None,
+         score_on: str = "report") -> dict:
+    """Run the benchmark; ``data``: an existing paper-set folder instead of ``paper_dataset()``;
+    ``score_on``: "report" (the figures to publish) or "tuning" (for choosing settings)."""
     from daemon.training.datasets import paper_dataset
     from daemon.perception.sockmodel.model import FitSettings, SockModelFitter, with_weights
     from daemon.training.sockmodel import collect_patches, train_from_patches
@@ -243,13 +282,11 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     loadavg_at_start = [round(v, 2) for v in os.getloadavg()]
     n_socks = 20 if quick else 100
     n_splits = 1 if quick else 5
-    # every split trains on half the socks; the fits (the slow part on this shared 2-core
-    # machine) run on 10 of the other half's socks (80 images) per split
-    n_test_socks = 6 if quick else 10
     root = Path(data) if data is not None else paper_dataset(n_socks=n_socks)
     index = dataset_index(root)
-    sock_ids = np.array(sorted({s["sock_id"] for e in index["images"] if e["set"] == "paper"
-                                for s in e["socks"]}))
+    pair_of = {s["sock_id"]: s["pair_id"] for e in index["images"] if e["set"] == "paper"
+               for s in e["socks"]}
+    sock_ids = np.array(sorted(pair_of))
     n_images = sum(e["set"] == "paper" for e in index["images"])
     log.info("landmarks: %d socks, %d images from %s", len(sock_ids), n_images, root)
     settings = FitSettings()
@@ -267,11 +304,13 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     mode_pairs: list[tuple[str, str | None]] = []       # (true mode, model-unknown mode)
     heel_side_pairs: list[tuple[str, str]] = []          # (true, chosen) with the heel model known
     bunched_cpu_ms: list[float] = []
+    split_pairs = []
     for split in range(n_splits):
         rng = np.random.default_rng(1000 + split)
-        shuffled = rng.permutation(sock_ids)
-        train_ids = set(shuffled[:len(sock_ids) // 2].tolist())
-        test_ids = set(shuffled[len(sock_ids) // 2:][:n_test_socks].tolist())
+        train_pairs, scored_pairs = pair_split(set(pair_of.values()), rng=rng, score_on=score_on)
+        split_pairs.append({"train": sorted(train_pairs), "scored": sorted(scored_pairs)})
+        train_ids = {i for i, p in pair_of.items() if p in train_pairs}
+        test_ids = {i for i, p in pair_of.items() if p in scored_pairs}
         t0 = time.perf_counter()
         pools: dict[str, list] = {}
         for sid in train_ids:
@@ -288,7 +327,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
             if key in contour_cache:
                 preds["contour"] = contour_cache[key]
             else:
-                contour_cache[key] = preds["contour"]
+                contour_cache[key] = preds.get("contour", {})
             if ms is not None:
                 fit_ms.append(ms[0])
                 fit_cpu_ms.append(ms[1])
@@ -321,11 +360,13 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
                     "quant_cm_mean": round(float(np.nanmean(quant)), 3),
                     "quant_cm_std": round(float(np.nanstd(quant)), 3)}
             table[config][name]["paper_model_known_qual"] = PAPER_MODEL_KNOWN[config].get(name)
-    real_dir = REAL_PHOTOS_DIR
+    real_dir = real_socks_dir() / "dev"
     if real_dir.is_dir():
         # detectors of every synthetic sock (what `sockd train` ships)
         pools = {}
-        for per_sock in pools_by_sock.values():
+        for sid, per_sock in pools_by_sock.items():
+            if pair_of[sid] in REPORT_PAIRS:
+                continue
             for key, parts in per_sock.items():
                 pools.setdefault(key, []).extend(parts)
         real = _overlay_real(SockModelFitter(train_from_patches(pools, rng=0), settings=settings),
@@ -333,21 +374,24 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None) -> dict:
     else:
         real = {"skipped": f"{real_dir} not found"}
     result = {
-        "data": (f"synthetic (generator {index.get('generator_version')}): {n_images} images of {len(sock_ids)} socks from our sock generator "
-                 f"({root}), {n_splits} random equal train/test splits by sock (detectors trained on "
-                 f"{len(sock_ids) // 2} socks, fits scored on {n_test_socks} of the other socks' "
-                 f"8 images each per split); real: the side-view "
-                 f"photographs in ../shared/real-socks/dev (overlays only, no ground truth)"),
+        "data": (f"synthetic (generator {index.get('generator_version')}): {n_images} images of "
+                 f"{len(sock_ids)} socks from our sock generator ({root}), ground-truth masks; "
+                 f"{n_splits} random splits by pair: detectors trained on half of the tuning "
+                 f"pairs, fits scored on the {score_on} pairs (8 images per sock); real: the "
+                 f"side-view photographs in ../shared/real-socks/dev (overlays only, no ground "
+                 f"truth)"),
         "quick": quick,
-        "notes": ("No tuning on test socks: the settings chosen in session 3 (the heel up/down "
-                  "end check FitSettings.check_ends, early_prune (2, 1.0), min_improvement "
-                  "1e-3) were chosen on the 59 socks that none of the 5 splits tests "
-                  "(development socks: 3 folds, detectors trained on the other development "
-                  "socks), never on a split's test socks (the one side test image fitted end "
-                  "for end with min_improvement 3e-3, split 3 sock 30 inside out, was looked at "
-                  "to find the cause: its right-way-round fit stalled); "
-                  "model_known is each true model's start chosen by SockModelFitter.choose_fit "
-                  "from the model-unknown fit, contour the same with beta = 1"),
+        "split": {"by": "pair", "scored": score_on,
+                  "report_pairs": [p for p in REPORT_PAIRS if p in set(pair_of.values())],
+                  "tuning_pairs": sorted(p for p in set(pair_of.values()) if p not in REPORT_PAIRS),
+                  "per_split": split_pairs},
+        "notes": ("Fit settings are chosen with score_on='tuning' (tuning pairs the split's "
+                  "detectors did not see); report pairs are pairs neither of whose socks any "
+                  "setting was tuned on (REPORT_PAIRS: those of the earlier by-sock splits' "
+                  "test socks whose mate was a test sock too). model_known is each true "
+                  "model's start chosen by SockModelFitter.choose_fit from the model-unknown "
+                  "fit, contour the same with beta = 1; the real overlays use detectors "
+                  "trained on the tuning pairs"),
         "table2": table,
         "fit_ms": {"p50": round(float(np.percentile(fit_ms, 50)), 1),
                    "p95": round(float(np.percentile(fit_ms, 95)), 1),
