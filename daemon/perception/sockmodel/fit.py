@@ -285,6 +285,8 @@ class SockObservation:
         appearance cost (its weight is dropped and the rest renormalised)
     crop : the detectors' ``SockCrop`` of this sock (None without detectors)
     patches : the raw patch responses behind ``responses``: name -> (centres (P, 2), (P,))
+    crop_scale, crop_offset_px : where ``crop`` was cut from a resampled copy of the image,
+        crop pixels are ``(image pixel - crop_offset_px) * crop_scale`` (1 and (0, 0): the image)
     """
 
     contour_px: np.ndarray
@@ -293,8 +295,14 @@ class SockObservation:
     responses: dict[str, Grid] = field(default_factory=dict)
     crop: object = None          # the detectors' LBP crop, reused after the fit
     patches: dict = field(default_factory=dict)   # raw responses: name -> (centres, values)
+    crop_scale: float = 1.0
+    crop_offset_px: tuple[float, float] = (0.0, 0.0)
     _stacks: tuple = field(default=(), repr=False, compare=False)
     _tube_plan: tuple = field(default=(), repr=False, compare=False)
+
+    def to_crop(self, points_px: np.ndarray) -> np.ndarray:
+        """Image points (..., 2) in the pixels of ``crop`` (see ``crop_scale``)."""
+        return (np.asarray(points_px, dtype=np.float64) - self.crop_offset_px) * self.crop_scale
 
     def stacks(self) -> dict[tuple, GridStack]:
         """The response grids stacked by geometry (rebuilt when the set of grids changes)."""
@@ -500,16 +508,19 @@ class CandidateCost:
 
 def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, *,
               weights: CostWeights, bounds: geo.ModelBounds = geo.DEFAULT_BOUNDS,
-              segments: np.ndarray | None = None, n_nearest: int = 0) -> CandidateCost:
+              segments: np.ndarray | None = None, n_nearest: int = 0,
+              checked: bool = False) -> CandidateCost:
     """Cost of side / heel candidates ``(K, 8)`` with per-candidate heel signs ``(K,)``
-    (``segments`` / ``n_nearest``: see :func:`shape_cost_mm`)."""
-    params, heel_signs = geo.check_tube_batch(params, heel_signs)
+    (``segments`` / ``n_nearest``: see :func:`shape_cost_mm`; ``checked``: the inputs come
+    from ``geometry.check_tube_batch``, as the descent's moves of checked starts do)."""
+    if not checked:
+        params, heel_signs = geo.check_tube_batch(params, heel_signs)
     frames = geo.tube_frames(params)
     legal = geo.tube_legal(params, heel_sign=heel_signs, px_per_mm=obs.px_per_mm, bounds=bounds,
                            frames=frames, checked=True)
     anchors, lms = geo.tube_anchors(params, heel_sign=heel_signs, frames=frames, checked=True)
     polys = geo.outline_from_anchors(anchors)
-    shape, _, nearest = shape_cost_mm(obs, polys, geo.polygon_weights(polys), alpha=weights.alpha,
+    shape, _, nearest = shape_cost_mm(obs, polys, geo.outline_weights(anchors), alpha=weights.alpha,
                                       segments=segments, n_nearest=n_nearest,
                                       edge_polygons=anchors)
     app = tube_appearance_cost(obs, polys, lms, heel_signs)

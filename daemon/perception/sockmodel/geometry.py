@@ -165,14 +165,28 @@ def tube_polygon(params: np.ndarray, *, heel_sign, inset_px: float = 0.0,
     """
     anchors, landmarks = tube_anchors(params, heel_sign=heel_sign, inset_px=inset_px,
                                       frames=frames)
-    poly = outline_from_anchors(anchors)
-    return poly, polygon_weights(poly), landmarks
+    return outline_from_anchors(anchors), outline_weights(anchors), landmarks
 
 
 def outline_from_anchors(anchors: np.ndarray) -> np.ndarray:
     """The side / heel outline (K, M, 2) from its anchors (K, 18, 2): the straight runs
     between them filled in at once."""
     return np.matmul(_TUBE_OUTLINE, anchors)
+
+
+def outline_weights(anchors: np.ndarray) -> np.ndarray:
+    """:func:`polygon_weights` of the side / heel outline, from its anchors (K, 18, 2) -> (K, M).
+
+    Each outline edge is a fixed share of one anchor edge (the straight runs are cut evenly),
+    so the 18 anchor edge lengths give all M outline edge lengths in one product."""
+    d = np.empty_like(anchors)
+    np.subtract(anchors[:, 1:], anchors[:, :-1], out=d[:, :-1])
+    np.subtract(anchors[:, 0], anchors[:, -1], out=d[:, -1])
+    edge = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) @ _TUBE_EDGE_SHARE.T  # (K, M)
+    w = edge.copy()                                      # vertex m: edges m - 1 and m
+    w[:, 1:] += edge[:, :-1]
+    w[:, 0] += edge[:, -1]
+    return w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
 
 
 def check_tube_batch(params, heel_sign) -> tuple[np.ndarray, np.ndarray]:
@@ -276,6 +290,23 @@ _TUBE_OUTLINE = _outline_matrix(
     + [("p", i) for i in range(11, 16)] + [("l", 15, 16, _N_STRAIGHT), ("p", 16),
                                            ("l", 16, 17, _N_STRAIGHT), ("p", 17),
                                            ("l", 17, 0, _N_EDGE)], 18)
+
+
+
+def _edge_shares(outline: np.ndarray) -> np.ndarray:
+    """(M, A) matrix: outline edge m (vertex m -> m + 1) is ``share`` of anchor edge a (anchor a
+    -> a + 1), for an ``outline`` matrix whose consecutive rows step along one anchor edge."""
+    n_anchors = outline.shape[1]
+    step = np.roll(outline, -1, axis=0) - outline
+    shares = np.zeros_like(outline)
+    for m, row in enumerate(step):
+        i, j = np.flatnonzero(np.abs(row) > 1e-12)
+        a = i if (i + 1) % n_anchors == j else j
+        shares[m, a] = abs(row[a])
+    return shares
+
+
+_TUBE_EDGE_SHARE = _edge_shares(_TUBE_OUTLINE)
 
 
 def bunched_polygon(params: np.ndarray, *,

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from daemon.perception.checks import check_mask, check_positive, check_rgb
-from daemon.perception.segment.core import region_from_mask  # noqa: F401  (re-exported for callers)
+from daemon.perception.segment.core import region_from_mask
 from daemon.perception.sockmodel import fit as sf
 from daemon.perception.sockmodel import geometry as geo
 from daemon.perception.types import MODES, Landmark, SockFit, SockRegion
@@ -68,6 +68,12 @@ class FitSettings:
     bunched_max_sweeps_per_phase / bunched_min_improvement : the same for the bunched model, whose
         flatter, appearance-led cost needs the finer descent (world 1.4, socks 50-79: 49 vs 53 of
         60 bunched openings)
+    max_work_px_per_mm : a sock seen at a finer scale is fitted on a copy of its box resampled
+        to this scale, and the results are mapped back (None: always at the image's scale).
+        3.0 is the scale of the data set the detectors learn from (their LBP codes read
+        neighbouring pixels, so texture seen much finer reads as another texture), and the
+        fit's cost does not improve with more pixels while its patch statistics grow with them
+        (a phone close-up at 10 px/mm holds ~11x the pixels)
     check_ends : report a heel up / down fit only with its ends the right way round when one
         such start exists: the opening's corners (cut square) fuller of sock than the toe's
         (rounded; ``sockmodel_fit.tube_end_corner_fills``). The mean contour distance barely
@@ -96,6 +102,7 @@ class FitSettings:
     bunched_max_sweeps_per_phase: int | tuple[int, ...] = 12
     bunched_min_improvement: float = 1e-12
     check_ends: bool = True
+    max_work_px_per_mm: float | None = 3.0
 
 
 @dataclass(frozen=True)
@@ -223,12 +230,16 @@ class SockModelFitter:
         x0, kinds = sf.tube_initialisations(frame, heel_signs=heel_signs, px_per_mm=obs.px_per_mm,
                                             bounds=st.bounds)
 
+        # the starts are checked once here; the descent's moves of them stay finite floats
+        x0, kinds = geo.check_tube_batch(x0, kinds)
+
         def cost_fn(p, k, segments=None):
             return sf.tube_cost(obs, p, k, weights=weights, bounds=st.bounds,
-                                segments=segments).total
+                                segments=segments, checked=True).total
 
         def exact_fn(p, k):
-            c = sf.tube_cost(obs, p, k, weights=weights, bounds=st.bounds, n_nearest=3)
+            c = sf.tube_cost(obs, p, k, weights=weights, bounds=st.bounds, n_nearest=3,
+                             checked=True)
             return c.total, c.nearest
 
         coords = sf.coordinates_for(sf.TUBE_LAYOUT, size_px=frame.length_px, width_px=x0[0, 7],
@@ -289,6 +300,20 @@ class SockModelFitter:
             raise ValueError(f"mode must be one of {FIT_MODES}, got {mode!r}")
         contour = _check_region(rgb, region, px_per_mm, self.settings)
         weights = self.settings.weights if weights is None else weights
+        limit = self.settings.max_work_px_per_mm
+        if limit is not None and px_per_mm > limit:
+            scale = limit / px_per_mm
+            work_rgb, work_region, offset = resampled_box(rgb, region, scale=scale)
+            fits, obs = self._fit_models_at(work_rgb, work_region, px_per_mm=px_per_mm * scale,
+                                            mode=mode, weights=weights,
+                                            contour=np.asarray(work_region.contour_px,
+                                                               dtype=np.float64))
+            return ([_fit_in_image(f, scale, offset) for f in fits],
+                    _observation_in_image(obs, scale, offset))
+        return self._fit_models_at(rgb, region, px_per_mm=px_per_mm, mode=mode,
+                                   weights=weights, contour=contour)
+
+    def _fit_models_at(self, rgb, region, *, px_per_mm, mode, weights, contour):
         frame = sf.principal_frame(contour)
         if mode == "bunched":
             obs = self.observe(rgb, region, px_per_mm=px_per_mm, configurations=("bunched",))
@@ -378,9 +403,10 @@ class SockModelFitter:
         interior heel detector around the joint."""
         if self.detectors is None:
             return "heel_down"
-        p_up = self.detectors.heel_up_probability(obs.crop, fit.landmarks_px["opening"],
-                                                  fit.landmarks_px["toe"],
-                                                  px_per_mm=obs.px_per_mm)
+        crop_ppm = obs.px_per_mm * obs.crop_scale
+        p_up = self.detectors.heel_up_probability(obs.crop, obs.to_crop(fit.landmarks_px["opening"]),
+                                                  obs.to_crop(fit.landmarks_px["toe"]),
+                                                  px_per_mm=crop_ppm)
         if p_up is not None:
             return "heel_up" if p_up >= 0.5 else "heel_down"
         if "heel.heel_visible" not in self.detectors.svms:
@@ -390,7 +416,7 @@ class SockModelFitter:
         t = np.linspace(0.25, 0.75, 9)[:, None]
         pts = np.where(t < 0.5, opening + (2 * t) * (joint - opening),
                        joint + (2 * t - 1) * (toe - joint))
-        p = self.detectors.interior_probability(obs.crop, pts, px_per_mm=obs.px_per_mm,
+        p = self.detectors.interior_probability(obs.crop, obs.to_crop(pts), px_per_mm=crop_ppm,
                                                 detector="heel.heel_visible")
         p = np.convolve(p, np.ones(3) / 3, mode="valid")
         return "heel_up" if float(p.max()) >= 0.5 else "heel_down"
@@ -411,6 +437,61 @@ class SockModelFitter:
             app = float(grid.sample(p[None])[0]) if grid is not None else 0.5
             out.append(np.clip(shape_term * app, 0.0, 1.0))
         return np.array(out)
+
+
+def resampled_box(rgb: np.ndarray, region: SockRegion, *,
+                  scale: float) -> tuple[np.ndarray, SockRegion, np.ndarray]:
+    """The sock's box (padded by a few pixels) resampled by ``scale`` < 1.
+
+    Returns
+    -------
+    rgb : (h, w, 3) uint8 (area interpolation); region : the sock's SockRegion in it (the mask
+    resampled the same way, kept where it covers at least half a pixel); offset : (2,) float64,
+    such that image pixel = box pixel / scale + offset
+    """
+    if not 0.0 < scale < 1.0:
+        raise ValueError(f"scale must be in (0, 1), got {scale}")
+    x0, y0, x1, y1 = region.bbox_px
+    pad = int(np.ceil(4.0 / scale))            # 4 px of background around the small copy
+    h, w = region.mask.shape
+    x0, y0, x1, y1 = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+    size = (max(1, int(round((x1 - x0) * scale))), max(1, int(round((y1 - y0) * scale))))
+    small = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), size, interpolation=cv2.INTER_AREA)
+    cover = cv2.resize(region.mask[y0:y1, x0:x1].astype(np.float32), size,
+                       interpolation=cv2.INTER_AREA)
+    # pixel centres: box pixel i covers image pixels [i / scale, (i + 1) / scale)
+    offset = np.array([x0, y0], dtype=np.float64) + 0.5 / scale - 0.5
+    return small, region_from_mask(cover >= 0.5, touching_others=region.touching_others), offset
+
+
+def _fit_in_image(fit: ModelFit, scale: float, offset: np.ndarray) -> ModelFit:
+    """A fit of a resampled box (:func:`resampled_box`) in image pixels."""
+    layout = sf.BUNCHED_LAYOUT if fit.model == "bunched" else sf.TUBE_LAYOUT
+    params = fit.params / scale
+    for ix, iy in layout.point_pairs:
+        params[[ix, iy]] += offset
+    return replace(fit, params=params, polygon_px=fit.polygon_px / scale + offset,
+                   landmarks_px={n: p / scale + offset for n, p in fit.landmarks_px.items()})
+
+
+def _grid_in_image(grid: sf.Grid, scale: float, offset: np.ndarray, *,
+                   values_px: bool = False) -> sf.Grid:
+    values = grid.values / np.float32(scale) if values_px else grid.values
+    return sf.Grid(values, tuple(float(v) for v in np.asarray(grid.origin_px) / scale + offset),
+                   grid.cell_px / scale, grid.outside)
+
+
+def _observation_in_image(obs: sf.SockObservation, scale: float,
+                          offset: np.ndarray) -> sf.SockObservation:
+    """An observation of a resampled box in image pixels (its ``crop`` stays the box's)."""
+    return sf.SockObservation(
+        obs.contour_px / scale + offset,
+        _grid_in_image(obs.distance, scale, offset, values_px=True), obs.px_per_mm / scale,
+        responses={n: _grid_in_image(g, scale, offset) for n, g in obs.responses.items()},
+        crop=obs.crop,
+        patches={n: (c / scale + offset, v) for n, (c, v) in obs.patches.items()},
+        crop_scale=scale * obs.crop_scale,
+        crop_offset_px=tuple(float(v) for v in offset + np.asarray(obs.crop_offset_px) / scale))
 
 
 def with_weights(settings: FitSettings, **changes) -> FitSettings:
