@@ -268,3 +268,24 @@ def test_default_min_improvement_follows_a_slow_real_slope():
 
     assert final_offset(3e-3) == pytest.approx(60.0)             # stalls at the start
     assert final_offset(FitSettings().min_improvement) < 5.0       # follows the slope
+
+
+def test_stretched_proposals_go_down_a_long_slope_in_fewer_sweeps():
+    # a bowl far from the start along one coordinate: each sweep may take one step (or two)
+    layout = sf.ModelLayout(((0, 1),), ())
+    coords = [sf.Coordinate("param", 0, 0, 1.0, 0.01), sf.Coordinate("param", 1, 0, 1.0, 0.01)]
+    target = np.array([12.0, -3.0])
+
+    def cost_fn(p, k, segments=None):
+        return np.sum((p - target) ** 2, axis=1)
+
+    x0 = np.zeros((2, 2))
+    plain = sf.coordinate_descent(cost_fn, x0, np.zeros(2), coords, layout, n_phases=1,
+                                  max_sweeps_per_phase=8)
+    fast = sf.coordinate_descent(cost_fn, x0, np.zeros(2), coords, layout, n_phases=1,
+                                 max_sweeps_per_phase=8, stretch=(1.0, 2.0))
+    assert np.all(fast.cost < plain.cost)
+    assert np.allclose(fast.cost, cost_fn(fast.params, None))
+    assert np.all(np.diff(np.array(fast.history), axis=0) <= 0)
+    with pytest.raises(ValueError, match="stretch"):
+        sf.coordinate_descent(cost_fn, x0, np.zeros(2), coords, layout, stretch=(0.0,))

@@ -659,7 +659,8 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
                        max_sweeps_per_phase: int | tuple[int, ...] = 30,
                        prune_margin: float | None = None,
                        early_prune: tuple[int, float] | None = None,
-                       min_improvement: float = 1e-12) -> DescentResult:
+                       min_improvement: float = 1e-12,
+                       stretch: tuple[float, ...] = (1.0,)) -> DescentResult:
     """Minimise ``cost_fn`` from several starts at once by coordinate descent in phases.
 
     Each sweep tries every free coordinate of every start at +-step in one batched evaluation,
@@ -676,6 +677,8 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
     sweeps of the first phase, with its own (wider) margin: starts far behind after the first
     few pose moves (a side model with its heel on the wrong side, a tube the wrong way round on
     a bent sock) stop before the rest of the pose phase.
+    With ``stretch`` factors beyond 1, both proposals are also tried stretched by them (in the
+    same exact evaluation): on a long slope a sweep then goes several steps at once.
     A trial move counts as improving when it lowers the cost by more than ``min_improvement``
     (gains far below the fit's resolution then halve the step instead of holding it).
 
@@ -691,6 +694,9 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
     coords : the coordinates (their ``phase`` says when each is freed)
     max_sweeps_per_phase : sweeps per phase at most, one number or one per phase
     """
+    stretch = tuple(float(f) for f in stretch)
+    if not stretch or any(not f > 0 for f in stretch):
+        raise ValueError(f"stretch needs one or more positive factors, got {stretch}")
     x = np.array(x0, dtype=np.float64, copy=True)
     kinds = np.asarray(kinds)
     n_starts = len(x)
@@ -749,38 +755,38 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
             combo_delta = np.where(improving, signs * st, 0.0)              # (S, C)
             take = (best_single[:, None] == np.arange(n_c)[None, :]) & improving
             single_delta = np.where(take, signs * st, 0.0)
-            moved = apply_moves(np.concatenate([xs, xs]), active,
-                                np.concatenate([single_delta, combo_delta]), layout)
-            single, combo = moved[:n_s], moved[n_s:]
-            # exact costs of the proposals that differ from the start (and from each other)
+            # proposals: the best single move and the union of the improving moves, each also
+            # stretched by the factors of ``stretch`` (one exact evaluation for all of them)
             n_improving = improving.sum(axis=1)
-            has_single, has_combo = n_improving >= 1, n_improving >= 2
-            proposals = np.concatenate([single[has_single], combo[has_combo]])
-            owner = np.concatenate([np.flatnonzero(has_single), np.flatnonzero(has_combo)])
-            c_single = np.full(n_s, np.inf)
-            c_combo = np.full(n_s, np.inf)
+            deltas, valid = [], []
+            for f in stretch:
+                deltas += [f * single_delta, f * combo_delta]
+                valid += [n_improving >= 1, n_improving >= 2]
+            n_prop = len(deltas)
+            valid = np.stack(valid, axis=1)                                # (S, n_prop)
+            moved = apply_moves(np.tile(xs, (n_prop, 1)), active, np.concatenate(deltas),
+                                layout).reshape(n_prop, n_s, -1).transpose(1, 0, 2)
+            proposals = moved[valid]
+            owner = np.nonzero(valid)[0]
+            c_prop = np.full((n_s, n_prop), np.inf)
             prop_nearest = None
             if len(proposals):
                 if exact_fn is None:
                     exact = cost_fn(proposals, kinds[starts[owner]], segments=None)
                 else:
                     exact, prop_nearest = exact_fn(proposals, kinds[starts[owner]])
-                n_single = int(has_single.sum())
-                c_single[has_single] = exact[:n_single]
-                c_combo[has_combo] = exact[n_single:]
+                c_prop[valid] = exact
                 n_eval += len(proposals)
-            use_combo = c_combo < c_single
-            new_x = np.where(use_combo[:, None], combo, single)
-            new_c = np.minimum(c_combo, c_single)
+            pick = np.argmin(c_prop, axis=1)
+            new_c = c_prop[np.arange(n_s), pick]
+            new_x = moved[np.arange(n_s), pick]
             accept = new_c < cost[starts]
             x[starts[accept]] = new_x[accept]
             cost[starts[accept]] = new_c[accept]
             if prop_nearest is not None:
-                row = np.full((2, n_s), -1)
-                row[0, has_single] = np.arange(n_single)
-                row[1, has_combo] = n_single + np.arange(int(has_combo.sum()))
-                pick = np.where(use_combo, row[1], row[0])
-                nearest[starts[accept]] = prop_nearest[pick[accept]]
+                row = np.full((n_s, n_prop), -1)
+                row[valid] = np.arange(len(proposals))
+                nearest[starts[accept]] = prop_nearest[row[np.arange(n_s), pick][accept]]
             stalled = ~improving | ~accept[:, None]
             steps[starts] = np.where(stalled, steps[starts] * 0.5, steps[starts])
             history.append(cost.copy())

@@ -44,6 +44,11 @@ class FitSettings:
     min_area_mm2 / max_area_mm2 : a region outside these is refused (speck / merged socks)
     max_shape_residual_mm : a best fit whose mean contour distance exceeds this is refused
     max_sweeps_per_phase : coordinate-descent sweeps per phase at most (one number or per phase)
+    move_stretch : each sweep also tries its two proposals stretched by these factors
+        (``sockmodel.fit.coordinate_descent``): on a long slope one sweep goes several steps,
+        so fewer sweeps (``max_sweeps_per_phase``) reach the same fit, and each sweep's fixed
+        numpy overhead is most of a fit's time (both chosen on the landmark benchmark's tuning
+        pairs)
     prune_margin : after each phase, starts costlier than the best by this much stop (None: never)
     early_prune : ``(n, margin)``: side / heel starts costlier than the best by ``margin`` after
         the first ``n`` sweeps stop there (None: never). (2, 1.0): on 180 images of the
@@ -93,7 +98,8 @@ class FitSettings:
     max_shape_residual_mm: float = 6.0
     border_margin_px: int = 1
     landmark_inset_mm: float = LANDMARK_INSET_MM
-    max_sweeps_per_phase: int | tuple[int, ...] = (12, 12, 6)
+    max_sweeps_per_phase: int | tuple[int, ...] = (8, 8, 4)
+    move_stretch: tuple[float, ...] = (1.0, 2.0)
     prune_margin: float | None = 0.2
     early_prune: tuple[int, float] | None = (2, 1.0)
     distance_cell_mm: float = 0.5
@@ -248,7 +254,8 @@ class SockModelFitter:
                                     exact_fn=exact_fn,
                                     max_sweeps_per_phase=st.max_sweeps_per_phase,
                                     prune_margin=st.prune_margin, early_prune=st.early_prune,
-                                    min_improvement=st.min_improvement)
+                                    min_improvement=st.min_improvement,
+                                    stretch=st.move_stretch)
         detail = sf.tube_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.tube_polygon(res.params, heel_sign=kinds, inset_px=inset)
         out = []
@@ -282,7 +289,8 @@ class SockModelFitter:
                                     exact_fn=exact_fn,
                                     max_sweeps_per_phase=st.bunched_max_sweeps_per_phase,
                                     prune_margin=st.prune_margin,
-                                    min_improvement=st.bunched_min_improvement)
+                                    min_improvement=st.bunched_min_improvement,
+                                    stretch=st.move_stretch)
         detail = sf.bunched_cost(obs, res.params, kinds, weights=weights, bounds=st.bounds)
         polys, _, lms = geo.bunched_polygon(res.params, inset_px=inset)
         return [ModelFit("bunched", res.params[i], 0.0, float(res.cost[i]),
