@@ -138,7 +138,7 @@ def _check_region(rgb: np.ndarray, region: SockRegion, px_per_mm: float,
     contour = np.asarray(region.contour_px, dtype=np.float64)
     if contour.ndim != 2 or contour.shape[1] != 2:
         raise ValueError(f"region.contour_px needs shape (N, 2), got {contour.shape}")
-    area_mm2 = float(mask.sum()) / px_per_mm ** 2
+    area_mm2 = float(np.count_nonzero(mask)) / px_per_mm ** 2
     if area_mm2 < settings.min_area_mm2:
         raise CannotFit(f"region too small to be a sock: {area_mm2:.0f} mm^2 "
                         f"(need at least {settings.min_area_mm2:.0f})")
@@ -465,11 +465,11 @@ def resampled_box(rgb: np.ndarray, region: SockRegion, *,
     x0, y0, x1, y1 = max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
     size = (max(1, int(round((x1 - x0) * scale))), max(1, int(round((y1 - y0) * scale))))
     small = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), size, interpolation=cv2.INTER_AREA)
-    cover = cv2.resize(region.mask[y0:y1, x0:x1].astype(np.float32), size,
+    cover = cv2.resize(region.mask[y0:y1, x0:x1].view(np.uint8) * np.uint8(255), size,
                        interpolation=cv2.INTER_AREA)
     # pixel centres: box pixel i covers image pixels [i / scale, (i + 1) / scale)
     offset = np.array([x0, y0], dtype=np.float64) + 0.5 / scale - 0.5
-    return small, region_from_mask(cover >= 0.5, touching_others=region.touching_others), offset
+    return small, region_from_mask(cover >= 128, touching_others=region.touching_others), offset
 
 
 def _fit_in_image(fit: ModelFit, scale: float, offset: np.ndarray) -> ModelFit:
