@@ -50,15 +50,6 @@ LABEL_OF = {"opening": 2, "heel": 3, "toe": 4}
 REPORT_PAIRS = (6, 7, 9, 24, 29, 31, 49)
 
 
-def real_socks_dir() -> Path:
-    """The real photographs: ``$SOCKD_REAL_SOCKS``, else ``<repo>/../shared/real-socks``, else
-    ``/work/shared/real-socks`` (the first that exists; the last when none does)."""
-    env = os.environ.get("SOCKD_REAL_SOCKS")
-    candidates = ([Path(env)] if env else []) + [REAL_PHOTOS_DIR.parent,
-                                                 Path("/work/shared/real-socks")]
-    return next((c for c in candidates if c.is_dir()), candidates[-1])
-
-
 def pair_split(pair_ids, *, rng: np.random.Generator, score_on: str = "report"):
     """One split by pair: (training pairs, scored pairs).
 
@@ -170,10 +161,24 @@ def _score(preds, sample, truth_sock):
     return out
 
 
-def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
-    """Fit the side-view real photographs; write small overlay PNGs; say where the toe is."""
+def toe_end_right(toe_px, label: dict) -> bool | None:
+    """Whether a fitted toe lies nearer the labelled toe than the labelled opening (None when the
+    label lacks either end or the sock runs off the photo); all in the label's pixels."""
+    if label.get("truncated") or label.get("toe_px") is None or label.get("opening_px") is None:
+        return None
+    toe = np.asarray(toe_px, dtype=np.float64)
+    return bool(np.linalg.norm(toe - label["toe_px"]) < np.linalg.norm(toe - label["opening_px"]))
+
+
+def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> dict:
+    """Fit the side-view real photographs; write small overlay PNGs; say where the toe is and,
+    against ``bench/real_labels.json``, whether it is the right end (per half of the split)."""
+    from bench.real_data import SPLIT_NAME, load_labels
     from daemon.perception.segment.core import segment_socks
 
+    labels = load_labels()
+    toe_end = {split: {"photos": 0, "fitted": 0, "scored": 0, "right": 0}
+               for split in ("tune", "check")}
     results = []
     for path in sorted(real_dir.glob("socks-*.jpg")):
         rgb, scale = load_real_photo(path, long_side_px=1000)
@@ -207,12 +212,26 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> list[dict]:
                 entry.update(toe_px=[round(float(v), 1) for v in toe], toe_end=side,
                              landmarks={n: [round(float(v), 1) for v in l.px]
                                         for n, l in fit.landmarks.items()})
+        label = labels.get(f"{real_dir.name}/{path.name}")
+        if label is not None:
+            count = toe_end[label["split"]]
+            count["photos"] += 1
+            right = None
+            if entry.get("toe_px") is not None and len(label["socks"]) == 1:
+                count["fitted"] += 1
+                right = toe_end_right(np.array(entry["toe_px"]) / scale, label["socks"][0])
+                count["scored"] += right is not None
+                count["right"] += bool(right)
+            entry.update(split=label["split"], toe_end_right=right)
         thumb = cv2.resize(canvas, None, fx=0.36, fy=0.36, interpolation=cv2.INTER_AREA)
         png = out_dir / f"landmarks_real_{path.stem.replace('socks-colorful-', '')}.png"
         cv2.imwrite(str(png), thumb, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         entry["png"] = png.name
         results.append(entry)
-    return results
+    return {"photos": results, "toe_end": toe_end, "split": SPLIT_NAME,
+            "what": "the side-view close-ups (dev/socks-*), segmented with the default options at "
+                    "1000 px at an assumed scale, fitted sideways (mode known); toe end right: "
+                    "the fitted toe nearer the labelled toe than the labelled opening"}
 
 
 def mode_report(pairs: list[tuple[str, str | None]]) -> dict:
@@ -360,17 +379,10 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
                     "quant_cm_mean": round(float(np.nanmean(quant)), 3),
                     "quant_cm_std": round(float(np.nanstd(quant)), 3)}
             table[config][name]["paper_model_known_qual"] = PAPER_MODEL_KNOWN[config].get(name)
-    real_dir = real_socks_dir() / "dev"
+    real_dir = REAL_PHOTOS_DIR
     if real_dir.is_dir():
-        # detectors of every synthetic sock (what `sockd train` ships)
-        pools = {}
-        for sid, per_sock in pools_by_sock.items():
-            if pair_of[sid] in REPORT_PAIRS:
-                continue
-            for key, parts in per_sock.items():
-                pools.setdefault(key, []).extend(parts)
-        real = _overlay_real(SockModelFitter(train_from_patches(pools, rng=0), settings=settings),
-                             out_dir, real_dir)
+        # the daemon's own detectors (daemon/models/landmarks.*): no real photo is in their data
+        real = _overlay_real(SockModelFitter.load(settings=settings), out_dir, real_dir)
     else:
         real = {"skipped": f"{real_dir} not found"}
     result = {
@@ -378,8 +390,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
                  f"{len(sock_ids)} socks from our sock generator ({root}), ground-truth masks; "
                  f"{n_splits} random splits by pair: detectors trained on half of the tuning "
                  f"pairs, fits scored on the {score_on} pairs (8 images per sock); real: the "
-                 f"side-view photographs in ../shared/real-socks/dev (overlays only, no ground "
-                 f"truth)"),
+                 f"side-view close-ups in ../shared/real-socks/dev (overlays, and the toe end "
+                 f"against bench/real_labels.json per half of the real-photo split)"),
         "quick": quick,
         "split": {"by": "pair", "scored": score_on,
                   "report_pairs": [p for p in REPORT_PAIRS if p in set(pair_of.values())],
@@ -390,8 +402,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
                   "setting was tuned on (REPORT_PAIRS: those of the earlier by-sock splits' "
                   "test socks whose mate was a test sock too). model_known is each true "
                   "model's start chosen by SockModelFitter.choose_fit from the model-unknown "
-                  "fit, contour the same with beta = 1; the real overlays use detectors "
-                  "trained on the tuning pairs"),
+                  "fit, contour the same with beta = 1; the real close-ups are fitted with "
+                  "the shipped detectors"),
         "table2": table,
         "fit_ms": {"p50": round(float(np.percentile(fit_ms, 50)), 1),
                    "p95": round(float(np.percentile(fit_ms, 95)), 1),

@@ -33,3 +33,13 @@ def test_pair_split_refuses_bad_arguments():
         pair_split(range(10), rng=np.random.default_rng(0), score_on="test")
     with pytest.raises(ValueError, match="tuning pairs"):
         pair_split(REPORT_PAIRS, rng=np.random.default_rng(0))
+
+
+def test_toe_end_right_compares_the_two_labelled_ends():
+    from bench.landmarks import toe_end_right
+
+    label = {"toe_px": [100, 50], "opening_px": [10, 50], "truncated": False}
+    assert toe_end_right([90, 60], label) is True
+    assert toe_end_right([20, 40], label) is False
+    assert toe_end_right([90, 60], {**label, "truncated": True}) is None
+    assert toe_end_right([90, 60], {**label, "opening_px": None}) is None
