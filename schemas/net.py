@@ -1,7 +1,10 @@
 """Zenoh configuration and key names shared by every sockd process.
 
 Multicast scouting is switched off in every config built here: peers find each other through
-explicit ``listen``/``connect`` endpoints on loopback (or whatever the config names).
+explicit ``listen``/``connect`` endpoints on loopback (or whatever the config names). Nothing
+listens beyond loopback unless an endpoint says so: a peer given no ``listen`` endpoint listens on
+a free loopback port (:data:`PEER_LISTEN_DEFAULT`; Zenoh's own default is every interface), a
+client listens nowhere.
 """
 
 from __future__ import annotations
@@ -10,6 +13,8 @@ import json
 from collections.abc import Sequence
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
+#: where a peer listens when given no endpoint: other peers it learns of (gossip) connect here
+PEER_LISTEN_DEFAULT = ("tcp/127.0.0.1:0",)
 KEY_PREFIX = "sockd"
 
 
@@ -20,7 +25,8 @@ def zenoh_config(*, mode: str = "peer", listen: Sequence[str] = (), connect: Seq
     Parameters
     ----------
     mode : "peer", "client" or "router"
-    listen, connect : endpoint strings such as ``"tcp/127.0.0.1:7447"``
+    listen, connect : endpoint strings such as ``"tcp/127.0.0.1:7447"``; no ``listen`` means
+        :data:`PEER_LISTEN_DEFAULT` for a peer and no listener at all for a client (a router needs one)
     extra : further config entries, ``{"path/in/config": json_value}`` (e.g. TLS, access control);
         ``scouting/multicast/enabled`` cannot be switched back on through it.
     """
@@ -30,11 +36,15 @@ def zenoh_config(*, mode: str = "peer", listen: Sequence[str] = (), connect: Seq
         raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
     if mode == "client" and not connect:
         raise ValueError("zenoh client mode needs at least one connect endpoint (a router)")
+    if mode == "router" and not listen:
+        raise ValueError("zenoh router mode needs a listen endpoint")
+    if not listen and mode == "peer":
+        listen = PEER_LISTEN_DEFAULT
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    # always written: Zenoh's defaults listen on every interface
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     for path, value in (extra or {}).items():

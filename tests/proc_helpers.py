@@ -118,3 +118,109 @@ def sock_world_frames(n_frames: int, *, size_wh: tuple[int, int] = (640, 480), p
             if "could not place" not in str(exc):
                 raise
     return frames, "sim.world"
+
+
+_TCP_LISTEN = "0A"
+
+
+def _proc_net_address(hex_addr: str) -> tuple[str, int]:
+    """``HEXIP:HEXPORT`` of /proc/net/{tcp,udp}{,6} -> (ip text, port)."""
+    import ipaddress
+
+    ip_hex, port_hex = hex_addr.rsplit(":", 1)
+    raw = bytes.fromhex(ip_hex)
+    # the kernel prints each 32-bit word in host (little-endian) order
+    raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+    ip = ipaddress.ip_address(raw)
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+        ip = ip.ipv4_mapped
+    return str(ip), int(port_hex, 16)
+
+
+def parse_proc_net(text: str) -> list[tuple[str, str, int, str]]:
+    """Rows of /proc/net/tcp, tcp6, udp or udp6: ``(inode, ip, port, state_hex)``."""
+    rows = []
+    for line in text.splitlines()[1:]:
+        f = line.split()
+        if len(f) < 10:
+            continue
+        ip, port = _proc_net_address(f[1])
+        rows.append((f[9], ip, port, f[3]))
+    return rows
+
+
+def process_tree(pid: int) -> list[int]:
+    """``pid`` and all its descendants alive now (from /proc/<pid>/task/*/children)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            tasks = os.listdir(f"/proc/{p}/task")
+        except OSError:
+            continue
+        for t in tasks:
+            try:
+                todo += [int(c) for c in Path(f"/proc/{p}/task/{t}/children").read_text().split()]
+            except OSError:
+                continue
+    return out
+
+
+def listening_sockets(pids) -> set[tuple[str, str, int, str]]:
+    """The TCP listening sockets and the bound UDP sockets that ``pids`` hold now:
+    ``(process name, protocol, ip, port)``."""
+    owner: dict[str, str] = {}
+    for pid in pids:
+        try:
+            name = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                link = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if link.startswith("socket:["):
+                owner[link[8:-1]] = name
+    found = set()
+    for proto in ("tcp", "tcp6", "udp", "udp6"):
+        try:
+            text = Path(f"/proc/net/{proto}").read_text()
+        except OSError:
+            continue
+        for inode, ip, port, state in parse_proc_net(text):
+            if inode in owner and (state == _TCP_LISTEN or proto.startswith("udp")):
+                found.add((owner[inode], proto, ip, port))
+    return found
+
+
+class SocketWatch:
+    """Samples :func:`listening_sockets` of a process tree on a thread until stopped."""
+
+    def __init__(self, pid: int, *, every_s: float = 0.2):
+        import threading
+
+        self.pid = pid
+        self.every_s = every_s
+        self.seen: set[tuple[str, str, int, str]] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.seen |= listening_sockets(process_tree(self.pid))
+            self._stop.wait(self.every_s)
+
+    def stop(self) -> set[tuple[str, str, int, str]]:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        return self.seen
+
+    @staticmethod
+    def not_loopback(seen) -> list[tuple[str, str, int, str]]:
+        import ipaddress
+
+        return sorted(s for s in seen if not ipaddress.ip_address(s[2]).is_loopback)

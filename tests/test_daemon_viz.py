@@ -112,47 +112,53 @@ def test_frame_heat_pastes_each_sock_grid_at_its_place():
     assert frame_heat([SockAnalysis(id="c", region=None)], shape_hw=(20, 30)) is None
 
 
-PROC_NET_TCP = """  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode
-   0: 0100007F:2694 00000000:0000 0A 00000000:00000000 00:00000000 00000000     0        0 1 1 0 100 0 0 10 0
-   1: 0100007F:2694 0100007F:C350 01 00000000:00000000 00:00000000 00000000     0        0 2 1 0 20 4 30 10 -1
-   2: 0100007F:C350 0100007F:2694 01 00000000:00000000 00:00000000 00000000     0        0 3 1 0 20 4 30 10 -1
-   3: 0100007F:2694 0100007F:C351 06 00000000:00000000 00:00000000 00000000     0        0 4 1 0 20 4 30 10 -1
-"""
+def _late_viewer_entities(viz, path, *, wait_s=4.0) -> set[str]:
+    """Entities a viewer that connects now receives: the rerun binary as a gRPC client, saving."""
+    import subprocess
+    from urllib.parse import unquote
+
+    from rerun.chunk import RrdReader
+
+    from daemon.node.viz import _rerun_executable, stop_process
+
+    grpc_url = unquote(viz.url.split("?url=", 1)[1])
+    client = subprocess.Popen([str(_rerun_executable()), grpc_url, "--save", str(path)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(wait_s)
+    finally:
+        stop_process(client)
+    return {str(c.entity_path) for c in RrdReader(path).stream()}
 
 
-def test_established_connections_counts_only_established_ones_on_the_local_port():
-    # 0x2694 = 9876: one listening socket (0A), one established (01), one in TIME_WAIT (06);
-    # line 2 is the client side of the connection (local port 0xC350)
-    from daemon.node.viz import established_connections
-
-    assert established_connections(PROC_NET_TCP, local_port=9876) == 1
-    assert established_connections(PROC_NET_TCP, local_port=50000) == 1
-    assert established_connections(PROC_NET_TCP, local_port=1234) == 0
-
-
-def test_serve_mode_logs_only_while_a_viewer_is_connected():
-    import socket
-
-    from tests.proc_helpers import free_port
-
-    grpc, web = free_port(), free_port()
-    cfg = parse_config({"rerun": {"mode": "serve", "grpc_port": grpc, "web_port": web, "max_rate_hz": 1000.0}})
+def test_serve_mode_keeps_history_for_a_viewer_that_connects_late(tmp_path):
+    cfg = parse_config({"rerun": {"mode": "serve", "grpc_port": 0, "web_port": 0, "max_rate_hz": 1000.0,
+                                  "server_memory_limit": "64MiB"}})
     viz = Viz(cfg.rerun, cameras=["top"]).start()
     try:
+        assert viz.url.startswith("http://127.0.0.1:")
         daemon = Daemon(cfg, fake_perceiver(), FakeTransport(), viz=viz)
-        img = rosmsg.encode_image(scene(width=320, height=240))
-        daemon.feed([("frame", "top", "image", img)])
-        assert viz.stats()["skipped_no_viewer"] == 1 and viz.stats()["logged"] == 0
-        with socket.create_connection(("127.0.0.1", grpc), timeout=5):  # a viewer's connection
-            time.sleep(VIEWER_WAIT_S)
-            daemon.feed([("frame", "top", "image", img)])
-            deadline = time.monotonic() + 10
-            while viz.stats()["logged"] < 1:
-                assert time.monotonic() < deadline, viz.stats()
-                time.sleep(0.02)
-        assert viz.stats()["skipped_no_viewer"] == 1
+        daemon.feed([("frame", "top", "image", rosmsg.encode_image(scene(width=320, height=240)))])
+        deadline = time.monotonic() + 10
+        while viz.stats()["logged"] < 1:  # logged with no viewer connected
+            assert time.monotonic() < deadline, viz.stats()
+            time.sleep(0.02)
+        entities = _late_viewer_entities(viz, tmp_path / "late.rrd")
+        assert {"/cameras/top/image", "/cameras/top/image/contours", "/cameras/top/classification"} <= entities
     finally:
         viz.close()
 
 
-VIEWER_WAIT_S = 0.6  # > daemon.node.viz.VIEWER_CHECK_S
+def test_a_rerun_port_in_use_is_a_clear_error():
+    import socket
+
+    from daemon.node.viz import VizError
+
+    with socket.socket() as blocker:
+        blocker.bind(("127.0.0.1", 0))
+        blocker.listen()
+        port = blocker.getsockname()[1]
+        for key, words in (("grpc_port", "gRPC port"), ("web_port", "web viewer port")):
+            cfg = parse_config({"rerun": {"mode": "serve", "grpc_port": 0, "web_port": 0, key: port}})
+            with pytest.raises(VizError, match=f"Rerun {words} 127.0.0.1:{port} is in use.*--rerun off"):
+                Viz(cfg.rerun, cameras=["top"]).start()

@@ -16,6 +16,9 @@ HELP = "run the perception daemon (Zenoh in and out, Rerun live view)"
 
 log = logging.getLogger("sockd.daemon")
 
+#: exit status when the daemon cannot come up (a port in use, no Zenoh session); 2 is a bad config
+EXIT_UNAVAILABLE = 1
+
 
 def configure_parser(parser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML config (default: embedded defaults; "
@@ -146,7 +149,7 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
 
     from daemon.node.pipeline import Perceiver
     from daemon.node.service import Daemon
-    from daemon.node.viz import Viz
+    from daemon.node.viz import Viz, VizError
     from daemon.node.zenoh_io import ZenohRunner, ZenohTransport
     from schemas import net
 
@@ -158,8 +161,12 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
             return 1
     for stage, reason in perceiver.degraded.items():
         log.warning("stage %s left out: %s", stage, reason)
+    try:
+        viz = Viz(config.rerun, cameras=[c.name for c in config.cameras]).start()
+    except VizError as exc:
+        print(f"sockd daemon: cannot start the live view: {exc}", file=sys.stderr, flush=True)
+        return EXIT_UNAVAILABLE
     inventory = open_inventory(config)
-    viz = Viz(config.rerun, cameras=[c.name for c in config.cameras]).start()
     zconf = net.zenoh_config(mode=config.network.mode, listen=config.network.listen,
                              connect=config.network.connect, extra=dict(config.network.zenoh))
     session = open_session(zconf, client=config.network.mode == "client", stopping=stopping)
@@ -167,7 +174,7 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
         viz.close(timeout_s=0.5)
         if inventory is not None:
             inventory.close()
-        return 0 if stopping() else 1
+        return 0 if stopping() else EXIT_UNAVAILABLE
     runner = transport = None
     try:
         transport = ZenohTransport(session)

@@ -29,8 +29,10 @@ def configure_parser(parser) -> None:
     parser.add_argument("--max-actions", type=int, help="override executive.max_actions")
     parser.add_argument("--rerun", choices=("serve", "save", "off"), default="serve",
                         help="the daemon's Rerun mode (default serve: live web viewer on localhost)")
-    parser.add_argument("--web-port", type=int, help="Rerun web viewer port (default: the daemon's)")
-    parser.add_argument("--grpc-port", type=int, help="Rerun gRPC port (default: the daemon's)")
+    parser.add_argument("--web-port", type=int, help="Rerun web viewer port, 0: a free one (default: "
+                        "the daemon's, 9090)")
+    parser.add_argument("--grpc-port", type=int, help="Rerun gRPC port, 0: a free one (default: the "
+                        "daemon's, 9876)")
     parser.add_argument("--port", type=int, default=0,
                         help="Zenoh port on 127.0.0.1 (default 0: a free one)")
     parser.add_argument("--router", action="store_true",
@@ -147,9 +149,9 @@ def run(args) -> int:
                              "--inventory", str(run_dir / "inventory.sqlite"))
         if args.rerun == "save":
             daemon_argv += ["--rrd", str(run_dir / "run.rrd")]
-        if args.web_port:
+        if args.web_port is not None:
             daemon_argv += ["--web-port", str(args.web_port)]
-        if args.grpc_port:
+        if args.grpc_port is not None:
             daemon_argv += ["--grpc-port", str(args.grpc_port)]
         daemon = Child("daemon", daemon_argv, log_path=run_dir / "daemon.log")
         children.append(daemon)

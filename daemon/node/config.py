@@ -12,6 +12,7 @@ working configuration) and applies dotted-key overrides from the command line.
 from __future__ import annotations
 
 import copy
+import ipaddress
 import math
 import re
 import tomllib
@@ -81,8 +82,12 @@ class ModelsConfig:
 @dataclass(frozen=True)
 class RerunConfig:
     mode: str  # "serve" | "connect" | "save" | "off"
+    #: address the gRPC server and the web viewer listen on (serve mode)
+    bind_ip: str
     grpc_port: int
     web_port: int
+    #: history the gRPC server keeps for viewers that connect late (oldest dropped first)
+    server_memory_limit: str
     connect_url: str
     rrd_path: str
     queue_size: int
@@ -131,11 +136,14 @@ class Config:
 # --------------------------------------------------------------------------------------------
 # Embedded defaults (config.toml repeats them, and a test checks the two agree)
 
+#: ``network.listen`` default: a peer listens on :data:`schemas.net.DEFAULT_LISTEN`, a client nowhere
+LISTEN_AUTO = "auto"
+
 DEFAULTS: dict[str, Any] = {
     "daemon": {"id": "sockd"},
     "network": {
         "mode": "peer",
-        "listen": list(net.DEFAULT_LISTEN),
+        "listen": LISTEN_AUTO,
         "connect": [],
         "zenoh": {},
     },
@@ -162,8 +170,10 @@ DEFAULTS: dict[str, Any] = {
     "models": {"dir": ""},
     "rerun": {
         "mode": "off",
+        "bind_ip": "127.0.0.1",
         "grpc_port": 9876,
         "web_port": 9090,
+        "server_memory_limit": "256MiB",
         "connect_url": "rerun+http://127.0.0.1:9876/proxy",
         "rrd_path": "runs/sockd.rrd",
         "queue_size": 4,
@@ -180,6 +190,8 @@ DEFAULTS: dict[str, Any] = {
 }
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+#: a size the Rerun SDK accepts: bytes with a decimal or binary unit, or a percentage of the RAM
+_MEMORY_RE = re.compile(r"^\d+(\.\d+)?\s*(B|[KMGT]i?B|%)$")
 _ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 
 
@@ -277,12 +289,14 @@ def _deep_merge(base: dict, over: Mapping) -> dict:
 # Sections
 
 
-def _network(m: Mapping, *, listen_given: bool) -> NetworkConfig:
+def _network(m: Mapping) -> NetworkConfig:
     _check_keys("network", m, set(DEFAULTS["network"]))
     mode = _str("network.mode", m["mode"], choices=("peer", "client"))
-    listen = _endpoints("network.listen", m["listen"])
-    if mode == "client" and not listen_given:
-        listen = ()  # a client talks through its router; it listens only where told to
+    if m["listen"] == LISTEN_AUTO:
+        # a client talks through its router: it listens only where told to
+        listen = tuple(net.DEFAULT_LISTEN) if mode == "peer" else ()
+    else:
+        listen = _endpoints("network.listen", m["listen"])
     connect = _endpoints("network.connect", m["connect"])
     if mode == "client" and not connect:
         _fail("network.connect", "client mode needs at least one router endpoint")
@@ -359,8 +373,17 @@ def _rerun(m: Mapping) -> RerunConfig:
     web_port = _int("rerun.web_port", m["web_port"], lo=0, hi=65535)
     if grpc_port and grpc_port == web_port:
         _fail("rerun.web_port", f"must differ from rerun.grpc_port ({grpc_port})")
+    bind_ip = _str("rerun.bind_ip", m["bind_ip"])
+    try:
+        ipaddress.ip_address(bind_ip)
+    except ValueError:
+        _fail("rerun.bind_ip", f"expected an IP address such as 127.0.0.1, got {bind_ip!r}")
+    memory = _str("rerun.server_memory_limit", m["server_memory_limit"])
+    if not _MEMORY_RE.match(memory):
+        _fail("rerun.server_memory_limit", f"expected a size such as \"256MiB\", \"2GB\" or \"10%\", got {memory!r}")
     return RerunConfig(
-        mode=mode, grpc_port=grpc_port, web_port=web_port, connect_url=connect_url, rrd_path=rrd_path,
+        mode=mode, bind_ip=bind_ip, grpc_port=grpc_port, web_port=web_port, server_memory_limit=memory,
+        connect_url=connect_url, rrd_path=rrd_path,
         queue_size=_int("rerun.queue_size", m["queue_size"], lo=1, hi=1000),
         max_rate_hz=_number("rerun.max_rate_hz", m["max_rate_hz"], lo=0.0, hi=1000.0, lo_open=True),
         jpeg_quality=_int("rerun.jpeg_quality", m["jpeg_quality"], lo=10, hi=100),
@@ -407,8 +430,7 @@ def parse_config(mapping: Mapping[str, Any] | None = None) -> Config:
     inventory = _check_keys("inventory", merged["inventory"], set(DEFAULTS["inventory"]))
     return Config(
         daemon_id=daemon_id,
-        network=_network(merged["network"],
-                         listen_given=isinstance(mapping.get("network"), Mapping) and "listen" in mapping["network"]),
+        network=_network(merged["network"]),
         cameras=_cameras(cameras_in),
         perception=_perception(merged["perception"]),
         models=ModelsConfig(dir=_str("models.dir", models["dir"])),

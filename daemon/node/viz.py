@@ -2,12 +2,11 @@
 
 The daemon's worker calls :meth:`Viz.submit` after each frame; it returns at once. Frames beyond
 ``rerun.max_rate_hz`` or arriving while the queue is full are dropped (counted), so a slow viewer
-never slows perception; in serve mode nothing is logged while no viewer is connected to the gRPC
-port (``skipped_no_viewer``), so an unwatched live view costs the daemon nothing. Modes
-(``rerun.mode``):
+never slows perception. Modes (``rerun.mode``):
 
-- ``serve``: a gRPC server on 127.0.0.1:``grpc_port`` plus the bundled web viewer on
-  127.0.0.1:``web_port``; the viewer URL is printed.
+- ``serve``: a gRPC server on ``bind_ip:grpc_port`` (127.0.0.1 by default) that keeps the recent
+  history (``server_memory_limit``) for viewers that connect late, plus the web viewer on
+  ``bind_ip:web_port`` (the viewer's own binary, a child process); the viewer URL is printed.
 - ``connect``: streams to a running viewer at ``connect_url``.
 - ``save``: writes an .rrd file at ``rrd_path``.
 - ``off``: nothing (no thread, no Rerun import).
@@ -40,6 +39,8 @@ from __future__ import annotations
 import logging
 import math
 import queue
+import socket
+import subprocess
 import threading
 import time
 from dataclasses import dataclass
@@ -64,37 +65,106 @@ DRAW_ORDER_MASKS = 1.0
 DRAW_ORDER_RESPONSES = 2.0
 
 
-#: how often serve mode looks for a connected viewer
-VIEWER_CHECK_S = 0.5
-_TCP_ESTABLISHED = "01"
+#: seconds the web viewer process gets to start listening
+WEB_VIEWER_START_S = 30.0
 
 
-def established_connections(proc_net_tcp_text: str, *, local_port: int) -> int:
-    """Count ESTABLISHED TCP connections whose local port is ``local_port`` in the text of
-    ``/proc/net/tcp`` or ``/proc/net/tcp6`` (addresses are ``HEXIP:HEXPORT``)."""
-    n = 0
-    for line in proc_net_tcp_text.splitlines()[1:]:
-        fields = line.split()
-        if len(fields) < 4 or ":" not in fields[1]:
-            continue
-        if fields[3] == _TCP_ESTABLISHED and int(fields[1].rsplit(":", 1)[1], 16) == local_port:
-            n += 1
-    return n
+class VizError(RuntimeError):
+    """The live view could not start (a port in use, the viewer missing); the message says why."""
 
 
-def viewer_connections(grpc_port: int) -> int:
-    """Connections of viewers to the daemon's gRPC server (the SDK feeds the server in-process,
-    so every TCP connection to the port is a viewer). -1 where /proc/net/tcp is not readable
-    (not Linux): the caller then assumes a viewer."""
-    total, readable = 0, False
-    for path in ("/proc/net/tcp", "/proc/net/tcp6"):
+def port_taken(host: str, port: int) -> bool:
+    """Whether a TCP server could not bind ``host:port`` now (someone else holds it).
+
+    Binds with ``SO_REUSEADDR``, as the Rerun servers do, so a port in TIME_WAIT counts as free.
+    """
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            text = Path(path).read_text()
+            s.bind((host, port))
         except OSError:
-            continue
-        readable = True
-        total += established_connections(text, local_port=grpc_port)
-    return total if readable else -1
+            return True
+    return False
+
+
+def _free_port(host: str) -> int:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _local_host(bind_ip: str) -> str:
+    """The address a browser on this machine opens for a server bound to ``bind_ip``."""
+    return "127.0.0.1" if bind_ip in ("0.0.0.0", "::") else bind_ip
+
+
+def _rerun_executable() -> Path:
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    exe = None if spec is None or spec.origin is None else Path(spec.origin).parent / "rerun"
+    if exe is None or not exe.is_file():
+        raise VizError("the rerun viewer binary (package rerun-sdk, rerun_cli/rerun) is missing; "
+                       "reinstall with `make venv`, or run with --rerun save / off")
+    return exe
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the daemon dies, so no viewer outlives it (Linux)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: Viz.close still stops it
+
+
+def start_web_viewer(*, bind_ip: str, web_port: int, grpc_url: str,
+                     timeout_s: float = WEB_VIEWER_START_S) -> subprocess.Popen:
+    """Serve the Rerun web viewer on ``bind_ip:web_port``, opening ``grpc_url``.
+
+    ``rerun.serve_web_viewer`` always listens on every interface, so the viewer's own binary serves
+    the page instead, as a child process bound to ``bind_ip``; stop it with :func:`stop_process`.
+    Returns once the port accepts connections. Raises :class:`VizError` if it does not.
+    """
+    argv = [str(_rerun_executable()), "--serve-web", "--bind", bind_ip, "--web-viewer-port", str(web_port),
+            grpc_url]
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_die_with_parent)
+    deadline = time.monotonic() + timeout_s
+    host = _local_host(bind_ip)
+    while True:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+            if s.connect_ex((host, web_port)) == 0:
+                break
+        if proc.poll() is not None or time.monotonic() > deadline:
+            stop_process(proc)
+            err = proc.stderr.read().decode(errors="replace").strip().splitlines()[-3:]
+            raise VizError(f"the Rerun web viewer did not start on {bind_ip}:{web_port} "
+                           f"({' / '.join(err) or 'no output'})")
+        time.sleep(0.05)
+    # drain its log so a full pipe never stalls it
+    threading.Thread(target=_drain, args=(proc.stderr,), name="rerun-web-log", daemon=True).start()
+    return proc
+
+
+def _drain(stream) -> None:
+    for line in stream:
+        log.debug("rerun web viewer: %s", line.decode(errors="replace").rstrip())
+
+
+def stop_process(proc, *, grace_s: float = 2.0) -> None:
+    """SIGTERM, then SIGKILL after ``grace_s``, by the child's pid."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=grace_s)
 
 
 def viewer_url(*, web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
@@ -147,36 +217,49 @@ class Viz:
         self.logged = 0
         self.dropped = 0
         self.errors = 0
-        self.skipped_no_viewer = 0
-        self._viewer = False
-        self._viewer_checked_s = -math.inf
+        self._web_viewer: subprocess.Popen | None = None
         self._lock = threading.Lock()
 
     # -------------------------------------------------------------------------------------
     def start(self) -> "Viz":
+        """Open the sink(s) and start the logging thread. Raises :class:`VizError` (serve mode: a
+        port in use, the viewer missing) with a message for the user."""
         if self.config.mode == "off":
             return self
         import rerun as rr
 
         cfg = self.config
         self._rec = rr.RecordingStream("sockd", recording_id=self._recording_id)
-        sinks = []
         if cfg.mode == "serve":
-            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=cfg.grpc_port,
-                                           server_memory_limit="256MiB"))
+            grpc_port, web_port = self._serve_ports()
+            # the server keeps a bounded history, so a viewer that connects late still sees frames
+            sink = rr.GrpcServerSink(bind_ip=cfg.bind_ip, port=grpc_port,
+                                     server_memory_limit=cfg.server_memory_limit)
         elif cfg.mode == "connect":
-            sinks.append(rr.GrpcSink(cfg.connect_url))
+            sink = rr.GrpcSink(cfg.connect_url)
         else:
             path = Path(cfg.rrd_path)
             path.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(path)))
-        self._rec.set_sinks(*sinks, default_blueprint=blueprint(self.cameras))
+            sink = rr.FileSink(str(path))
+        self._rec.set_sinks(sink, default_blueprint=blueprint(self.cameras))
         if cfg.mode == "serve":
-            rr.serve_web_viewer(web_port=cfg.web_port, open_browser=False,
-                                connect_to=f"rerun+http://127.0.0.1:{cfg.grpc_port}/proxy")
-            self.url = viewer_url(web_port=cfg.web_port, grpc_port=cfg.grpc_port)
+            host = _local_host(cfg.bind_ip)
+            try:
+                self._rec.flush(timeout_sec=2.0)
+            except RuntimeError as exc:  # the server thread could not bind its port after all
+                self._rec = None
+                raise VizError(f"the Rerun gRPC server could not start on {cfg.bind_ip}:{grpc_port} "
+                               f"({exc})") from None
+            try:
+                self._web_viewer = start_web_viewer(bind_ip=cfg.bind_ip, web_port=web_port,
+                                                    grpc_url=f"rerun+http://{host}:{grpc_port}/proxy")
+            except VizError:
+                self._rec.disconnect()
+                self._rec = None
+                raise
+            self.url = viewer_url(web_port=web_port, grpc_port=grpc_port, host=host)
             print(f"sockd: Rerun live view at {self.url}", flush=True)
-            log.info("Rerun web viewer: %s", self.url)
+            log.info("Rerun web viewer: %s (history kept: %s)", self.url, cfg.server_memory_limit)
         elif cfg.mode == "connect":
             log.info("Rerun: streaming to %s", cfg.connect_url)
         else:
@@ -185,30 +268,29 @@ class Viz:
         self._thread.start()
         return self
 
-    def viewer_connected(self) -> bool:
-        """Serve mode: whether a viewer holds a connection to the gRPC port (checked at most
-        every :data:`VIEWER_CHECK_S`); other modes always log."""
-        if self.config.mode != "serve":
-            return True
-        now = time.monotonic()
-        if now - self._viewer_checked_s >= VIEWER_CHECK_S:
-            self._viewer_checked_s = now
-            self._viewer = viewer_connections(self.config.grpc_port) != 0
-        return self._viewer
+    def _serve_ports(self) -> tuple[int, int]:
+        """The gRPC and web ports (0: a free one), refused with a clear message when taken."""
+        cfg = self.config
+        ports = []
+        for what, port, flag in (("gRPC", cfg.grpc_port, "--grpc-port / rerun.grpc_port"),
+                                 ("web viewer", cfg.web_port, "--web-port / rerun.web_port")):
+            if port == 0:
+                port = _free_port(cfg.bind_ip)
+            elif port_taken(cfg.bind_ip, port):
+                raise VizError(f"the Rerun {what} port {cfg.bind_ip}:{port} is in use (another sockd "
+                               f"daemon or Rerun viewer?); choose another with {flag}, or --rerun off")
+            ports.append(port)
+        return ports[0], ports[1]
 
     def submit(self, *, camera: str, seq: int, rgb: np.ndarray, result, message: dict, grasps: dict) -> bool:
         """Queue a frame for logging; never blocks. Returns False when it was not queued: over
-        ``max_rate_hz``, queue full (both counted as dropped), or no viewer to serve."""
+        ``max_rate_hz`` or queue full (both counted as dropped)."""
         if self._thread is None:
             return False
         now = time.monotonic()
         with self._lock:
             if now - self._last_submit_s < 1.0 / self.config.max_rate_hz:
                 self.dropped += 1
-                return False
-            if not self.viewer_connected():
-                # nobody watches the live view: logging would only cost the daemon CPU
-                self.skipped_no_viewer += 1
                 return False
             try:
                 self._queue.put_nowait(_Item(camera, seq, rgb, result, message, grasps))
@@ -235,7 +317,7 @@ class Viz:
 
     def stats(self) -> dict:
         return {"mode": self.config.mode, "logged": self.logged, "dropped": self.dropped,
-                "skipped_no_viewer": self.skipped_no_viewer, "errors": self.errors, "url": self.url}
+                "errors": self.errors, "url": self.url}
 
     def close(self, *, timeout_s: float = 1.0) -> None:
         """Stop the thread and flush (finishes the .rrd file)."""
@@ -247,6 +329,9 @@ class Viz:
             self._rec.flush(timeout_sec=timeout_s)
             self._rec.disconnect()
             self._rec = None
+        if self._web_viewer is not None:
+            stop_process(self._web_viewer)
+            self._web_viewer = None
 
     # -------------------------------------------------------------------------------------
     def _run(self) -> None:
