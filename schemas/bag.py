@@ -231,12 +231,24 @@ class BagRecorder:
             if not self._closed:
                 self._closed = True
                 self._writer.close()
+                _name_storage_file(self.path)
 
     def __enter__(self) -> BagRecorder:
         return self
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+def _name_storage_file(bag: Path) -> None:
+    """rosbags names the storage file ``<folder name>.mcap``: a folder named ``RUN.mcap`` would
+    hold ``RUN.mcap.mcap``. Rename it to ``RUN.mcap`` (and say so in metadata.yaml)."""
+    doubled = bag / f"{bag.name}.mcap"
+    if bag.suffix != ".mcap" or not doubled.is_file():
+        return
+    meta = bag / "metadata.yaml"
+    doubled.rename(bag / bag.name)
+    meta.write_text(meta.read_text().replace(doubled.name, bag.name))
 
 
 def write_bag(path: str | Path, messages: Iterable[tuple[str, str, int, bytes]]) -> dict[str, int]:
@@ -400,6 +412,10 @@ def replay_mapping(topics: Mapping[str, TopicInfo], *, overrides: Mapping[str, s
     selected = sorted(only) if only is not None else sorted(
         t for t, info in topics.items() if info.msgtype in KIND_OF_MSGTYPE and info.count > 0)
     if not selected:
+        empty = sorted(t for t, info in topics.items() if info.msgtype in KIND_OF_MSGTYPE)
+        if empty:
+            raise BagError("E_NO_CAMERA", f"the bag's camera topics hold no messages ({', '.join(empty)}: "
+                           "0 each); nothing to replay")
         raise BagError("E_NO_CAMERA", "the bag has no Image, CompressedImage or CameraInfo topic; "
                        f"its topics: {', '.join(f'{t} ({i.msgtype})' for t, i in sorted(topics.items())) or 'none'}")
     own_prefix = f"/{TOPIC_NAMESPACE}/"

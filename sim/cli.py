@@ -12,6 +12,11 @@ HELP = "run the pybullet simulator and its task executive against a running daem
 
 log = logging.getLogger("sockd.sim")
 
+#: exit status when no daemon showed up within --daemon-timeout (as ``sockd request``)
+EXIT_NO_DAEMON = 3
+#: say that no daemon is there after this long, then keep waiting
+NO_DAEMON_WARN_S = 3.0
+
 
 def configure_parser(parser) -> None:
     parser.add_argument("--scenario", metavar="FILE.toml", help="scenario file (default: embedded: "
@@ -27,6 +32,9 @@ def configure_parser(parser) -> None:
     parser.add_argument("--rate", type=float, help="override camera.rate_hz")
     parser.add_argument("--max-actions", type=int, help="override executive.max_actions")
     parser.add_argument("--perception-timeout", type=float, help="override executive.perception_timeout_s")
+    parser.add_argument("--daemon-timeout", type=float, default=120.0, metavar="S",
+                        help="give up (exit 3) when no daemon has shown up after S seconds "
+                             "(default: %(default)s)")
     parser.add_argument("--summary-json", type=Path, metavar="FILE", help="write the report here")
     parser.add_argument("--save-frames", type=Path, metavar="DIR",
                         help="save every rendered frame as JPEG (debugging)")
@@ -70,6 +78,32 @@ def _save_every_render(scene, folder: Path) -> None:
     scene.render = saving_render
 
 
+def wait_for_daemon(session, *, endpoints: list[str], timeout_s: float) -> bool:
+    """Wait for a sockd daemon's liveliness token; say so on stderr after
+    :data:`NO_DAEMON_WARN_S` while none is there. False when none came within ``timeout_s``."""
+    import time
+
+    from schemas import net
+
+    key = net.liveliness_key("*")
+    t0 = time.monotonic()
+    warned = False
+    while True:
+        if list(session.liveliness().get(key, timeout=0.5)):
+            if warned:
+                print("sockd sim: a daemon is up; starting", file=sys.stderr, flush=True)
+            return True
+        waited = time.monotonic() - t0
+        if waited >= timeout_s:
+            return False
+        if not warned and waited >= NO_DAEMON_WARN_S:
+            warned = True
+            print(f"sockd sim: no sockd daemon on {', '.join(endpoints)} yet (no {key} token); "
+                  f"waiting up to {timeout_s:g} s (start one with `sockd daemon`; Ctrl-C stops)",
+                  file=sys.stderr, flush=True)
+        time.sleep(0.2)
+
+
 def summary_lines(report: dict) -> list[str]:
     a, s = report["attempts"], report["successes"]
     return [
@@ -97,6 +131,9 @@ def run(args) -> int:
     except (OSError, ValueError) as exc:
         print(f"sockd sim: bad scenario: {exc}", file=sys.stderr)
         return 2
+    if not args.daemon_timeout > 0:
+        print(f"sockd sim: --daemon-timeout must be > 0 s, got {args.daemon_timeout}", file=sys.stderr)
+        return 2
     connect = args.connect or list(net.DEFAULT_LISTEN)
     conf = net.zenoh_config(mode=args.mode, listen=args.listen if args.mode == "peer" else (),
                             connect=connect)
@@ -107,6 +144,10 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, on_term)
     session = zenoh.open(conf)
     try:
+        if not wait_for_daemon(session, endpoints=connect, timeout_s=args.daemon_timeout):
+            print(f"sockd sim: no sockd daemon showed up on {', '.join(connect)} within "
+                  f"{args.daemon_timeout:g} s; giving up", file=sys.stderr)
+            return EXIT_NO_DAEMON
         report = run_scenario(scenario, session, camera=args.camera, save_frames=args.save_frames)
     except KeyboardInterrupt:
         print("sockd sim: interrupted", file=sys.stderr)

@@ -102,12 +102,14 @@ def test_record_then_replay_round_trips_every_message(hub, tmp_path):
         assert [c for k, c in received if k == key] == [c for k, c in expected if k == key], key
 
 
-def test_record_stops_on_sigint_and_duration_with_a_valid_empty_bag(hub, tmp_path, spawned):
+def test_record_stops_on_sigint_and_duration_and_writes_no_empty_bag(hub, tmp_path, spawned):
+    """Nothing published: it stops cleanly either way, says so, and leaves no bag (issue 17: an
+    empty bag replays nothing)."""
     _, endpoint = hub
     proc = sockd("record", "--out", str(tmp_path / "a"), "--connect", endpoint, "--duration", "1")
     rc, err = finish(proc)
-    assert rc == 0, err
-    assert bag.bag_topics(tmp_path / "a")["/sockd/top/image_raw"].count == 0
+    assert rc == 1 and "no bag written" in err, err
+    assert not (tmp_path / "a").exists()
     proc = sockd("record", "--out", str(tmp_path / "b"), "--connect", endpoint)
     spawned.append(proc)
     deadline = time.monotonic() + 15
@@ -115,9 +117,8 @@ def test_record_stops_on_sigint_and_duration_with_a_valid_empty_bag(hub, tmp_pat
         assert time.monotonic() < deadline and proc.poll() is None, "record did not start"
     proc.send_signal(signal.SIGINT)
     rc, err = finish(proc)
-    assert rc == 0, err
-    assert set(bag.bag_topics(tmp_path / "b")) == {
-        "/sockd/top/image_raw", "/sockd/top/image_raw/compressed", "/sockd/top/camera_info"}
+    assert rc == 1 and "no message arrived on sockd/camera/top/image" in err, err
+    assert "Traceback" not in err and not (tmp_path / "b").exists()
 
 
 def _robot_bag(path, n=4):

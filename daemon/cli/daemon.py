@@ -153,19 +153,21 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
     from daemon.node.zenoh_io import ZenohRunner, ZenohTransport
     from schemas import net
 
-    if perceiver is None:
-        try:
-            perceiver = Perceiver.from_config(config.perception, models_dir=config.models.dir or None)
-        except ImportError as exc:
-            print(f"sockd daemon: the segmentation stage is not in this build ({exc})", file=sys.stderr)
-            return 1
-    for stage, reason in perceiver.degraded.items():
-        log.warning("stage %s left out: %s", stage, reason)
+    # the live view first: a port in use is told at once, before the models load
     try:
         viz = Viz(config.rerun, cameras=[c.name for c in config.cameras]).start()
     except VizError as exc:
         print(f"sockd daemon: cannot start the live view: {exc}", file=sys.stderr, flush=True)
         return EXIT_UNAVAILABLE
+    if perceiver is None:
+        try:
+            perceiver = Perceiver.from_config(config.perception, models_dir=config.models.dir or None)
+        except ImportError as exc:
+            print(f"sockd daemon: the segmentation stage is not in this build ({exc})", file=sys.stderr)
+            viz.close(timeout_s=0.5)
+            return EXIT_UNAVAILABLE
+    for stage, reason in perceiver.degraded.items():
+        log.warning("stage %s left out: %s", stage, reason)
     inventory = open_inventory(config)
     zconf = net.zenoh_config(mode=config.network.mode, listen=config.network.listen,
                              connect=config.network.connect, extra=dict(config.network.zenoh))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import shutil
 import sys
 import threading
 import time
@@ -19,14 +20,18 @@ HELP = "record the camera streams from Zenoh into a ROS 2 bag (rosbag2, MCAP sto
 log = logging.getLogger("sockd.record")
 
 
+#: say so when nothing has arrived after this long
+SILENT_WARN_S = 3.0
+
+
 def configure_parser(parser) -> None:
-    from daemon.cli.zenoh_args import add_zenoh_arguments
+    from daemon.cli.zenoh_args import add_zenoh_arguments, positive_seconds
 
     parser.add_argument("--out", required=True, type=Path, metavar="RUN.mcap",
                         help="bag folder to create (must not exist); it holds metadata.yaml and the .mcap file")
     parser.add_argument("--camera", action="append", default=None, metavar="NAME",
                         help="camera to record, repeatable (default: every configured camera)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_seconds, default=None, metavar="S",
                         help="stop after S seconds (default: until SIGINT/SIGTERM)")
     parser.add_argument("--queue-mb", type=float, default=512.0, metavar="MB",
                         help="megabytes of messages buffered between Zenoh and the disk before new ones "
@@ -43,6 +48,7 @@ class _Recording:
         self.queue_bytes = queue_bytes
         self._queued_bytes = 0
         self._lock = threading.Lock()
+        self.received = 0
         self.dropped = 0
         self.written = 0
         self.write_error: BaseException | None = None
@@ -54,6 +60,7 @@ class _Recording:
         t_ns = time.time_ns()
         data = sample.payload.to_bytes()
         with self._lock:
+            self.received += 1
             if self.write_error is not None or self._queued_bytes + len(data) > self.queue_bytes:
                 self.dropped += 1
                 return
@@ -87,12 +94,9 @@ class _Recording:
 def run(args) -> int:
     import zenoh
 
-    from daemon.cli.zenoh_args import SignalStop, load_daemon_config, zenoh_config_from_args
     from schemas.bag import BagError, BagRecorder, camera_streams, config_camera_keys
+    from daemon.cli.zenoh_args import SignalStop, connect_endpoints, load_daemon_config, zenoh_config_from_args
 
-    if args.duration is not None and args.duration <= 0:
-        print(f"sockd record: error: --duration must be > 0 s, got {args.duration}", file=sys.stderr)
-        return 2
     if args.queue_mb <= 0:
         print(f"sockd record: error: --queue-mb must be > 0, got {args.queue_mb}", file=sys.stderr)
         return 2
@@ -116,8 +120,16 @@ def run(args) -> int:
                          ", ".join(recorder.keys), args.out)
                 print(f"sockd record: recording into {args.out} (Ctrl-C to stop)", file=sys.stderr,
                       flush=True)
-                deadline = None if args.duration is None else time.monotonic() + args.duration
+                t0 = time.monotonic()
+                deadline = None if args.duration is None else t0 + args.duration
+                warned = False
                 while not stop.is_set() and recording.write_error is None:
+                    if not warned and recording.received == 0 and time.monotonic() - t0 > SILENT_WARN_S:
+                        warned = True
+                        print(f"sockd record: no messages yet on {', '.join(recorder.keys)} after "
+                              f"{SILENT_WARN_S:g} s (connected to "
+                              f"{', '.join(connect_endpoints(args, network=config.network))}); is a camera "
+                              "or `sockd sim` publishing? Still waiting", file=sys.stderr, flush=True)
                     remaining = None if deadline is None else deadline - time.monotonic()
                     if remaining is not None and remaining <= 0:
                         break
@@ -128,6 +140,11 @@ def run(args) -> int:
     finally:
         recording.finish()
         recorder.close()
+    if recording.received == 0 and recording.write_error is None:
+        shutil.rmtree(args.out)  # created above; an empty bag would replay nothing
+        print(f"sockd record: no message arrived on {', '.join(recorder.keys)}; no bag written",
+              file=sys.stderr, flush=True)
+        return 1
     counts = ", ".join(f"{topic}: {n}" for topic, n in recorder.counts.items())
     print(f"sockd record: wrote {recording.written} messages to {args.out} ({counts}); "
           f"dropped {recording.dropped}", file=sys.stderr, flush=True)

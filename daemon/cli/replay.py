@@ -40,7 +40,7 @@ def configure_parser(parser) -> None:
                         help="rosbag2 folder (MCAP or SQLite storage) or a single .mcap/.db3 file")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--rate", type=float, default=1.0, metavar="R",
-                      help="playback speed relative to the recording (default: 1.0)")
+                      help="playback speed relative to the recording (default: %(default)s)")
     pace.add_argument("--as-fast-as-consumed", action="store_true",
                       help="send each image after the daemon's perception message for the previous one")
     parser.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
@@ -204,7 +204,8 @@ def run(args) -> int:
         log.info("%s (%s, %d msgs) -> %s", topic, topics[topic].msgtype, topics[topic].count, key)
     ignored = sorted(set(topics) - set(mapping))
     if ignored:
-        log.info("not replayed: %s", ", ".join(f"{t} ({topics[t].msgtype})" for t in ignored))
+        log.info("not replayed: %s", ", ".join(
+            f"{t} ({topics[t].msgtype}{', no messages' if topics[t].count == 0 else ''})" for t in ignored))
 
     try:
         with SignalStop() as stop:

@@ -9,7 +9,10 @@ from __future__ import annotations
 import json
 import sys
 
-from daemon.cli.zenoh_args import add_zenoh_arguments, load_daemon_config, zenoh_config_from_args
+import time
+
+from daemon.cli.zenoh_args import (add_zenoh_arguments, connect_endpoints, load_daemon_config, positive_seconds,
+                              zenoh_config_from_args)
 
 HELP = "send a request to a running daemon (pair, flip, flatten, status, inventory) and print the reply"
 
@@ -35,7 +38,8 @@ def configure_parser(parser) -> None:
     parser.add_argument("--sock", dest="sock_id", help="flip/flatten: the sock id (default: first suitable)")
     parser.add_argument("--json", dest="raw_json", metavar="JSON",
                         help="send this JSON payload as is (overrides the options above)")
-    parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the reply")
+    parser.add_argument("--timeout", type=positive_seconds, default=5.0,
+                        help="seconds to wait for the daemon's reply, > 0 (default: %(default)s)")
     add_zenoh_arguments(parser)
 
 
@@ -55,13 +59,33 @@ def build_payload(args) -> bytes:
     return json.dumps(body).encode()
 
 
+#: error payload of Zenoh's own reply when the queryable did not answer in time
+_ZENOH_TIMEOUT = b"Timeout"
+#: pause between asks while no daemon is reachable yet
+_RETRY_S = 0.1
+
+
 def request(session, key: str, payload: bytes, *, timeout_s: float) -> tuple[bool, bytes] | None:
-    """One request; ``(ok, payload)`` of the first reply, or None when nobody answered."""
-    for reply in session.get(key, payload=payload, timeout=timeout_s):
-        if reply.ok is not None:
-            return True, reply.ok.payload.to_bytes()
-        return False, reply.err.payload.to_bytes()
-    return None
+    """One request; ``(ok, payload)`` of the first reply, or None when no daemon answered within
+    ``timeout_s``.
+
+    With no queryable reachable Zenoh answers nothing at once (a fresh session may not have
+    connected yet), so the question is asked again until ``timeout_s`` has passed; a daemon that
+    does not answer in time (Zenoh's own "Timeout" error) counts as none.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return None
+        for reply in session.get(key, payload=payload, timeout=remaining):
+            if reply.ok is not None:
+                return True, reply.ok.payload.to_bytes()
+            err = reply.err.payload.to_bytes()
+            if err == _ZENOH_TIMEOUT:
+                return None
+            return False, err
+        time.sleep(min(_RETRY_S, max(0.0, deadline - time.monotonic())))
 
 
 def run(args) -> int:
@@ -75,10 +99,16 @@ def run(args) -> int:
     except ConfigError as exc:
         print(f"sockd request: bad daemon configuration: {exc}", file=sys.stderr)
         return 2
-    with zenoh.open(zenoh_config_from_args(args, network=network)) as session:
-        answer = request(session, key, build_payload(args), timeout_s=args.timeout)
+    try:
+        with zenoh.open(zenoh_config_from_args(args, network=network)) as session:
+            answer = request(session, key, build_payload(args), timeout_s=args.timeout)
+    except zenoh.ZError as exc:  # e.g. client mode with no router up
+        print(f"sockd request: cannot reach the daemon's network ({exc})", file=sys.stderr)
+        return EXIT_NO_DAEMON
     if answer is None:
-        print(f"sockd request: no daemon answered on {key} within {args.timeout:g} s", file=sys.stderr)
+        print(f"sockd request: no daemon answered on {key} within {args.timeout:g} s (asked through "
+              f"{', '.join(connect_endpoints(args, network=network))}; is `sockd daemon` running there?)",
+              file=sys.stderr)
         return EXIT_NO_DAEMON
     ok, payload = answer
     try:

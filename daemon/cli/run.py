@@ -99,6 +99,16 @@ class Child:
                     or "ERROR" in line or "Traceback" in line):
                 print(f"[{self.name}] {line}", flush=True)
 
+    def why_not_ready(self, timeout_s: float) -> str:
+        """What the child said before it exited (its own error lines), or that it timed out."""
+        if self.proc.poll() is not None:
+            self._relay.join(timeout=2.0)  # its last lines
+        said = [line.strip() for line in self.lines if line.strip()]
+        errors = [line for line in said if line.startswith("sockd ") or "ERROR" in line or "Error" in line]
+        if self.proc.poll() is None:
+            return f"no ready line within {timeout_s:g} s" + (f"; last said: {said[-1]}" if said else "")
+        return f"it exited with status {self.proc.returncode}: " + (" / ".join((errors or said)[-3:]) or "no output")
+
     def stop(self, *, grace_s: float = 5.0) -> int | None:
         """SIGINT, then SIGTERM, then SIGKILL, each after ``grace_s``; returns the exit status."""
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
@@ -158,8 +168,8 @@ def run(args) -> int:
         deadline = time.monotonic() + args.ready_timeout
         while not daemon.ready.wait(0.2):
             if daemon.proc.poll() is not None or time.monotonic() > deadline:
-                print(f"sockd run: the daemon did not come up (see {run_dir / 'daemon.log'})",
-                      file=sys.stderr)
+                print(f"sockd run: the daemon did not come up: {daemon.why_not_ready(args.ready_timeout)} "
+                      f"(log: {run_dir / 'daemon.log'})", file=sys.stderr)
                 return 1
         if args.record:
             zenoh_mode = ["--zenoh-mode", "client"] if args.router else []

@@ -23,7 +23,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                        help="endpoint to connect to, repeatable (default: where the daemon listens, "
                             f"{', '.join(net.DEFAULT_LISTEN)} unless --config says otherwise)")
     group.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                       help="endpoint to listen on, repeatable (default: none)")
+                       help="endpoint to listen on, repeatable (default: a peer listens on a free "
+                            "port of 127.0.0.1, a client nowhere)")
     group.add_argument("--zenoh-mode", choices=("peer", "client"), default=None,
                        help="peer (default) or client of a router given with --connect")
 
@@ -38,23 +39,37 @@ def load_daemon_config(args: argparse.Namespace):
     return load_config(args.config)
 
 
-def zenoh_config_from_args(args: argparse.Namespace, *, network=None):
-    """The ``zenoh.Config`` for a tool, from its options and the daemon's ``network`` config.
+def connect_endpoints(args: argparse.Namespace, *, network=None) -> list[str]:
+    """Where a tool connects: ``--connect``, else the daemon's ``network.listen`` endpoints (a
+    client, or a peer of a daemon in client mode: ``network.connect``, its router)."""
+    mode = args.zenoh_mode or (network.mode if network is not None else "peer")
+    if args.connect is not None:
+        return list(args.connect)
+    if network is None:
+        return list(net.DEFAULT_LISTEN)
+    if mode == "client" or network.mode == "client":
+        return list(network.connect)
+    return list(network.listen)
 
-    Without ``--connect`` a peer connects to the daemon's ``network.listen`` endpoints (a client,
-    or a peer of a daemon in client mode, to ``network.connect``, its router).
-    """
+
+def zenoh_config_from_args(args: argparse.Namespace, *, network=None):
+    """The ``zenoh.Config`` for a tool, from its options and the daemon's ``network`` config
+    (connecting to :func:`connect_endpoints`)."""
     mode = args.zenoh_mode or (network.mode if network is not None else "peer")
     extra = dict(network.zenoh) if network is not None else {}
-    if args.connect is not None:
-        connect = list(args.connect)
-    elif network is None:
-        connect = list(net.DEFAULT_LISTEN)
-    elif mode == "client" or network.mode == "client":
-        connect = list(network.connect)
-    else:
-        connect = list(network.listen)
-    return net.zenoh_config(mode=mode, connect=connect, listen=list(args.listen or ()), extra=extra)
+    return net.zenoh_config(mode=mode, connect=connect_endpoints(args, network=network),
+                            listen=list(args.listen or ()), extra=extra)
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a duration in seconds > 0 (a bad value is a usage error, exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text}")
+    return value
 
 
 class SignalStop:

@@ -101,6 +101,18 @@ class Rules:
                 raise ValueError(f"Rules.{name} must be >= 0, got {getattr(self, name)}")
 
 
+def pair_misaligned_reason(place_error_m: float, grasp_error_m: float, rules: Rules) -> str:
+    """Why a pair attempt failed: each distance to the mate's opening against its tolerance, the
+    one that was over first."""
+    checks = [("laid", place_error_m, rules.place_tolerance_m),
+              ("pair grasp", grasp_error_m, rules.opening_tolerance_m)]
+    checks.sort(key=lambda c: c[1] <= c[2])  # failed checks first; sort is stable
+    parts = [f"{what} {err * 1000:.0f} mm from the mate's opening "
+             f"({'over' if err > tol else 'within'} the {tol * 1000:.0f} mm tolerance)"
+             for what, err, tol in checks]
+    return f"ankles not aligned: {'; '.join(parts)}; put back"
+
+
 @dataclass
 class Outcome:
     """What one executed plan did, judged from the ground truth."""
@@ -466,8 +478,7 @@ class Table:
         err_place = self.opening_error_m(b, pts["place_on_mate"])
         err_b = self.opening_error_m(b, pts["grasp_pair"])
         if err_place > self.rules.place_tolerance_m or err_b > self.rules.opening_tolerance_m:
-            return Outcome("pair", False, f"ankles not aligned (placed {err_place * 1000:.0f} mm, "
-                           f"pair grasp {err_b * 1000:.0f} mm from the mate's opening); put back",
+            return Outcome("pair", False, pair_misaligned_reason(err_place, err_b, self.rules),
                            (a.index, b.index), grasp_error_m=err_a)
         correct = a.pair_id is not None and a.pair_id == b.pair_id
         for s, other in ((a, b), (b, a)):
