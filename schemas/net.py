@@ -80,6 +80,7 @@ REQUEST_FLATTEN_KEY = f"{KEY_PREFIX}/request/flatten"
 REQUEST_STATUS_KEY = f"{KEY_PREFIX}/request/status"
 INVENTORY_LIST_KEY = f"{KEY_PREFIX}/inventory/list"
 INVENTORY_CLEAR_KEY = f"{KEY_PREFIX}/inventory/clear"
+INVENTORY_GONE_KEY = f"{KEY_PREFIX}/inventory/gone"
 
 
 def liveliness_key(daemon_id: str) -> str:

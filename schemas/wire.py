@@ -22,6 +22,7 @@ REQUEST_SCHEMAS = {
     "sockd/request/status": ("request_empty", "status"),
     "sockd/inventory/list": ("request_empty", "reply_inventory_list"),
     "sockd/inventory/clear": ("request_empty", "reply_inventory_clear"),
+    "sockd/inventory/gone": ("request_inventory_gone", "reply_inventory_gone"),
 }
 
 Mode = Literal["sideways", "heel_up", "heel_down", "bunched"]  # schemas.vocab.MODES (a test checks)

@@ -123,3 +123,32 @@ def test_run_says_why_the_daemon_did_not_come_up(busy_port, tmp_path):
     assert rc == 1
     assert "the daemon did not come up: it exited with status 1" in err, err
     assert f"the Rerun web viewer port 127.0.0.1:{busy_port} is in use" in err, err
+
+
+def test_version_is_printed(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("sockd ") and "unknown" not in out, out
+
+
+def test_every_help_shows_the_defaults():
+    import argparse
+
+    from daemon.cli import build_parser
+
+    parser = build_parser()
+    (commands,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    missing = []
+    for name, sub in commands.choices.items():
+        formatter = sub._get_formatter()
+        for action in sub._actions:
+            has_default = action.default not in (None, False, [], (), argparse.SUPPRESS)
+            if action.option_strings and has_default and action.help:
+                if "default" not in formatter._expand_help(action):
+                    missing.append(f"{name} {action.option_strings[0]}")
+    assert not missing, missing
+    text = " ".join(commands.choices["daemon"].format_help().split())
+    assert "rerun.grpc_port (serve mode); default: 9876" in text and "default: 'auto'" in text
+    assert "(default: 5.0)" in " ".join(commands.choices["request"].format_help().split())

@@ -22,6 +22,9 @@ GRASP = net.grasp_key("top")
 class FakeInventory:
     """The Inventory methods the daemon calls, in memory."""
 
+    session_id = "test-session"
+    path = "in memory"
+
     def __init__(self):
         self.added = []
         self.closed = False

@@ -16,7 +16,7 @@ from daemon.perception.pairing.learn import mate_probability
 
 
 def test_version_1_inventory_is_refused_with_the_reason(tmp_path):
-    assert SCHEMA_VERSION == 4
+    assert SCHEMA_VERSION == 5
     path = tmp_path / "v1.sqlite"
     Inventory(path).close()
     con = sqlite3.connect(path)
@@ -54,8 +54,8 @@ def _version_2_file(path, sig):
     with Inventory(path) as inv:
         inv.add(sig, camera="top", table_m=(0.0, 0.0), flat=True, seen_s=1.0)
     con = sqlite3.connect(path)
-    con.execute("ALTER TABLE socks DROP COLUMN scale_calibrated")
-    con.execute("ALTER TABLE socks DROP COLUMN signature_mode")
+    for column in ("gone_reason", "gone_s", "session_id", "scale_calibrated", "signature_mode"):
+        con.execute(f"ALTER TABLE socks DROP COLUMN {column}")  # added by versions 5, 4 and 3
     con.execute("PRAGMA user_version = 2")
     con.commit()
     con.close()

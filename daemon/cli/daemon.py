@@ -20,22 +20,36 @@ log = logging.getLogger("sockd.daemon")
 EXIT_UNAVAILABLE = 1
 
 
+def _key(dotted: str, note: str = "") -> str:
+    """Help text of a flag that sets a config key: the key, a note, and the key's default."""
+    from daemon.node.config import DEFAULTS
+
+    value = DEFAULTS
+    for part in dotted.split("."):
+        value = value[part]
+    return f"{dotted}{f' ({note})' if note else ''}; default: {value!r}"
+
+
 def configure_parser(parser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML config (default: embedded defaults; "
                         "config.toml at the repository root documents every key)")
-    parser.add_argument("--rerun", choices=("serve", "connect", "save", "off"), help="Rerun mode")
-    parser.add_argument("--rrd", metavar="FILE", help="rerun.rrd_path (save mode)")
-    parser.add_argument("--rerun-url", metavar="URL", help="rerun.connect_url (connect mode)")
-    parser.add_argument("--grpc-port", type=int, help="rerun.grpc_port (serve mode)")
-    parser.add_argument("--web-port", type=int, help="rerun.web_port (serve mode)")
-    parser.add_argument("--mode", choices=("peer", "client"), help="network.mode")
+    parser.add_argument("--rerun", choices=("serve", "connect", "save", "off"), help=_key("rerun.mode"))
+    parser.add_argument("--rrd", metavar="FILE", help=_key("rerun.rrd_path", "save mode"))
+    parser.add_argument("--rerun-url", metavar="URL", help=_key("rerun.connect_url", "connect mode"))
+    parser.add_argument("--grpc-port", type=int, help=_key("rerun.grpc_port", "serve mode"))
+    parser.add_argument("--web-port", type=int, help=_key("rerun.web_port", "serve mode"))
+    parser.add_argument("--mode", choices=("peer", "client"), help=_key("network.mode"))
     parser.add_argument("--listen", action="append", metavar="ENDPOINT",
-                        help="network.listen endpoint, repeatable (replaces the configured list)")
+                        help=_key("network.listen", "repeatable, replaces the configured list; auto: "
+                                  "a peer on tcp/127.0.0.1:7447, a client nowhere"))
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
-                        help="network.connect endpoint, repeatable (replaces the configured list)")
-    parser.add_argument("--id", dest="daemon_id", help="daemon.id (liveliness token name)")
-    parser.add_argument("--models", metavar="DIR", help="models.dir")
-    parser.add_argument("--inventory", metavar="FILE", help="inventory.path")
+                        help=_key("network.connect", "repeatable, replaces the configured list"))
+    parser.add_argument("--id", dest="daemon_id", help=_key("daemon.id", "liveliness token name"))
+    parser.add_argument("--models", metavar="DIR", help=_key("models.dir", '"": the shipped models'))
+    parser.add_argument("--inventory", metavar="FILE", help="inventory.path (default: "
+                        "runs/<session id>/inventory.sqlite, new for each run)")
+    parser.add_argument("--fresh-inventory", action="store_true",
+                        help="inventory.fresh = true: forget the socks in the file at start")
     parser.add_argument("--no-inventory", action="store_true", help="inventory.enabled = false")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help="override any config key, value in TOML syntax, e.g. "
@@ -65,11 +79,29 @@ def overrides_from_args(args) -> dict:
     out.update({k: v for k, v in flags.items() if v is not None})
     if args.no_inventory:
         out["inventory.enabled"] = False
+    if args.fresh_inventory:
+        out["inventory.fresh"] = True
     return out
 
 
-def open_inventory(config):
-    """The SQLite inventory, or None (with a log line) when switched off or not in this build."""
+def new_session_id() -> str:
+    """This daemon run's id: start time and pid, e.g. ``20260101-091500-4242`` (sorts by time)."""
+    import os
+
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+
+
+def inventory_path(config, session_id: str):
+    """``inventory.path``, or ``runs/<session id>/inventory.sqlite`` when it is ""."""
+    from pathlib import Path
+
+    return Path(config.inventory.path or Path("runs") / session_id / "inventory.sqlite")
+
+
+def open_inventory(config, *, session_id: str | None = None):
+    """The SQLite inventory, or None (with a log line) when switched off or not in this build.
+    ``inventory.fresh`` forgets the socks in the file."""
+    session_id = session_id or new_session_id()
     if not config.inventory.enabled:
         return None
     try:
@@ -77,15 +109,17 @@ def open_inventory(config):
     except ImportError as exc:
         log.warning("degraded: inventory unavailable (%s); inventory requests will fail", exc)
         return None
-    from pathlib import Path
-
-    Path(config.inventory.path).parent.mkdir(parents=True, exist_ok=True)
+    path = inventory_path(config, session_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        return Inventory(config.inventory.path)
+        inventory = Inventory(path, session_id=session_id)
     except InventoryError as exc:
-        log.error("degraded: cannot use the inventory %s (%s); running without it",
-                  config.inventory.path, exc)
+        log.error("degraded: cannot use the inventory %s (%s); running without it", path, exc)
         return None
+    if config.inventory.fresh:
+        log.info("inventory %s: forgot %d socks of earlier runs (fresh)", path, inventory.clear())
+    log.info("inventory %s, session %s", path, session_id)
+    return inventory
 
 
 def open_session(zconf, *, client: bool, stopping, retry_s: float = 1.0):
@@ -168,7 +202,8 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
             return EXIT_UNAVAILABLE
     for stage, reason in perceiver.degraded.items():
         log.warning("stage %s left out: %s", stage, reason)
-    inventory = open_inventory(config)
+    session_id = new_session_id()
+    inventory = open_inventory(config, session_id=session_id)
     zconf = net.zenoh_config(mode=config.network.mode, listen=config.network.listen,
                              connect=config.network.connect, extra=dict(config.network.zenoh))
     session = open_session(zconf, client=config.network.mode == "client", stopping=stopping)
@@ -183,7 +218,8 @@ def _serve(config, *, perceiver, ready, stopping) -> int:
         daemon = Daemon(config, perceiver, transport, inventory=inventory, viz=viz)
         runner = ZenohRunner(daemon, session).start()
         print(f"sockd: daemon {config.daemon_id} ready ({config.network.mode}, listening on "
-              f"{', '.join(config.network.listen) or 'nothing'})", flush=True)
+              f"{', '.join(config.network.listen) or 'nothing'}; session {session_id}"
+              + ("" if inventory is None else f", inventory {inventory.path}") + ")", flush=True)
         if ready is not None:
             ready.set()
         while not stopping():

@@ -24,6 +24,7 @@ REQUESTS = {
     "status": "sockd/request/status",
     "inventory-list": "sockd/inventory/list",
     "inventory-clear": "sockd/inventory/clear",
+    "inventory-gone": "sockd/inventory/gone",
 }
 
 EXIT_ERROR_REPLY = 1
@@ -35,7 +36,10 @@ def configure_parser(parser) -> None:
     parser.add_argument("--camera", help="camera name (default: the daemon's first camera)")
     parser.add_argument("--scope", choices=("view", "inventory"), help="pair: the latest view or the inventory")
     parser.add_argument("--method", choices=("optimal", "greedy"), help="pair: matching method")
-    parser.add_argument("--sock", dest="sock_id", help="flip/flatten: the sock id (default: first suitable)")
+    parser.add_argument("--sock", dest="sock_ids", action="append", metavar="ID",
+                        help="flip/flatten: the sock id (default: first suitable); inventory-gone: "
+                             "a sock that left the table, repeatable")
+    parser.add_argument("--reason", help="inventory-gone: why they left (default: binned)")
     parser.add_argument("--json", dest="raw_json", metavar="JSON",
                         help="send this JSON payload as is (overrides the options above)")
     parser.add_argument("--timeout", type=positive_seconds, default=5.0,
@@ -47,15 +51,23 @@ def build_payload(args) -> bytes:
     if args.raw_json is not None:
         return args.raw_json.encode()
     body = {}
-    if args.request in ("pair", "flip", "flatten") and args.camera:
+    if args.request in ("pair", "flip", "flatten", "inventory-gone") and args.camera:
         body["camera"] = args.camera
     if args.request == "pair":
         if args.scope:
             body["scope"] = args.scope
         if args.method:
             body["method"] = args.method
-    if args.request in ("flip", "flatten") and args.sock_id:
-        body["sock_id"] = args.sock_id
+    if args.request in ("flip", "flatten") and args.sock_ids:
+        if len(args.sock_ids) > 1:
+            raise ValueError(f"{args.request} takes one --sock, got {len(args.sock_ids)}")
+        body["sock_id"] = args.sock_ids[0]
+    if args.request == "inventory-gone":
+        if not args.sock_ids:
+            raise ValueError("inventory-gone needs at least one --sock ID")
+        body["sock_ids"] = list(args.sock_ids)
+        if args.reason:
+            body["reason"] = args.reason
     return json.dumps(body).encode()
 
 
@@ -100,8 +112,13 @@ def run(args) -> int:
         print(f"sockd request: bad daemon configuration: {exc}", file=sys.stderr)
         return 2
     try:
+        payload = build_payload(args)
+    except ValueError as exc:
+        print(f"sockd request: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         with zenoh.open(zenoh_config_from_args(args, network=network)) as session:
-            answer = request(session, key, build_payload(args), timeout_s=args.timeout)
+            answer = request(session, key, payload, timeout_s=args.timeout)
     except zenoh.ZError as exc:  # e.g. client mode with no router up
         print(f"sockd request: cannot reach the daemon's network ({exc})", file=sys.stderr)
         return EXIT_NO_DAEMON

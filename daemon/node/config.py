@@ -98,7 +98,10 @@ class RerunConfig:
 @dataclass(frozen=True)
 class InventoryConfig:
     enabled: bool
+    #: "" = runs/<session id>/inventory.sqlite, a new file for each daemon run
     path: str
+    #: forget every sock of the file at start (a path shared between runs)
+    fresh: bool
     #: each camera's socks are added to the inventory at most this often
     add_interval_s: float
 
@@ -180,7 +183,7 @@ DEFAULTS: dict[str, Any] = {
         "max_rate_hz": 10.0,
         "jpeg_quality": 80,
     },
-    "inventory": {"enabled": True, "path": "runs/inventory.sqlite", "add_interval_s": 1.0},
+    "inventory": {"enabled": True, "path": "", "fresh": False, "add_interval_s": 1.0},
     "limits": {
         "max_frame_rate_hz": 0.0,
         "bad_input_log_interval_s": 10.0,
@@ -437,6 +440,7 @@ def parse_config(mapping: Mapping[str, Any] | None = None) -> Config:
         rerun=_rerun(merged["rerun"]),
         inventory=InventoryConfig(enabled=_bool("inventory.enabled", inventory["enabled"]),
                                   path=_str("inventory.path", inventory["path"]),
+                                  fresh=_bool("inventory.fresh", inventory["fresh"]),
                                   add_interval_s=_number("inventory.add_interval_s", inventory["add_interval_s"],
                                                          lo=0.0, hi=3600.0)),
         limits=_limits(merged["limits"]),

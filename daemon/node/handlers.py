@@ -96,6 +96,8 @@ def _plan_request(daemon, body: dict, primitive: str) -> dict:
         except primitives.PlanError as exc:
             errors.append((sock["id"], exc))
             continue
+        if primitive == "flip":
+            daemon.expect_move(camera, sock, plan)
         return {"request": primitive, "camera": camera, "frame_seq": message["seq"],
                 "sock_id": sock["id"], "plan": plan.to_json()}
     sock_id, exc = errors[0]
@@ -135,6 +137,29 @@ def request_inventory_clear(daemon, body: dict) -> dict:
     return {"request": "inventory/clear", "removed": int(inv.clear())}
 
 
+def request_inventory_gone(daemon, body: dict) -> dict:
+    """The robot says these socks left the table: each perception id is placed from the camera's
+    recent frames and its inventory entry there is marked gone."""
+    fields(body, {"camera": (str,), "sock_ids": (list,), "reason": (str,)})
+    inv = _require_inventory(daemon)
+    camera = daemon.camera_name(body)
+    ids = body.get("sock_ids")
+    if not ids or not all(isinstance(i, str) for i in ids):
+        raise RequestError("E_BAD_REQUEST", "sock_ids must be a non-empty list of perception sock ids")
+    gone, not_found = [], []
+    for sid in ids:
+        sock = daemon.recent_sock(camera, sid)
+        table = None if sock is None or sock["centroid_table_m"] is None else sock["centroid_table_m"][:2]
+        entry = None if sock is None else inv.find(camera=camera, table_m=table, px=sock["centroid_px"])
+        if entry is None or entry in gone:
+            not_found.append(sid)
+        else:
+            gone.append(entry)
+    if gone:
+        inv.mark_gone(gone, reason=body.get("reason") or "binned")
+    return {"request": "inventory/gone", "gone": gone, "not_found": not_found}
+
+
 #: request key -> handler
 HANDLERS: dict[str, Callable[..., dict]] = {
     net.REQUEST_PAIR_KEY: request_pair,
@@ -143,6 +168,7 @@ HANDLERS: dict[str, Callable[..., dict]] = {
     net.REQUEST_STATUS_KEY: request_status,
     net.INVENTORY_LIST_KEY: request_inventory_list,
     net.INVENTORY_CLEAR_KEY: request_inventory_clear,
+    net.INVENTORY_GONE_KEY: request_inventory_gone,
 }
 
 

@@ -80,8 +80,10 @@ from daemon.perception.pairing.signature import (
 #: taken in, which the matching uses to cost socks seen in different modes (a version-2 file is
 #: migrated in place when opened for writing: its signatures are unchanged, their modes unknown).
 #: Version 4 adds ``scale_calibrated`` (was the signature's image scale calibrated or estimated;
-#: version-2 and -3 files are migrated in place the same way, their scales unknown)
-SCHEMA_VERSION = 4
+#: version-2 and -3 files are migrated in place the same way, their scales unknown). Version 5
+#: adds ``session_id`` (the daemon run that last saw the sock) and ``gone_s`` / ``gone_reason``
+#: (when and why it left the table, e.g. "binned"; older files: unknown / still there)
+SCHEMA_VERSION = 5
 #: SQLite application_id marking a sockd inventory ("SOCK")
 APPLICATION_ID = 0x534F434B
 
@@ -103,16 +105,21 @@ CREATE TABLE socks (
     pair_cost REAL, pair_confidence REAL, matched_s REAL,
     removed INTEGER NOT NULL DEFAULT 0,
     signature_mode TEXT,
-    scale_calibrated INTEGER
+    scale_calibrated INTEGER,
+    session_id TEXT,
+    gone_s REAL,
+    gone_reason TEXT
 );
 CREATE INDEX socks_waiting ON socks(removed, mate_id);
 """
 
 
-#: schema version -> (what it lacks, the statement that moves it one version up)
+#: schema version -> (what it lacks, the statements that move it one version up)
 _MIGRATIONS = {
     2: ("signature modes", "ALTER TABLE socks ADD COLUMN signature_mode TEXT"),
     3: ("signature scales", "ALTER TABLE socks ADD COLUMN scale_calibrated INTEGER"),
+    4: ("sessions and gone socks", "ALTER TABLE socks ADD COLUMN session_id TEXT",
+        "ALTER TABLE socks ADD COLUMN gone_s REAL", "ALTER TABLE socks ADD COLUMN gone_reason TEXT"),
 }
 
 
@@ -157,6 +164,9 @@ class SockRecord:
     matched_s: float | None
     mode: str | None = None  # flat mode of the stored signature (None: unknown)
     scale_calibrated: bool | None = None  # the stored signature's scale (None: unknown)
+    session_id: str | None = None  # the daemon run that last saw it (None: unknown)
+    gone_s: float | None = None  # when it left the table (UNIX s; None: still there)
+    gone_reason: str | None = None  # why: "binned", "removed", ...
 
     @property
     def waiting(self) -> bool:
@@ -180,7 +190,7 @@ class Sighting:
 
     sock_id: int
     new: bool
-    rule: str  # "new", "sock_id", "appearance", "state_change"
+    rule: str  # "new", "sock_id", "appearance", "state_change", "gone" (taken before it left: ignored)
 
 
 def _opt_bool(v):
@@ -196,12 +206,14 @@ class Inventory:
     read_only : open for reading only (concurrent readers while the daemon writes)
     resight : ResightRule
     busy_timeout_s : how long a write waits for another writer's transaction
+    session_id : the daemon run writing it, stored with every sock it sees (None: not recorded)
     """
 
     def __init__(self, path, *, read_only: bool = False, resight: ResightRule = ResightRule(),
-                 busy_timeout_s: float = 10.0):
+                 busy_timeout_s: float = 10.0, session_id: str | None = None):
         self.path = Path(path)
         self.read_only = read_only
+        self.session_id = session_id
         self.resight = resight
         self._lock = threading.RLock()
         exists = self.path.exists() and self.path.stat().st_size > 0
@@ -276,7 +288,8 @@ class Inventory:
             db.execute("BEGIN IMMEDIATE")
             try:
                 while version in _MIGRATIONS:
-                    db.execute(_MIGRATIONS[version][1])
+                    for statement in _MIGRATIONS[version][1:]:
+                        db.execute(statement)
                     version += 1
                 db.execute(f"PRAGMA user_version = {version}")
                 db.execute("COMMIT")
@@ -321,7 +334,7 @@ class Inventory:
     @staticmethod
     def _record(row) -> SockRecord:
         (sid, blob, n, _pairable, camera, tx, ty, px, py, first, last, n_seen, inside_out,
-         bunched, flat, mate, cost, conf, matched, _removed, mode, scale) = row
+         bunched, flat, mate, cost, conf, matched, _removed, mode, scale, session, gone_s, gone_reason) = row
         sig = np.frombuffer(blob, dtype="<f8", count=n).copy()
         return SockRecord(id=sid, signature=sig, camera=camera,
                           table_m=None if tx is None else (tx, ty),
@@ -329,7 +342,8 @@ class Inventory:
                           last_seen_s=last, n_sightings=n_seen, inside_out=_opt_bool(inside_out),
                           bunched=_opt_bool(bunched), flat=_opt_bool(flat), mate_id=mate,
                           pair_cost=cost, pair_confidence=conf, matched_s=matched, mode=mode,
-                          scale_calibrated=_opt_bool(scale))
+                          scale_calibrated=_opt_bool(scale), session_id=session, gone_s=gone_s,
+                          gone_reason=gone_reason)
 
     def _resight_costs(self) -> tuple[float, float, dict | None]:
         """(max_cost, max_state_change_cost, model or None) of the re-sighting rules."""
@@ -395,6 +409,9 @@ class Inventory:
                     raise ValueError(f"sock_id {sock_id} is not in the inventory")
                 target, rule = int(sock_id), "sock_id"
             else:
+                stale = self._gone_since(db, camera, tm, pp, now)
+                if stale is not None:  # a look from before it left the table (a late frame)
+                    return Sighting(stale, False, "gone")
                 target, rule = self._recognise(db, sig, camera, tm, pp, now, inside_out, bunched,
                                                flat_mode, scale_calibrated)
             blob = sig.astype("<f8").tobytes()
@@ -402,11 +419,11 @@ class Inventory:
                 cur = db.execute(
                     "INSERT INTO socks (signature, signature_len, signature_pairable, camera, "
                     "table_x_m, table_y_m, px_x, px_y, first_seen_s, last_seen_s, inside_out, "
-                    "bunched, flat, signature_mode, scale_calibrated) "
-                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "bunched, flat, signature_mode, scale_calibrated, session_id) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (blob, len(sig), int(pairable), camera, *(tm or (None, None)),
                      *(pp or (None, None)), now, now, _int(inside_out), _int(bunched), _int(flat),
-                     flat_mode, _int(scale_calibrated)))
+                     flat_mode, _int(scale_calibrated), self.session_id))
                 return Sighting(int(cur.lastrowid), True, "new")
             old_pairable = db.execute("SELECT signature_pairable FROM socks WHERE id = ?",
                                       (target,)).fetchone()[0]
@@ -419,10 +436,39 @@ class Inventory:
                 "table_y_m = COALESCE(?, table_y_m), px_x = COALESCE(?, px_x), "
                 "px_y = COALESCE(?, px_y), last_seen_s = MAX(last_seen_s, ?), "
                 "n_sightings = n_sightings + 1, inside_out = COALESCE(?, inside_out), "
-                "bunched = COALESCE(?, bunched), flat = COALESCE(?, flat) WHERE id = ?",
+                "bunched = COALESCE(?, bunched), flat = COALESCE(?, flat), "
+                "session_id = COALESCE(?, session_id) WHERE id = ?",
                 (camera, *(tm or (None, None)), *(pp or (None, None)), now, _int(inside_out),
-                 _int(bunched), _int(flat), target))
+                 _int(bunched), _int(flat), self.session_id, target))
             return Sighting(target, False, rule)
+
+    def _near(self, camera, tm, pp, cam, tx, ty, px, py) -> float | None:
+        """How far an entry lies from a sighting, as a fraction of the resight radius (table
+        metres, else pixels of the same camera); None when outside it or not comparable."""
+        if tm is not None and tx is not None:
+            d = math.hypot(tm[0] - tx, tm[1] - ty) / self.resight.radius_m
+        elif pp is not None and px is not None and cam == camera:
+            d = math.hypot(pp[0] - px, pp[1] - py) / self.resight.radius_px
+        else:
+            return None
+        return d if d <= 1.0 else None
+
+    def _nearest(self, db, where: str, args: tuple, camera, tm, pp) -> int | None:
+        rows = db.execute("SELECT id, camera, table_x_m, table_y_m, px_x, px_y FROM socks WHERE "
+                          + where, args).fetchall()
+        scored = [(d, sid) for sid, cam, tx, ty, x, y in rows
+                  if (d := self._near(camera, tm, pp, cam, tx, ty, x, y)) is not None]
+        return min(scored)[1] if scored else None
+
+    def find(self, *, camera: str, table_m=None, px=None) -> int | None:
+        """The entry (on the table, not gone) nearest to a place within the resight radius, or None."""
+        tm, pp = _point(table_m, "table_m"), _point(px, "px")
+        with self._lock:
+            return self._nearest(self._db, "removed = 0", (), camera, tm, pp)
+
+    def _gone_since(self, db, camera, tm, pp, now) -> int | None:
+        """A sock that left the table after ``now`` at this place (the sighting predates it)."""
+        return self._nearest(db, "removed = 1 AND gone_s >= ?", (now,), camera, tm, pp)
 
     def _recognise(self, db, sig, camera, tm, pp, now, inside_out, bunched, mode, scale):
         rows = db.execute(
@@ -430,16 +476,9 @@ class Inventory:
             "table_y_m, px_x, px_y, inside_out, bunched, signature_mode, scale_calibrated "
             "FROM socks WHERE removed = 0 AND mate_id IS NULL AND last_seen_s >= ?",
             (now - self.resight.window_s,)).fetchall()
-        near = []
-        for sid, blob, n, pairable, cam, tx, ty, px, py, io, bu, md, sc in rows:
-            if tm is not None and tx is not None:
-                close = math.hypot(tm[0] - tx, tm[1] - ty) <= self.resight.radius_m
-            elif pp is not None and px is not None and cam == camera:
-                close = math.hypot(pp[0] - px, pp[1] - py) <= self.resight.radius_px
-            else:
-                close = False
-            if close:
-                near.append((sid, np.frombuffer(blob, dtype="<f8", count=n), io, bu, md, sc))
+        near = [(sid, np.frombuffer(blob, dtype="<f8", count=n), io, bu, md, sc)
+                for sid, blob, n, pairable, cam, tx, ty, px, py, io, bu, md, sc in rows
+                if self._near(camera, tm, pp, cam, tx, ty, px, py) is not None]
         if not near:
             return None, "new"
         max_cost, max_change_cost, model = self._resight_costs()
@@ -531,9 +570,10 @@ class Inventory:
                 "ORDER BY matched_s, id").fetchall()
         return [PairRecord(a, b, c, f, t) for a, b, c, f, t in rows]
 
-    def list_socks(self, *, waiting_only: bool = False) -> list[SockRecord]:
-        """Every entry (not removed), by id; ``waiting_only``: those without a mate."""
-        q = "SELECT * FROM socks WHERE removed = 0"
+    def list_socks(self, *, waiting_only: bool = False, include_gone: bool = False) -> list[SockRecord]:
+        """Every entry on the table, by id; ``waiting_only``: those without a mate;
+        ``include_gone``: the ones that left (binned, removed) too."""
+        q = "SELECT * FROM socks WHERE " + ("1" if include_gone else "removed = 0")
         if waiting_only:
             q += " AND mate_id IS NULL"
         with self._lock:
@@ -551,15 +591,30 @@ class Inventory:
 
     def remove(self, sock_id: int) -> None:
         """Remove one sock (it left the table unpaired); its mate, if any, waits again."""
+        self.mark_gone([sock_id], reason="removed")
+
+    def mark_gone(self, sock_ids, *, reason: str, gone_s: float | None = None) -> None:
+        """Mark socks as having left the table (``reason`` e.g. "binned"); they stay in the file
+        with the time and reason but are no longer listed, matched or re-sighted. A mate that is
+        not among them waits again; two mates that go together keep their pair.
+
+        Raises KeyError naming an id that is not on the table (nothing is changed then).
+        """
+        ids = [int(i) for i in sock_ids]
+        if not reason:
+            raise ValueError("reason must be a non-empty string")
+        now = time.time() if gone_s is None else float(gone_s)
         with self._write() as db:
-            row = db.execute("SELECT mate_id FROM socks WHERE id = ? AND removed = 0",
-                             (int(sock_id),)).fetchone()
-            if row is None:
-                raise KeyError(f"sock {sock_id} is not in the inventory")
-            if row[0] is not None:
-                db.execute("UPDATE socks SET mate_id = NULL, pair_cost = NULL, "
-                           "pair_confidence = NULL, matched_s = NULL WHERE id = ?", (row[0],))
-            db.execute("UPDATE socks SET removed = 1, mate_id = NULL WHERE id = ?", (int(sock_id),))
+            for sid in ids:
+                row = db.execute("SELECT mate_id FROM socks WHERE id = ? AND removed = 0", (sid,)).fetchone()
+                if row is None:
+                    raise KeyError(f"sock {sid} is not in the inventory")
+                if row[0] is not None and row[0] not in ids:
+                    db.execute("UPDATE socks SET mate_id = NULL, pair_cost = NULL, "
+                               "pair_confidence = NULL, matched_s = NULL WHERE id = ?", (row[0],))
+                    db.execute("UPDATE socks SET mate_id = NULL WHERE id = ?", (sid,))
+                db.execute("UPDATE socks SET removed = 1, gone_s = ?, gone_reason = ? WHERE id = ?",
+                           (now, reason, sid))
 
     def clear(self) -> int:
         """Forget every sock (the signature length too); returns how many were removed."""

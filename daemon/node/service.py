@@ -19,10 +19,12 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import math
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from daemon.node.config import Config
@@ -44,6 +46,8 @@ log = logging.getLogger("sockd.daemon")
 
 FRAME_RAW = "image"
 FRAME_COMPRESSED = "compressed"
+#: perception sock entries kept per camera for ``sockd/inventory/gone`` (a few minutes of looks)
+RECENT_SOCKS = 2000
 
 
 def daemon_version() -> str:
@@ -112,6 +116,12 @@ class CameraState:
     last_message: dict | None = None
     last_image_size: tuple[int, int] | None = None
     last_inventory_s: float | None = None
+    #: perception sock entries of recent frames by id (bounded), to place the socks a robot
+    #: reports gone (``handlers.request_inventory_gone``)
+    recent_socks: OrderedDict = field(default_factory=OrderedDict)
+    #: inventory id -> (table xy where a flip plan lays the sock, plan time): its next sighting
+    #: there is that sock, though it lies elsewhere and shows its other face now
+    moving: dict = field(default_factory=dict)
 
 
 class Daemon:
@@ -315,6 +325,10 @@ class Daemon:
                 state.processed += 1
                 state.last_result = result
                 state.last_message = message
+                for s in message["socks"]:
+                    state.recent_socks[s["id"]] = s
+                while len(state.recent_socks) > RECENT_SOCKS:
+                    state.recent_socks.popitem(last=False)
                 state.last_image_size = (width, height)
                 state.last_frame_monotonic_s = self.clock()
                 state.last_processed_monotonic_s = state.last_frame_monotonic_s
@@ -401,12 +415,14 @@ class Daemon:
             table = s["centroid_table_m"]
             try:
                 # seen when the frame arrived, however long the inventory thread took to get here
+                moved = self.moved_entry(camera, table) if self.cameras[camera].moving else None
                 self.inventory.add(a.signature, camera=camera, px=s["centroid_px"],
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
                                    flat=None if s["mode"] is None else s["mode"] != "bunched",
                                    seen_s=message["received_ns"] / 1e9, mode=s["mode"],
-                                   scale_calibrated=bool(message["calibrated"]))
+                                   scale_calibrated=bool(message["calibrated"]),
+                                   **({} if moved is None else {"sock_id": moved}))
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
                 self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
@@ -461,6 +477,40 @@ class Daemon:
             raise RequestError("E_UNKNOWN_CAMERA", f"no camera {name!r}; configured: {sorted(self.cameras)}")
         return name
 
+    def recent_sock(self, camera: str, sock_id: str) -> dict | None:
+        """A perception sock entry of one of the camera's recent frames, by id."""
+        with self._lock:
+            return self.cameras[camera].recent_socks.get(sock_id)
+
+    def expect_move(self, camera: str, sock: dict, plan) -> None:
+        """Remember where a flip lays the sock's inventory entry (between where its opening and
+        its toe land), so that its next sighting there is not a new sock."""
+        if self.inventory is None or sock["centroid_table_m"] is None:
+            return
+        entry = self.inventory.find(camera=camera, table_m=sock["centroid_table_m"][:2], px=sock["centroid_px"])
+        if entry is None:
+            return
+        ends = [plan.find(label).xyz_m[:2] for label in ("lay_start", "lay_end")]
+        dest = (float((ends[0][0] + ends[1][0]) / 2), float((ends[0][1] + ends[1][1]) / 2))
+        log.info("inventory: sock %d (%s) is being flipped; expected next at (%.3f, %.3f) m",
+                 entry, sock["id"], *dest)
+        with self._lock:
+            self.cameras[camera].moving[entry] = (dest, self.clock())
+
+    def moved_entry(self, camera: str, table_m) -> int | None:
+        """The inventory entry a flip was laying at ``table_m`` (within the resight radius), taken."""
+        if table_m is None:
+            return None
+        radius_m = self.inventory.resight.radius_m
+        with self._lock:
+            moving = self.cameras[camera].moving
+            near = sorted((math.dist(xy, table_m[:2]), entry) for entry, (xy, _) in moving.items()
+                          if math.dist(xy, table_m[:2]) <= radius_m)
+            if not near:
+                return None
+            del moving[near[0][1]]
+            return near[0][1]
+
     def latest(self, camera: str) -> tuple[dict, FrameResult]:
         """The last perception message of ``camera`` and its frame result."""
         with self._lock:
@@ -505,6 +555,8 @@ class Daemon:
                 "viz": None if self.viz is None else self.viz.stats(),
                 "inventory": {"enabled": self.inventory is not None,
                               "socks": inventory_socks,
+                              "session_id": None if self.inventory is None else self.inventory.session_id,
+                              "path": None if self.inventory is None else str(self.inventory.path),
                               "threaded": self.inventory_threaded,
                               "sightings_recorded": self.sightings_recorded,
                               "sightings_replaced": self.sightings_replaced,

@@ -644,6 +644,18 @@ class Executive:
         rep.outcomes.append(outcome.to_json())
         log.info("action %d: %s of sock(s) %s -> %s (%s)", rep.actions, primitive,
                  list(plan.sock_ids), "ok" if outcome.success else "failed", outcome.reason)
+        if primitive == "pair" and outcome.success:
+            self._tell_gone(list(plan.sock_ids), reason="binned")
+
+    def _tell_gone(self, sock_ids: list[str], *, reason: str) -> None:
+        """Tell the daemon's inventory that these socks left the table (as a robot would)."""
+        answer = self.link.request(net.INVENTORY_GONE_KEY, {"camera": self.camera, "sock_ids": sock_ids,
+                                                            "reason": reason}, timeout_s=self.request_timeout_s)
+        if answer is None or not answer[0]:
+            log.warning("the daemon's inventory was not told that %s left (%s): %s", sock_ids, reason,
+                        "no answer" if answer is None else answer[1])
+        elif answer[1]["not_found"]:
+            log.info("inventory: no entry at the place of %s (not sighted yet)", answer[1]["not_found"])
 
     def run(self) -> LoopReport:
         """Run the loop until the daemon's view shows nothing left to do, or a limit is hit."""
