@@ -35,13 +35,16 @@ def configure_parser(parser) -> None:
     parser.add_argument("--daemon-timeout", type=float, default=120.0, metavar="S",
                         help="give up (exit 3) when no daemon has shown up after S seconds "
                              "(default: %(default)s)")
+    parser.add_argument("--no-cell-view", action="store_true",
+                        help="do not log the 3-D work cell into the daemon's live Rerun view")
     parser.add_argument("--summary-json", type=Path, metavar="FILE", help="write the report here")
     parser.add_argument("--save-frames", type=Path, metavar="DIR",
                         help="save every rendered frame as JPEG (debugging)")
 
 
-def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | None = None):
-    """Build the scenario's table and scene and run the executive; returns the LoopReport."""
+def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | None = None, cell_view=None):
+    """Build the scenario's table and scene and run the executive; returns the LoopReport.
+    ``cell_view``: a :class:`sim.cell.view.CellView` to log the work cell into."""
     from sim.cell.bullet import BulletScene
     from sim.executive.link import DaemonLink
     from sim.executive.loop import Executive
@@ -53,6 +56,10 @@ def run_scenario(scenario, session, *, camera: str = "top", save_frames: Path | 
     with BulletScene(camera=cam, seed=scenario.seed) as scene:
         if save_frames is not None:
             _save_every_render(scene, save_frames)
+        if cell_view is not None:
+            from sim.cell.view import attach
+
+            attach(cell_view, scene, table)
         exe = Executive(DaemonLink(session), scene=scene, table=table, camera=camera, rate_hz=scenario.rate_hz,
                         max_actions=scenario.max_actions,
                         max_attempts_per_sock=scenario.max_attempts_per_sock,
@@ -104,6 +111,25 @@ def wait_for_daemon(session, *, endpoints: list[str], timeout_s: float) -> bool:
         time.sleep(0.2)
 
 
+def open_cell_view(session, *, camera: str):
+    """A :class:`sim.cell.view.CellView` into the daemon's live recording, or None when the
+    daemon has no live Rerun view (its status names none)."""
+    from schemas import net
+    from sim.cell.view import CellView
+
+    for reply in session.get(net.REQUEST_STATUS_KEY, payload=b"{}", timeout=5.0):
+        if reply.ok is None:
+            continue
+        try:
+            viz = json.loads(reply.ok.payload.to_bytes()).get("viz") or {}
+        except ValueError:
+            return None
+        if viz.get("grpc_url") and viz.get("recording_id"):
+            log.info("logging the 3-D work cell into %s (recording %s)", viz["grpc_url"], viz["recording_id"])
+            return CellView(grpc_url=viz["grpc_url"], recording_id=viz["recording_id"], camera=camera)
+    return None
+
+
 def summary_lines(report: dict) -> list[str]:
     a, s = report["attempts"], report["successes"]
     return [
@@ -148,7 +174,13 @@ def run(args) -> int:
             print(f"sockd sim: no sockd daemon showed up on {', '.join(connect)} within "
                   f"{args.daemon_timeout:g} s; giving up", file=sys.stderr)
             return EXIT_NO_DAEMON
-        report = run_scenario(scenario, session, camera=args.camera, save_frames=args.save_frames)
+        cell_view = None if args.no_cell_view else open_cell_view(session, camera=args.camera)
+        try:
+            report = run_scenario(scenario, session, camera=args.camera, save_frames=args.save_frames,
+                                  cell_view=cell_view)
+        finally:
+            if cell_view is not None:
+                cell_view.close()
     except KeyboardInterrupt:
         print("sockd sim: interrupted", file=sys.stderr)
         return 130

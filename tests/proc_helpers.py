@@ -224,3 +224,19 @@ class SocketWatch:
         import ipaddress
 
         return sorted(s for s in seen if not ipaddress.ip_address(s[2]).is_loopback)
+
+
+def late_viewer_entities(grpc_url: str, path: Path, *, wait_s: float = 4.0) -> set[str]:
+    """Entity paths a Rerun viewer that connects to ``grpc_url`` now receives within ``wait_s``:
+    the rerun binary as a gRPC client, saving to ``path`` (stopped by its pid)."""
+    from rerun.chunk import RrdReader
+
+    from daemon.node.viz import _rerun_executable, stop_process
+
+    client = subprocess.Popen([str(_rerun_executable()), grpc_url, "--save", str(path)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(wait_s)
+    finally:
+        stop_process(client)
+    return {str(c.entity_path) for c in RrdReader(path).stream()}

@@ -12,6 +12,7 @@ from daemon.node.viz import Viz, frame_heat, response_heat, viewer_url
 from daemon.perception.types import SockFit
 from schemas import rosmsg
 from tests.daemon_fakes import FakeGrid, FakeTransport, fake_perceiver, scene
+from tests.proc_helpers import late_viewer_entities
 
 K = np.array([[600.0, 0.0, 159.5], [0.0, 600.0, 119.5], [0.0, 0.0, 1.0]])
 
@@ -112,23 +113,8 @@ def test_frame_heat_pastes_each_sock_grid_at_its_place():
     assert frame_heat([SockAnalysis(id="c", region=None)], shape_hw=(20, 30)) is None
 
 
-def _late_viewer_entities(viz, path, *, wait_s=4.0) -> set[str]:
-    """Entities a viewer that connects now receives: the rerun binary as a gRPC client, saving."""
-    import subprocess
-    from urllib.parse import unquote
-
-    from rerun.chunk import RrdReader
-
-    from daemon.node.viz import _rerun_executable, stop_process
-
-    grpc_url = unquote(viz.url.split("?url=", 1)[1])
-    client = subprocess.Popen([str(_rerun_executable()), grpc_url, "--save", str(path)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(wait_s)
-    finally:
-        stop_process(client)
-    return {str(c.entity_path) for c in RrdReader(path).stream()}
+def _late_viewer_entities(viz, path) -> set[str]:
+    return late_viewer_entities(viz.grpc_url, path)
 
 
 def test_serve_mode_keeps_history_for_a_viewer_that_connects_late(tmp_path):
@@ -162,3 +148,53 @@ def test_a_rerun_port_in_use_is_a_clear_error():
             cfg = parse_config({"rerun": {"mode": "serve", "grpc_port": 0, "web_port": 0, key: port}})
             with pytest.raises(VizError, match=f"Rerun {words} 127.0.0.1:{port} is in use.*--rerun off"):
                 Viz(cfg.rerun, cameras=["top"]).start()
+
+
+def test_the_robot_logs_its_work_cell_into_the_daemons_recording(tmp_path):
+    """The simulator's CellView joins the daemon's live recording (the ids its status gives), as a
+    real robot would; a late viewer gets the camera frames and the 3-D cell in one recording."""
+    from primitives import DEFAULT_WORKSPACE
+    from rerun.chunk import RrdReader
+
+    from daemon.node import viz as viz_module
+    from sim.cell import view as cell_view
+    from sim.cell.bullet import TABLE_HALF_EXTENTS_M, CameraSpec
+
+    assert cell_view.APPLICATION_ID == viz_module.APPLICATION_ID
+    cfg = parse_config({"rerun": {"mode": "serve", "grpc_port": 0, "web_port": 0, "max_rate_hz": 1000.0}})
+    viz = Viz(cfg.rerun, cameras=["top"]).start()
+    try:
+        stats = viz.stats()
+        assert stats["grpc_url"].startswith("rerun+http://127.0.0.1:") and stats["recording_id"]
+        daemon = Daemon(cfg, fake_perceiver(), FakeTransport(), viz=viz)
+        daemon.feed([("frame", "top", "image", rosmsg.encode_image(scene(width=320, height=240)))])
+        cell = cell_view.CellView(grpc_url=stats["grpc_url"], recording_id=stats["recording_id"])
+        cell.fixtures(table_half_extents_m=TABLE_HALF_EXTENTS_M, workspace=DEFAULT_WORKSPACE, camera_spec=CameraSpec())
+        cell.grippers({"left": (0.1, 0.2, 0.3)}, paths_m={"left": [(0, 0, 0.3), (0.1, 0.2, 0.3)]})
+        cell.close()
+        deadline = time.monotonic() + 10
+        while viz.stats()["logged"] < 1:
+            assert time.monotonic() < deadline, viz.stats()
+            time.sleep(0.02)
+        entities = _late_viewer_entities(viz, tmp_path / "late.rrd")
+        assert {"/world/table", "/world/dowel", "/world/bin", "/world/cameras/top", "/world/grippers/left",
+                "/world/grippers/left/path", "/cameras/top/image", "/legend"} <= entities, sorted(entities)
+        assert len(list(RrdReader(tmp_path / "late.rrd").recordings())) == 1
+    finally:
+        viz.close()
+
+
+def test_classification_text_and_short_labels():
+    from daemon.node.viz import short_label, sock_class, socks_markdown
+
+    base = {"landmarks": {"opening": {"confidence": 0.91}, "toe": None}, "inside_out_p": 0.9, "bunched_p": 0.1,
+            "size_mm": 241.0}
+    socks = [{**base, "id": "top-7-0", "inside_out": True, "mode": "sideways"},
+             {**base, "id": "top-7-1", "inside_out": False, "mode": "bunched"},
+             {**base, "id": "top-7-2", "inside_out": False, "mode": "heel_up"},
+             {**base, "id": "top-7-3", "inside_out": None, "mode": None}]
+    assert [sock_class(s) for s in socks] == ["inside out", "bunched", "flat", "unsure"]
+    assert short_label(socks[0]) == "0 inside out"
+    text = socks_markdown(7, socks)
+    assert text.startswith("**frame 7: 4 socks** — 1 inside out, 1 bunched, 1 flat, 1 unsure")
+    assert "| 2 | flat | heel_up | 0.90 | 0.10 | 241 | opening 0.91 |" in text

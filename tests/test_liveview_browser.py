@@ -1,16 +1,19 @@
-"""The live view in a real browser: the daemon's Rerun web viewer opened in headless Chromium.
+"""The live view in a real browser: a whole ``sockd run`` watched in headless Chromium.
 
-Starts ``sockd daemon`` with Rerun in ``serve`` mode, feeds it sock-world frames (``sim.world``) with
-``sockd replay``, opens the viewer URL in Debian's Chromium through Playwright, waits for the
-viewer, then asserts from the page:
+Starts ``sockd run`` (daemon with Rerun in ``serve`` mode on free loopback ports, and the
+simulator's default scenario, which also logs its 3-D work cell into the daemon's recording),
+opens the viewer URL the daemon prints in Debian's Chromium through Playwright, then asserts
+from the page:
 
 - the entities the viewer holds (``window._handle.save_recording()``, read back with
-  ``rerun.chunk.RrdReader``) include the camera image and its overlays;
-- the daemon's blueprint lays it out (``save_blueprint()``: the camera and timing views);
-- the camera view is drawn: the screenshot shows the frames' background colour over a large area
-  (Rerun's own UI has none of it).
+  ``rerun.chunk.RrdReader``) include the camera image and its overlays, the per-sock text, the
+  pairs and the simulator's work cell under ``world/``;
+- the daemon's blueprint lays it out (``save_blueprint()``: camera, text panels, work cell,
+  timings);
+- the camera view is drawn: the screenshot shows the camera image's background colour (the
+  median colour of the JPEG the viewer holds) over a large area (Rerun's own UI has none of it).
 
-The URL opened is the one the daemon prints. The screenshot is saved in
+The screenshot is written to ``docs/img/liveview.png`` (shown in the README) and
 ``test-results/liveview.png``. Skipped only where Chromium or Playwright is missing
 (``make browser-deps`` installs it).
 """
@@ -19,7 +22,7 @@ from __future__ import annotations
 
 import base64
 import re
-import socket
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -27,9 +30,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas import bag, rosmsg
-from schemas.camera import TOP_HEIGHT_M
-from tests.proc_helpers import REPO, free_port, sock_world_frames, sockd, stop
+from tests.proc_helpers import REPO, sockd, stop
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network]
 
@@ -38,89 +39,45 @@ CHROMIUM_FLAGS = ["--no-sandbox", "--disable-quic", "--no-first-run", "--disable
                   "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader",
                   "--use-angle=swiftshader"]
 RESULTS = REPO / "test-results"
+SCREENSHOT = REPO / "docs" / "img" / "liveview.png"
 CAMERA = "top"
-N_FRAMES = 6
-FRAME_SEED = 5
-PX_PER_MM = 1.0  # the socks' scale in the frames; the camera info gives the daemon the same
-#: entities the live view must show (daemon/node/viz.py documents the layout) ...
-EXPECTED_ENTITIES = {f"/cameras/{CAMERA}/image{suffix}" for suffix in
-                     ("", "/contours", "/model", "/landmarks", "/grasps")} | {f"/cameras/{CAMERA}/classification"}
+#: entities the live view must show (daemon/node/viz.py and sim/cell/view.py document them) ...
+EXPECTED_ENTITIES = ({f"/cameras/{CAMERA}/image{suffix}" for suffix in
+                      ("", "/contours", "/model", "/landmarks", "/grasps", "/pairs")}
+                     | {f"/cameras/{CAMERA}/classification", f"/cameras/{CAMERA}/pairing", "/legend",
+                        "/world/table", "/world/socks", "/world/dowel", f"/world/cameras/{CAMERA}",
+                        "/world/grippers/left"})
 #: ... and at least one entity under each of these
 EXPECTED_PREFIXES = (f"/cameras/{CAMERA}/image/masks", f"/timings/{CAMERA}/")
 #: (name, origin) of views in the daemon's blueprint (daemon.node.viz.blueprint)
-EXPECTED_VIEWS = {(f"camera {CAMERA}", f"cameras/{CAMERA}/image"), ("stage timings (ms)", "timings")}
+EXPECTED_VIEWS = {(f"camera {CAMERA}", f"cameras/{CAMERA}/image"), (f"{CAMERA} socks", f"cameras/{CAMERA}/classification"),
+                  ("work cell", "world"), ("legend", "legend"), ("stage timings (ms)", "timings")}
 VIEWER_LOAD_TIMEOUT_S = 120  # the 43 MB wasm under the software rasteriser: 10-45 s here
-ENTITY_TIMEOUT_S = 90
+ENTITY_TIMEOUT_S = 300  # the default scenario's first pair comes after ~1 minute here
 #: saving the page's recording stalls the viewer for seconds once it holds many frames: poll slowly
 ENTITY_POLL_S = 4
 DRAW_TIMEOUT_S = 120  # the viewer can lag the stream by 40 s on a loaded machine
 #: a pixel this close (max over channels) to the frames' background colour counts as camera image
 BACKGROUND_TOLERANCE = 20
-#: drawn, the 640x480 frame covers 10-45 % of the 1280x800 page (layout-dependent); not drawn, < 1 %
+#: drawn, the camera image covers ~20-40 % of the 1600x900 page (the cloth most of it); not drawn, < 1 %
 MIN_BACKGROUND_FRACTION = 0.05
 
 
-def _wait_port(port: int, *, timeout_s: float, proc: subprocess.Popen) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        if proc.poll() is not None:
-            pytest.fail(f"sockd daemon exited ({proc.returncode}) before serving the viewer")
-        assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout_s} s"
-        time.sleep(0.2)
-
-
-def _background_rgb(frames) -> np.ndarray:
-    """The frames' background colour: their median pixel (the socks cover well under half)."""
-    return np.median(np.concatenate([f.reshape(-1, 3) for f in frames]), axis=0)
-
-
-def _robot_bag(path: Path, frames) -> None:
-    """Sock-world frames as a ROS 2 camera would record them (Image + CameraInfo)."""
-    h, w = frames[0].shape[:2]
-    fx = PX_PER_MM * 1000.0 * TOP_HEIGHT_M  # px/mm on the table = fx / camera height in mm
-    k = np.array([[fx, 0, w / 2], [0, fx, h / 2], [0, 0, 1]])
-    t0 = 1_700_000_000_000_000_000
-    msgs = [("/camera/camera_info", rosmsg.CAMERA_INFO_TYPE, t0,
-             rosmsg.encode_camera_info(width_px=w, height_px=h, k=k, stamp_ns=t0))]
-    for i, rgb in enumerate(frames):
-        stamp = t0 + (i + 1) * 500_000_000
-        msgs.append(("/camera/image_raw", rosmsg.IMAGE_TYPE, stamp, rosmsg.encode_image(rgb, stamp_ns=stamp)))
-    bag.write_bag(path, msgs)
-
-
 @pytest.fixture
-def live_view(tmp_path):
-    """Start the daemon in Rerun serve mode and feed it; yields (viewer URL, source, stop_feed(),
-    background RGB).
-
-    ``stop_feed`` stops the frames, so that a software-rendered viewer that lags behind the live
-    stream catches up and draws the last frame.
-    """
-    grpc_port, web_port = free_port(), free_port()
-    frames, frames_source = sock_world_frames(N_FRAMES, px_per_mm=PX_PER_MM, seed=FRAME_SEED)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    config = tmp_path / "config.toml"
-    config.write_text(f'[network]\nlisten = ["{endpoint}"]\n'
-                      f'[rerun]\nmode = "serve"\ngrpc_port = {grpc_port}\nweb_port = {web_port}\n'
-                      'max_rate_hz = 5.0\n[inventory]\nenabled = false\n')
-    _robot_bag(tmp_path / "socks", frames)
-    log_path = tmp_path / "daemon.log"
-    feed = []
+def live_run(tmp_path):
+    """``sockd run`` with the live view, kept up after the scenario; yields the viewer URL."""
+    log_path = tmp_path / "run.log"
     with log_path.open("w") as log_file:
-        daemon = sockd("daemon", "--config", str(config), stdout=log_file, stderr=log_file)
+        proc = sockd("run", "--rerun", "serve", "--web-port", "0", "--grpc-port", "0", "--linger", "-1",
+                     "--run-dir", str(tmp_path / "run"), stdout=log_file, stderr=log_file)
     try:
-        url = _printed_viewer_url(log_path, timeout_s=60, proc=daemon)
-        _wait_port(web_port, timeout_s=30, proc=daemon)
-        feed.append(sockd("replay", str(tmp_path / "socks"), "--loop", "--rate", "1", "--connect", endpoint))
-        yield url, f"sockd daemon, frames from {frames_source}", lambda: [stop(p) for p in feed], \
-            _background_rgb(frames)
+        yield _printed_viewer_url(log_path, timeout_s=120, proc=proc)
     finally:
-        for proc in [*feed, daemon]:
-            if proc.poll() is None:
-                stop(proc)
+        proc.send_signal(signal.SIGINT)  # by its pid; it stops the daemon and the simulator
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            stop(proc)
 
 
 def _printed_viewer_url(log_path: Path, *, timeout_s: float, proc: subprocess.Popen) -> str:
@@ -131,9 +88,9 @@ def _printed_viewer_url(log_path: Path, *, timeout_s: float, proc: subprocess.Po
         if found:
             return found.group(0)
         if proc.poll() is not None:
-            pytest.fail(f"sockd daemon exited ({proc.returncode}):\n{log_path.read_text()[-3000:]}")
+            pytest.fail(f"sockd run exited ({proc.returncode}):\n{log_path.read_text()[-3000:]}")
         assert time.monotonic() < deadline, f"the daemon printed no viewer URL:\n{log_path.read_text()[-3000:]}"
-        time.sleep(0.2)
+        time.sleep(0.5)
 
 
 def _page_rrd(page, what: str, path: Path):
@@ -162,6 +119,27 @@ def _page_entities(page, path: Path) -> set[str]:
             return set()
         raise
     return {chunk.entity_path for chunk in reader.stream()}
+
+
+def _image_background(page, path: Path) -> np.ndarray | None:
+    """Median colour of the newest camera JPEG the page's viewer holds (None before one)."""
+    import cv2
+
+    reader = _page_rrd(page, "save_recording", path)
+    blob = None
+    for chunk in reader.stream():
+        if chunk.entity_path != f"/cameras/{CAMERA}/image":
+            continue
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if n.endswith(":blob")]
+        if names:
+            values = batch.column(names[0]).to_pylist()
+            blob = values[-1] if values and values[-1] else blob
+    if blob is None:
+        return None
+    data = bytes(blob[0]) if isinstance(blob, list) and blob and isinstance(blob[0], (bytes, list)) else bytes(blob)
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return None if bgr is None else np.median(bgr[..., ::-1].reshape(-1, 3), axis=0)
 
 
 def _has_all_entities(entities: set[str]) -> bool:
@@ -194,7 +172,7 @@ def _background_fraction(png: bytes, background_rgb: np.ndarray) -> float:
     return float((diff < BACKGROUND_TOLERANCE).mean())
 
 
-def test_live_view_draws_the_camera_and_overlays_in_chromium(live_view, tmp_path):
+def test_live_view_draws_the_camera_and_overlays_in_chromium(live_run, tmp_path):
     if not CHROMIUM.exists():
         pytest.skip(f"Chromium is not installed at {CHROMIUM}; `make browser-deps` installs it "
                     "(apt-get install chromium)")
@@ -202,14 +180,14 @@ def test_live_view_draws_the_camera_and_overlays_in_chromium(live_view, tmp_path
         from playwright.sync_api import sync_playwright
     except ImportError:
         pytest.skip("python playwright is not installed (it is pinned in requirements.lock)")
-    url, source, stop_feed, background_rgb = live_view
+    url, source = live_run, "sockd run (default scenario)"
     RESULTS.mkdir(exist_ok=True)
     t0 = time.monotonic()
     phases_s = {}
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page = browser.new_page(viewport={"width": 1600, "height": 900})
             errors = []
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             page.goto(url)
@@ -228,7 +206,8 @@ def test_live_view_draws_the_camera_and_overlays_in_chromium(live_view, tmp_path
             phases_s["entities_present"] = time.monotonic() - t0
             views = _blueprint_views(page, tmp_path / "blueprint.rbl")
             assert EXPECTED_VIEWS <= views, f"the viewer's blueprint has views {views}; expected {EXPECTED_VIEWS}"
-            stop_feed()
+            background_rgb = _image_background(page, tmp_path / "page.rrd")
+            assert background_rgb is not None, "the viewer holds no camera image"
             deadline = time.monotonic() + DRAW_TIMEOUT_S
             while True:  # the viewer decodes the JPEG frames asynchronously: wait until one shows
                 time.sleep(2)
@@ -245,5 +224,6 @@ def test_live_view_draws_the_camera_and_overlays_in_chromium(live_view, tmp_path
         f"the camera view is not drawn: only {fraction:.1%} of the screenshot shows the frames' "
         f"background colour ({source}); see {RESULTS / 'liveview.png'}")
     assert not errors, errors
+    SCREENSHOT.write_bytes(png)  # the README's picture, only when the view was drawn
     print(f"live view from {source}: entities {sorted(entities)}; background colour covers {fraction:.0%}; "
           + ", ".join(f"{k} after {v:.1f} s" for k, v in phases_s.items()))

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from tests.proc_helpers import (REPO, SocketWatch, finish, free_port, listening_sockets,
+from tests.proc_helpers import (REPO, SocketWatch, finish, free_port, late_viewer_entities, listening_sockets,
                                 parse_proc_net, process_tree, sockd, stop)
 
 pytestmark = pytest.mark.network
@@ -51,6 +51,14 @@ def test_the_watch_sees_a_listener_on_every_interface():
     assert any(p == port and ip == "0.0.0.0" for _, _, ip, p in SocketWatch.not_loopback(seen))
 
 
+def _late_entities(run_log: str, path) -> set[str]:
+    """Entities a viewer connecting now gets from the daemon whose live-view URL the log shows."""
+    import re
+    from urllib.parse import unquote
+
+    return late_viewer_entities(unquote(re.search(r"\?url=(\S+)", run_log).group(1)), path, wait_s=3.0)
+
+
 def _names(seen, word):
     return {(proto, ip, port) for name, proto, ip, port in seen if word in name}
 
@@ -60,13 +68,20 @@ def test_run_record_sim_and_replay_listen_on_loopback_only(tmp_path):
     log_path = tmp_path / "run.out"
     with log_path.open("w") as log_file:
         proc = sockd("run", "--record", "--rerun", "serve", "--web-port", "0", "--grpc-port", "0",
-                     "--scenario", str(SCENARIO), "--run-dir", str(tmp_path), stdout=log_file)
+                     "--linger", "6", "--scenario", str(SCENARIO), "--run-dir", str(tmp_path), stdout=log_file)
     watch = SocketWatch(proc.pid)
     try:
-        rc, err = finish(proc, timeout_s=300)
+        deadline = time.monotonic() + 300
+        while "the daemon stays up" not in log_path.read_text():
+            assert proc.poll() is None and time.monotonic() < deadline, log_path.read_text()[-3000:]
+            time.sleep(0.5)
+        # lingering after the scenario, the live view serves a viewer that only connects now
+        late = _late_entities(log_path.read_text(), tmp_path / "late.rrd")
+        rc, err = finish(proc, timeout_s=60)
     finally:
         seen = watch.stop()
     assert rc == 0, log_path.read_text()[-2000:] + err[-2000:]
+    assert {"/cameras/top/image", "/cameras/top/classification", "/world/table", "/world/socks"} <= late, late
     assert SocketWatch.not_loopback(seen) == [], sorted(seen)
     tcp_listeners = {name.split(" -m daemon.cli ")[-1].split()[0] if " -m daemon.cli " in name else name.split()[0]
                      for name, proto, _, _ in seen if proto.startswith("tcp")}

@@ -15,19 +15,30 @@ Entity paths (``<cam>`` is the camera name; the browser test and docs/ARCHITECTU
 
 =========================================  =====================================================
 ``cameras/<cam>/image``                     EncodedImage (JPEG) of the frame
-``cameras/<cam>/image/masks``               SegmentationImage, sock ``i`` is class ``i + 1`` (its
-                                            AnnotationContext labels classes with sock ids)
-``cameras/<cam>/image/contours``            LineStrips2D, one per sock, labelled with its id
+``cameras/<cam>/image/masks``               SegmentationImage, sock ``i`` is class ``i + 1``, coloured
+                                            by :func:`sock_class` (inside out / bunched / flat /
+                                            unsure), labelled with :func:`short_label`
+``cameras/<cam>/image/contours``            LineStrips2D, one per sock in its class colour, with
+                                            one short label (index and class)
 ``cameras/<cam>/image/model``               LineStrips2D, the fitted sock-model polygons
-``cameras/<cam>/image/landmarks``           Points2D opening/heel/toe, labelled
+``cameras/<cam>/image/landmarks``           Points2D opening/heel/toe markers (class ids
+                                            :data:`LANDMARK_IDS`, no text: see ``legend``)
 ``cameras/<cam>/image/approach``            Arrows2D, the approach direction at each landmark
-``cameras/<cam>/image/grasps``              Points2D, the grasp targets, labelled by primitive
-``cameras/<cam>/image/pairs``               LineStrips2D between the centroids of paired socks
+``cameras/<cam>/image/grasps``              Points2D, the grasp targets, coloured by primitive
+``cameras/<cam>/image/pairs``               LineStrips2D: each pair's two outlines and their link
+                                            in the pair's colour (cleared with each new frame)
 ``cameras/<cam>/image/responses``           RGBA Image (heat map) of the landmark-detector
                                             responses, one cell per grid cell, scaled onto the
                                             frame by a Transform3D (when detectors are loaded)
-``cameras/<cam>/classification``            TextLog, one line per sock (mode, inside-out, bunched)
+``cameras/<cam>/classification``            TextDocument (markdown): the frame's summary and one
+                                            table row per sock (class, mode, probabilities, size,
+                                            landmark confidences)
+``cameras/<cam>/pairing``                   TextDocument: the last pair reply, colour by colour
+``legend``                                  TextDocument (static): what colours and markers mean
 ``timings/<cam>/<stage>``                   Scalars, milliseconds per pipeline stage
+``world/...``                               the 3-D work cell, sent by the robot (the simulator
+                                            or a real one) into the same recording: see
+                                            ``docs/daemon.md#the-work-cell-in-3-d``
 =========================================  =====================================================
 
 Timelines: ``frame`` (sequence = the perception message's ``seq``) and ``capture`` (the
@@ -51,15 +62,23 @@ import numpy as np
 
 log = logging.getLogger("sockd.viz")
 
-MODE_COLORS = {
-    "sideways": (80, 200, 120),
-    "heel_up": (80, 160, 255),
-    "heel_down": (200, 120, 255),
+#: Rerun application id of the daemon's recording (a robot logging its work cell uses it too)
+APPLICATION_ID = "sockd"
+
+#: what the view colours a sock by: the daemon's verdict (see :func:`sock_class`)
+CLASS_COLORS = {
+    "inside out": (235, 70, 70),
     "bunched": (255, 170, 40),
-    None: (200, 200, 200),
+    "flat": (80, 200, 120),
+    "unsure": (175, 175, 175),
 }
-LANDMARK_COLORS = {"opening": (255, 60, 60), "heel": (60, 200, 255), "toe": (255, 230, 60)}
-PRIMITIVE_COLORS = {"flip": (255, 80, 200), "flatten": (255, 170, 40), "pick": (80, 255, 80)}
+LANDMARK_COLORS = {"opening": (255, 60, 200), "heel": (60, 200, 255), "toe": (255, 240, 60)}
+#: class ids of the landmark markers (their AnnotationContext names and colours them)
+LANDMARK_IDS = {"opening": 1, "heel": 2, "toe": 3}
+PRIMITIVE_COLORS = {"flip": (235, 70, 70), "flatten": (255, 170, 40), "pick": (80, 255, 80)}
+#: pair k is drawn in PAIR_COLORS[k % len]: both socks' outlines and the link between them
+PAIR_COLORS = ((64, 156, 255), (255, 105, 180), (0, 220, 220), (190, 120, 255), (255, 220, 0),
+               (120, 255, 120), (255, 140, 60), (255, 255, 255))
 #: above the camera image (Rerun's image default is -10); lines and points draw above both
 DRAW_ORDER_MASKS = 1.0
 DRAW_ORDER_RESPONSES = 2.0
@@ -172,16 +191,77 @@ def viewer_url(*, web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str
     return f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{grpc_port}/proxy', safe='')}"
 
 
+def sock_class(sock: dict) -> str:
+    """The class a sock is shown in: "inside out", "bunched", "flat" (rightside out, lying flat)
+    or "unsure" (the classifier abstained or the mode is unknown)."""
+    if sock["inside_out"] is True:
+        return "inside out"
+    if sock["mode"] == "bunched":
+        return "bunched"
+    if sock["mode"] is not None and sock["inside_out"] is False:
+        return "flat"
+    return "unsure"
+
+
+def short_label(sock: dict) -> str:
+    """One short label on the image: the sock's index in the frame and its class."""
+    return f"{sock['id'].rsplit('-', 1)[-1]} {sock_class(sock)}"
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def legend_markdown() -> str:
+    """What the colours and markers of the camera view mean (logged once, static)."""
+    rows = ["**Socks** (mask and outline): " + ", ".join(f"{name} `{_hex(c)}`" for name, c in CLASS_COLORS.items()),
+            "**Landmarks** (dots, arrow = approach direction): "
+            + ", ".join(f"{name} `{_hex(c)}`" for name, c in LANDMARK_COLORS.items()),
+            "**Grasp targets** (large dots): " + ", ".join(f"{p} `{_hex(c)}`" for p, c in PRIMITIVE_COLORS.items()),
+            "**Pairs**: both socks outlined and linked in the pair's own colour (see *pairs*).",
+            "White lines: the fitted sock model. The landmark-detector heat map (`image/responses`) is "
+            "hidden; switch it on in the blueprint panel."]
+    return "\n\n".join(rows)
+
+
+def socks_markdown(seq: int, socks: list[dict]) -> str:
+    """The frame's classification as text: a summary line and one table row per sock."""
+    counts = {name: 0 for name in CLASS_COLORS}
+    for s in socks:
+        counts[sock_class(s)] += 1
+    head = f"**frame {seq}: {len(socks)} socks** — " + ", ".join(f"{n} {name}" for name, n in counts.items() if n)
+    if not socks:
+        return head
+    lines = [head, "", "| # | class | mode | inside-out p | bunched p | size mm | landmarks (confidence) |",
+             "|---|---|---|---|---|---|---|"]
+    for s in socks:
+        marks = ", ".join(f"{name} {lm['confidence']:.2f}" for name, lm in (s["landmarks"] or {}).items()
+                          if lm is not None) or "none"
+        lines.append(f"| {s['id'].rsplit('-', 1)[-1]} | {sock_class(s)} | {s['mode'] or '?'} | "
+                     f"{_fmt(s['inside_out_p'])} | {_fmt(s['bunched_p'])} | {_fmt(s['size_mm'], '.0f')} | {marks} |")
+    return "\n".join(lines)
+
+
 def blueprint(cameras: list[str]):
-    """Layout: each camera's image with its overlays; timings and classification text beside."""
+    """Layout for a person: each camera's image with its overlays (large, left); beside it the
+    classification of the latest frame as text, the pairs, the legend, the 3-D work cell (what
+    the robot sends under ``world/``) and the stage timings."""
     import rerun.blueprint as rrb
 
-    views = [rrb.Spatial2DView(origin=f"cameras/{c}/image", name=f"camera {c}") for c in cameras]
-    side = [rrb.TimeSeriesView(origin="timings", name="stage timings (ms)")]
-    side += [rrb.TextLogView(origin=f"cameras/{c}/classification", name=f"{c} classification")
+    # the detector heat map glows around every sock: there to switch on when looking into a fit
+    views = [rrb.Spatial2DView(origin=f"cameras/{c}/image", name=f"camera {c}",
+                               overrides={f"cameras/{c}/image/responses": rrb.EntityBehavior(visible=False)})
              for c in cameras]
-    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*views), rrb.Vertical(*side), column_shares=[3, 1]),
-                         collapse_panels=True)
+    text = [rrb.TextDocumentView(origin=f"cameras/{c}/classification", name=f"{c} socks") for c in cameras]
+    text += [rrb.TextDocumentView(origin=f"cameras/{c}/pairing", name=f"{c} pairs") for c in cameras]
+    side = rrb.Vertical(rrb.Tabs(*text, rrb.TextDocumentView(origin="legend", name="legend")),
+                        rrb.Spatial3DView(origin="world", name="work cell"),
+                        rrb.TimeSeriesView(origin="timings", name="stage timings (ms)"),
+                        row_shares=[3, 3, 1])
+    # the capture timeline: the robot's work cell is logged on it (wall-clock time), not on "frame"
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*views), side, column_shares=[3, 2]),
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed", timeline="capture"))
 
 
 @dataclass
@@ -208,6 +288,8 @@ class Viz:
         self.config = config
         self.cameras = list(cameras)
         self.url: str | None = None
+        #: where other processes (the robot's 3-D work cell) log into this recording
+        self.grpc_url: str | None = None
         self._queue: queue.Queue = queue.Queue(maxsize=config.queue_size)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -229,7 +311,8 @@ class Viz:
         import rerun as rr
 
         cfg = self.config
-        self._rec = rr.RecordingStream("sockd", recording_id=self._recording_id)
+        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=self._recording_id)
+        self._recording_id = self._rec.get_recording_id()
         if cfg.mode == "serve":
             grpc_port, web_port = self._serve_ports()
             # the server keeps a bounded history, so a viewer that connects late still sees frames
@@ -242,6 +325,7 @@ class Viz:
             path.parent.mkdir(parents=True, exist_ok=True)
             sink = rr.FileSink(str(path))
         self._rec.set_sinks(sink, default_blueprint=blueprint(self.cameras))
+        self._rec.log("legend", rr.TextDocument(legend_markdown(), media_type=rr.MediaType.MARKDOWN), static=True)
         if cfg.mode == "serve":
             host = _local_host(cfg.bind_ip)
             try:
@@ -258,9 +342,11 @@ class Viz:
                 self._rec = None
                 raise
             self.url = viewer_url(web_port=web_port, grpc_port=grpc_port, host=host)
+            self.grpc_url = f"rerun+http://{host}:{grpc_port}/proxy"
             print(f"sockd: Rerun live view at {self.url}", flush=True)
             log.info("Rerun web viewer: %s (history kept: %s)", self.url, cfg.server_memory_limit)
         elif cfg.mode == "connect":
+            self.grpc_url = cfg.connect_url
             log.info("Rerun: streaming to %s", cfg.connect_url)
         else:
             log.info("Rerun: saving to %s", cfg.rrd_path)
@@ -301,23 +387,32 @@ class Viz:
         return True
 
     def log_pairs(self, *, camera: str, seq: int, socks: list[dict], pairs: list[dict]) -> None:
-        """Draw links between paired socks (called when a pair request is answered)."""
+        """Draw each pair in its own colour (both outlines and a link between their centroids)
+        and list the pairs as text (called when a pair request is answered)."""
         if self._thread is None or self._rec is None:
             return
         import rerun as rr
 
-        centroid = {s["id"]: s["centroid_px"] for s in socks}
-        strips = [[centroid[a], centroid[b]] for p in pairs for a, b in [p["sock_ids"]]
-                  if a in centroid and b in centroid]
-        self._rec.set_time("frame", sequence=seq)
-        self._rec.log(f"cameras/{camera}/image/pairs",
-                      rr.LineStrips2D(strips, radii=3.0, colors=(255, 255, 255),
-                                      labels=[f"{p['sock_ids'][0]} + {p['sock_ids'][1]}" for p in pairs
-                                              if p["sock_ids"][0] in centroid and p["sock_ids"][1] in centroid]))
+        by_id = {s["id"]: s for s in socks}
+        shown = [p for p in pairs if all(i in by_id for i in p["sock_ids"])]
+        strips, colors, lines = [], [], [f"**frame {seq}: {len(shown)} pairs**", ""]
+        for k, p in enumerate(shown):
+            color = PAIR_COLORS[k % len(PAIR_COLORS)]
+            a, b = (by_id[i] for i in p["sock_ids"])
+            strips += [a["contour_px"] + a["contour_px"][:1], b["contour_px"] + b["contour_px"][:1],
+                       [a["centroid_px"], b["centroid_px"]]]
+            colors += [color] * 3
+            conf = "" if p.get("confidence") is None else f", confidence {p['confidence']:.2f}"
+            lines.append(f"- pair {k + 1} `{_hex(color)}`: socks {short_label(a)} + {short_label(b)}{conf}")
+        self._rec.set_time("frame", sequence=seq)  # per thread: the logging thread keeps its own
+        self._rec.log(f"cameras/{camera}/image/pairs", rr.LineStrips2D(strips, radii=3.0, colors=colors))
+        self._rec.log(f"cameras/{camera}/pairing", rr.TextDocument("\n".join(lines),
+                                                                   media_type=rr.MediaType.MARKDOWN))
 
     def stats(self) -> dict:
         return {"mode": self.config.mode, "logged": self.logged, "dropped": self.dropped,
-                "errors": self.errors, "url": self.url}
+                "errors": self.errors, "url": self.url, "grpc_url": self.grpc_url,
+                "recording_id": self._recording_id if self._rec is not None else None}
 
     def close(self, *, timeout_s: float = 1.0) -> None:
         """Stop the thread and flush (finishes the .rrd file)."""
@@ -362,9 +457,13 @@ class Viz:
         rec.log(base, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
         socks = msg["socks"]
         analyses = getattr(item.result, "analyses", [])
-        colors = [MODE_COLORS.get(s["mode"], MODE_COLORS[None]) for s in socks]
+        colors = [CLASS_COLORS[sock_class(s)] for s in socks]
+        # one short label per sock, on its outline; the details are in the text panel
         rec.log(f"{base}/contours", rr.LineStrips2D([s["contour_px"] + s["contour_px"][:1] for s in socks],
-                                                    radii=1.5, colors=colors, labels=[s["id"] for s in socks]))
+                                                    radii=1.5, colors=colors, labels=[short_label(s) for s in socks],
+                                                    show_labels=True))
+        # last frame's pair links belong to other socks' ids: cleared with every new frame
+        rec.log(f"{base}/pairs", rr.Clear(recursive=False))
         # masks: one full-size label image (sock i is class i + 1, 0 transparent); the .rrd and
         # the gRPC stream compress it to a few KB. Explicit draw orders: images of equal draw
         # order z-fight in the viewer
@@ -377,27 +476,29 @@ class Viz:
                 crop[a.region.mask[y0:y1, x0:x1]] = i + 1
             rec.log(f"{base}/masks", rr.AnnotationContext(
                 [rr.AnnotationInfo(id=0, label="table", color=(0, 0, 0, 0))]
-                + [rr.AnnotationInfo(id=i + 1, label=s["id"], color=MODE_COLORS.get(s["mode"], MODE_COLORS[None]))
+                + [rr.AnnotationInfo(id=i + 1, label=short_label(s), color=CLASS_COLORS[sock_class(s)])
                    for i, s in enumerate(socks[:254])]))
             rec.log(f"{base}/masks", rr.SegmentationImage(labels, opacity=0.35, draw_order=DRAW_ORDER_MASKS))
         polys = [np.asarray(a.fit.polygon_px).tolist() for a in analyses
                  if a.fit is not None and a.fit.ok and a.fit.polygon_px is not None]
         rec.log(f"{base}/model", rr.LineStrips2D([p + p[:1] for p in polys], radii=1.0, colors=(255, 255, 255)))
-        pts, labels, lcolors, vectors = [], [], [], []
+        pts, ids, lcolors, vectors = [], [], [], []
         for s in socks:
             for name, lm in (s["landmarks"] or {}).items():
                 if lm is None:
                     continue
                 pts.append(lm["px"])
-                labels.append(f"{name} {lm['confidence']:.2f}")
+                ids.append(LANDMARK_IDS.get(name, 0))
                 lcolors.append(LANDMARK_COLORS.get(name, (255, 255, 255)))
                 vectors.append([40.0 * math.cos(lm["theta_rad"]), -40.0 * math.sin(lm["theta_rad"])])
-        rec.log(f"{base}/landmarks", rr.Points2D(pts, radii=6.0, colors=lcolors, labels=labels))
+        # markers without text: the annotation context names them (hover) and the legend explains
+        rec.log(f"{base}/landmarks", rr.Points2D(pts, radii=6.0, colors=lcolors, class_ids=ids, show_labels=False))
         rec.log(f"{base}/approach", rr.Arrows2D(vectors=vectors, origins=pts, colors=lcolors))
         targets = item.grasps["targets"]
         rec.log(f"{base}/grasps", rr.Points2D([t["px"] for t in targets], radii=10.0,
                                               colors=[PRIMITIVE_COLORS[t["primitive"]] for t in targets],
-                                              labels=[f"{t['primitive']} {t['sock_id']}" for t in targets]))
+                                              labels=[f"{t['primitive']} {t['sock_id'].rsplit('-', 1)[-1]}"
+                                                      for t in targets], show_labels=False))
         heat = frame_heat(analyses, shape_hw=item.rgb.shape[:2])
         if heat is not None:
             values, cell = heat
@@ -408,14 +509,8 @@ class Viz:
             # the viewer honours per-pixel alpha only for an opacity below 1 (checked in Chromium)
             rec.log(f"{base}/responses", rr.Image(rgba, opacity=0.8, draw_order=DRAW_ORDER_RESPONSES),
                     rr.Transform3D(scale=[cell, cell, 1.0]))
-        lines = []
-        for s in socks:
-            io = "unknown" if s["inside_out"] is None else ("inside-out" if s["inside_out"] else "right side out")
-            lines.append(f"{s['id']}: {s['mode'] or 'unknown mode'}, {io}"
-                         f" (p={_fmt(s['inside_out_p'])}), bunched p={_fmt(s['bunched_p'])},"
-                         f" size {_fmt(s['size_mm'], '.0f')} mm")
-        rec.log(f"cameras/{cam}/classification",
-                rr.TextLog(f"frame {item.seq}: {len(socks)} socks\n" + "\n".join(lines), level="INFO"))
+        rec.log(f"cameras/{cam}/classification", rr.TextDocument(socks_markdown(item.seq, socks),
+                                                                 media_type=rr.MediaType.MARKDOWN))
         for stage, ms in msg["timings_ms"].items():
             rec.log(f"timings/{cam}/{stage}", rr.Scalars(float(ms)))
 
