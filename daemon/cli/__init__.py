@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import sys
 
 #: subcommand name -> module implementing it
 SUBCOMMANDS: dict[str, str] = {
