@@ -18,9 +18,10 @@ class RecordingInventory(FakeInventory):
     """Keeps the signatures too, so inline and threaded records can be compared exactly."""
 
     def add(self, signature, **kw):
-        super().add(signature, **kw)
+        sighting = super().add(signature, **kw)
         self.added[-1]["signature"] = np.asarray(signature).copy()
         self.added[-1]["thread"] = threading.current_thread().name
+        return sighting
 
 
 def daemon_with(inventory, *, signature=None, add_interval_s=0.0, lazy=True):

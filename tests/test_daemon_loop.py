@@ -8,6 +8,7 @@ import pytest
 
 from daemon.node.config import parse_config
 from daemon.node.handlers import suitability
+from daemon.node.inventory import Sighting
 from daemon.node.messages import grasp_message
 from daemon.node.service import Daemon
 from schemas import net, rosmsg, wire
@@ -33,6 +34,7 @@ class FakeInventory:
             seen_s=None, mode=None, scale_calibrated=None):
         self.added.append({"camera": camera, "table_m": table_m, "inside_out": inside_out, "bunched": bunched,
                            "seen_s": seen_s, "mode": mode, "scale_calibrated": scale_calibrated})
+        return Sighting(len(self.added), True, "new")
 
     def list_socks(self, *, waiting_only=False):
         return []

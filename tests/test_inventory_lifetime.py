@@ -112,7 +112,11 @@ def test_the_robot_reports_a_binned_pair_and_the_inventory_marks_it_gone(tmp_pat
         (reply,) = daemon.feed([request(net.INVENTORY_GONE_KEY, {"sock_ids": ids[:2] + ["top-99-0"]})])
         body = reply.json()
         wire.validate("reply_inventory_gone", body)
-        assert len(body["gone"]) == 2 and body["not_found"] == ["top-99-0"]
+        # the entries their own sightings went to, not merely the nearest ones
+        assert body["gone"] == [daemon.recent_sock("top", i)[1] for i in ids[:2]]
+        assert body["not_found"] == ["top-99-0"]
+        (again,) = daemon.feed([request(net.INVENTORY_GONE_KEY, {"sock_ids": ids[:1]})])
+        assert again.json()["gone"] == [] and again.json()["not_found"] == ids[:1]  # already gone
         assert len(inv) == 1 and len(inv.list_socks(include_gone=True)) == 3
         assert {r.gone_reason for r in inv.list_socks(include_gone=True) if r.gone_s} == {"binned"}
         (status,) = daemon.feed([request(net.REQUEST_STATUS_KEY)])

@@ -138,8 +138,8 @@ def request_inventory_clear(daemon, body: dict) -> dict:
 
 
 def request_inventory_gone(daemon, body: dict) -> dict:
-    """The robot says these socks left the table: each perception id is placed from the camera's
-    recent frames and its inventory entry there is marked gone."""
+    """The robot says these socks left the table: each perception id's inventory entry (the one
+    its sighting went to; else the entry at its place in a recent frame) is marked gone."""
     fields(body, {"camera": (str,), "sock_ids": (list,), "reason": (str,)})
     inv = _require_inventory(daemon)
     camera = daemon.camera_name(body)
@@ -148,16 +148,25 @@ def request_inventory_gone(daemon, body: dict) -> dict:
         raise RequestError("E_BAD_REQUEST", "sock_ids must be a non-empty list of perception sock ids")
     gone, not_found = [], []
     for sid in ids:
-        sock = daemon.recent_sock(camera, sid)
-        table = None if sock is None or sock["centroid_table_m"] is None else sock["centroid_table_m"][:2]
-        entry = None if sock is None else inv.find(camera=camera, table_m=table, px=sock["centroid_px"])
-        if entry is None or entry in gone:
-            not_found.append(sid)
-        else:
+        sock, entry = daemon.recent_sock(camera, sid)
+        if entry is None and sock is not None:
+            table = None if sock["centroid_table_m"] is None else sock["centroid_table_m"][:2]
+            entry = inv.find(camera=camera, table_m=table, px=sock["centroid_px"])
+        if entry is not None and entry not in gone and _on_table(inv, entry):
             gone.append(entry)
+        else:
+            not_found.append(sid)
     if gone:
         inv.mark_gone(gone, reason=body.get("reason") or "binned")
     return {"request": "inventory/gone", "gone": gone, "not_found": not_found}
+
+
+def _on_table(inv, entry: int) -> bool:
+    try:
+        inv.get(entry)
+    except KeyError:  # already gone
+        return False
+    return True
 
 
 #: request key -> handler

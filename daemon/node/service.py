@@ -119,6 +119,8 @@ class CameraState:
     #: perception sock entries of recent frames by id (bounded), to place the socks a robot
     #: reports gone (``handlers.request_inventory_gone``)
     recent_socks: OrderedDict = field(default_factory=OrderedDict)
+    #: perception sock id -> the inventory entry its sighting went to (bounded like recent_socks)
+    entry_of: OrderedDict = field(default_factory=OrderedDict)
     #: inventory id -> (table xy where a flip plan lays the sock, plan time): its next sighting
     #: there is that sock, though it lies elsewhere and shows its other face now
     moving: dict = field(default_factory=dict)
@@ -416,13 +418,18 @@ class Daemon:
             try:
                 # seen when the frame arrived, however long the inventory thread took to get here
                 moved = self.moved_entry(camera, table) if self.cameras[camera].moving else None
-                self.inventory.add(a.signature, camera=camera, px=s["centroid_px"],
+                sighting = self.inventory.add(a.signature, camera=camera, px=s["centroid_px"],
                                    table_m=None if table is None else table[:2],
                                    inside_out=s["inside_out"], bunched=s["mode"] == "bunched" if s["mode"] else None,
                                    flat=None if s["mode"] is None else s["mode"] != "bunched",
                                    seen_s=message["received_ns"] / 1e9, mode=s["mode"],
                                    scale_calibrated=bool(message["calibrated"]),
                                    **({} if moved is None else {"sock_id": moved}))
+                with self._lock:
+                    entries = self.cameras[camera].entry_of
+                    entries[a.id] = sighting.sock_id
+                    while len(entries) > RECENT_SOCKS:
+                        entries.popitem(last=False)
             except ValueError as exc:
                 # e.g. a signature of another length than the inventory's: say so, keep going
                 self.bad_input(camera, "E_INVENTORY", f"sock {a.id} not stored: {exc}")
@@ -477,10 +484,12 @@ class Daemon:
             raise RequestError("E_UNKNOWN_CAMERA", f"no camera {name!r}; configured: {sorted(self.cameras)}")
         return name
 
-    def recent_sock(self, camera: str, sock_id: str) -> dict | None:
-        """A perception sock entry of one of the camera's recent frames, by id."""
+    def recent_sock(self, camera: str, sock_id: str) -> tuple[dict | None, int | None]:
+        """A perception sock entry of one of the camera's recent frames, by id, and the inventory
+        entry its sighting went to (None when that frame was not recorded)."""
         with self._lock:
-            return self.cameras[camera].recent_socks.get(sock_id)
+            state = self.cameras[camera]
+            return state.recent_socks.get(sock_id), state.entry_of.get(sock_id)
 
     def expect_move(self, camera: str, sock: dict, plan) -> None:
         """Remember where a flip lays the sock's inventory entry (between where its opening and
