@@ -32,7 +32,9 @@ import pytest
 
 from tests.proc_helpers import REPO, sockd, stop
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network]
+# the whole default scenario up to its first pair, then the viewer catching up under a software
+# rasteriser: 3-6 minutes on the 2-core machine
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network, pytest.mark.timeout(600)]
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -53,10 +55,15 @@ EXPECTED_PREFIXES = (f"/cameras/{CAMERA}/image/masks", f"/timings/{CAMERA}/")
 EXPECTED_VIEWS = {(f"camera {CAMERA}", f"cameras/{CAMERA}/image"), (f"{CAMERA} socks", f"cameras/{CAMERA}/classification"),
                   ("work cell", "world"), ("legend", "legend"), ("stage timings (ms)", "timings")}
 VIEWER_LOAD_TIMEOUT_S = 120  # the 43 MB wasm under the software rasteriser: 10-45 s here
+#: the default scenario's first pair is its 9th action (3 flattens and 5 flips before it)
+MAX_ACTIONS = 9
 ENTITY_TIMEOUT_S = 300  # the default scenario's first pair comes after ~1 minute here
 #: saving the page's recording stalls the viewer for seconds once it holds many frames: poll slowly
 ENTITY_POLL_S = 4
-DRAW_TIMEOUT_S = 120  # the viewer can lag the stream by 40 s on a loaded machine
+DRAW_TIMEOUT_S = 180  # the viewer lags the stream by a minute or more on a loaded machine
+SETTLE_S = 6
+#: mean absolute difference (grey levels) below which two screenshots show the same picture
+SAME_PICTURE_MEAN_DIFF = 0.5
 #: a pixel this close (max over channels) to the frames' background colour counts as camera image
 BACKGROUND_TOLERANCE = 20
 #: drawn, the camera image covers ~20-40 % of the 1600x900 page (the cloth most of it); not drawn, < 1 %
@@ -68,8 +75,10 @@ def live_run(tmp_path):
     """``sockd run`` with the live view, kept up after the scenario; yields the viewer URL."""
     log_path = tmp_path / "run.log"
     with log_path.open("w") as log_file:
+        # up to the first pair: all 13 socks still lie on the table, the pairs drawn over them
         proc = sockd("run", "--rerun", "serve", "--web-port", "0", "--grpc-port", "0", "--linger", "-1",
-                     "--run-dir", str(tmp_path / "run"), stdout=log_file, stderr=log_file)
+                     "--max-actions", str(MAX_ACTIONS), "--run-dir", str(tmp_path / "run"),
+                     stdout=log_file, stderr=log_file)
     try:
         yield _printed_viewer_url(log_path, timeout_s=120, proc=proc)
     finally:
@@ -114,11 +123,15 @@ def _page_entities(page, path: Path) -> set[str]:
 
     try:
         reader = _page_rrd(page, "save_recording", path)
+        return {chunk.entity_path for chunk in reader.stream()}
     except PlaywrightError as exc:
         if "No active recording" in str(exc):
             return set()
         raise
-    return {chunk.entity_path for chunk in reader.stream()}
+    except ValueError as exc:  # the viewer has the blueprint but no recording data yet
+        if "No recording store" in str(exc):
+            return set()
+        raise
 
 
 def _image_background(page, path: Path) -> np.ndarray | None:
@@ -161,6 +174,13 @@ def _blueprint_views(page, path: Path) -> set[tuple[str, str]]:
             for name, origin in zip(names, batch.column("ViewBlueprint:space_origin").to_pylist()):
                 views.add(((name or [""])[0], (origin or [""])[0]))
     return views
+
+
+def _same_picture(a: bytes, b: bytes) -> bool:
+    import cv2
+
+    x, y = (cv2.imdecode(np.frombuffer(p, np.uint8), cv2.IMREAD_COLOR).astype(np.int16) for p in (a, b))
+    return x.shape == y.shape and float(np.abs(x - y).mean()) < SAME_PICTURE_MEAN_DIFF
 
 
 def _background_fraction(png: bytes, background_rgb: np.ndarray) -> float:
@@ -209,12 +229,17 @@ def test_live_view_draws_the_camera_and_overlays_in_chromium(live_run, tmp_path)
             background_rgb = _image_background(page, tmp_path / "page.rrd")
             assert background_rgb is not None, "the viewer holds no camera image"
             deadline = time.monotonic() + DRAW_TIMEOUT_S
-            while True:  # the viewer decodes the JPEG frames asynchronously: wait until one shows
-                time.sleep(2)
+            previous = None
+            while True:
+                # the viewer decodes the JPEG frames asynchronously and catches up on the history:
+                # wait until the image shows and two screenshots a few seconds apart agree
+                time.sleep(SETTLE_S)
                 png = page.screenshot()
                 fraction = _background_fraction(png, background_rgb)
-                if fraction > MIN_BACKGROUND_FRACTION or time.monotonic() > deadline:
+                settled = previous is not None and _same_picture(png, previous)
+                if (fraction > MIN_BACKGROUND_FRACTION and settled) or time.monotonic() > deadline:
                     break
+                previous = png
             phases_s["image_drawn"] = time.monotonic() - t0
             (RESULTS / "liveview.png").write_bytes(png)
             assert not page.evaluate("window._handle.has_panicked()")

@@ -8,6 +8,7 @@ router (which must listen nowhere). Every process is started and stopped by its 
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -47,7 +48,7 @@ def test_the_watch_sees_a_listener_on_every_interface():
         s.bind(("0.0.0.0", 0))
         s.listen()
         port = s.getsockname()[1]
-        seen = listening_sockets(process_tree(__import__("os").getpid()))
+        seen = listening_sockets(process_tree(os.getpid()))
     assert any(p == port and ip == "0.0.0.0" for _, _, ip, p in SocketWatch.not_loopback(seen))
 
 

@@ -67,7 +67,8 @@ def request_pair(daemon, body: dict) -> dict:
                 "all_pairs": [[p.sock_a, p.sock_b] for p in inv.matches()]}
     pairs, strays = pair_socks(ids, signatures, method=method, modes=modes)
     if daemon.viz is not None:
-        daemon.viz.log_pairs(camera=camera, seq=message["seq"], socks=message["socks"], pairs=pairs)
+        daemon.viz.log_pairs(camera=camera, seq=message["seq"], stamp_ns=message["stamp_ns"],
+                             socks=message["socks"], pairs=pairs)
     return {"request": "pair", "scope": scope, **origin, "method": method, "pairs": pairs, "strays": strays}
 
 

@@ -386,7 +386,7 @@ class Viz:
             self._last_submit_s = now
         return True
 
-    def log_pairs(self, *, camera: str, seq: int, socks: list[dict], pairs: list[dict]) -> None:
+    def log_pairs(self, *, camera: str, seq: int, stamp_ns: int, socks: list[dict], pairs: list[dict]) -> None:
         """Draw each pair in its own colour (both outlines and a link between their centroids)
         and list the pairs as text (called when a pair request is answered)."""
         if self._thread is None or self._rec is None:
@@ -404,7 +404,9 @@ class Viz:
             colors += [color] * 3
             conf = "" if p.get("confidence") is None else f", confidence {p['confidence']:.2f}"
             lines.append(f"- pair {k + 1} `{_hex(color)}`: socks {short_label(a)} + {short_label(b)}{conf}")
-        self._rec.set_time("frame", sequence=seq)  # per thread: the logging thread keeps its own
+        # on both timelines of that frame (per thread: the logging thread keeps its own)
+        self._rec.set_time("frame", sequence=seq)
+        self._rec.set_time("capture", timestamp=stamp_ns / 1e9)
         self._rec.log(f"cameras/{camera}/image/pairs", rr.LineStrips2D(strips, radii=3.0, colors=colors))
         self._rec.log(f"cameras/{camera}/pairing", rr.TextDocument("\n".join(lines),
                                                                    media_type=rr.MediaType.MARKDOWN))
