@@ -13,14 +13,16 @@ from the page:
 - the camera view is drawn: the screenshot shows the camera image's background colour (the
   median colour of the JPEG the viewer holds) over a large area (Rerun's own UI has none of it).
 
-The screenshot is written to ``docs/img/liveview.png`` (shown in the README) and
-``test-results/liveview.png``. Skipped only where Chromium or Playwright is missing
+The screenshot is written to ``test-results/liveview.png``, and with ``SOCKD_UPDATE_SCREENSHOTS=1``
+also to ``docs/img/liveview.png`` (the README's picture; so that ``make test`` leaves the tree
+clean). Skipped only where Chromium or Playwright is missing
 (``make browser-deps`` installs it).
 """
 
 from __future__ import annotations
 
 import base64
+import os
 import re
 import signal
 import subprocess
@@ -249,6 +251,7 @@ def test_live_view_draws_the_camera_and_overlays_in_chromium(live_run, tmp_path)
         f"the camera view is not drawn: only {fraction:.1%} of the screenshot shows the frames' "
         f"background colour ({source}); see {RESULTS / 'liveview.png'}")
     assert not errors, errors
-    SCREENSHOT.write_bytes(png)  # the README's picture, only when the view was drawn
+    if os.environ.get("SOCKD_UPDATE_SCREENSHOTS") == "1":
+        SCREENSHOT.write_bytes(png)  # the README's picture, only when the view was drawn
     print(f"live view from {source}: entities {sorted(entities)}; background colour covers {fraction:.0%}; "
           + ", ".join(f"{k} after {v:.1f} s" for k, v in phases_s.items()))
