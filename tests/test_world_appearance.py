@@ -151,3 +151,36 @@ def test_outside_texture_is_plausible_against_real_knit():
         to_real_in.append(np.mean([chi2(ins, r) for r in real]))
     assert np.mean(to_real_out) < 2.0 * real_spread
     assert np.mean(to_real_out) < np.mean(to_real_in)
+
+
+def test_wear_fades_thins_and_pills_only_the_outside():
+    from sim.world.appearance import apply_wear
+    from sim.world.specs import NO_WEAR, SockWear
+    n = 4000
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 200, n).astype(np.float32)
+    t = rng.uniform(-40, 40, n).astype(np.float32)
+    rgb = np.tile(np.array([[0.1, 0.15, 0.6]], np.float32), (n, 1))      # a saturated dark blue
+    tex = (1.0 + 0.3 * np.sin(s * 7)).astype(np.float32)
+    inside = np.zeros(n, bool)
+    inside[: n // 2] = True
+    rubbed = np.ones(n, np.float32)
+    same = apply_wear(NO_WEAR, rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed, inside=inside, texture_seed=1)
+    assert np.array_equal(same[0], rgb) and np.array_equal(same[1], tex)
+    faded, _ = apply_wear(SockWear(fade=0.5), rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed,
+                          inside=inside, texture_seed=1)
+    assert faded[:, 2].max() < 0.6 and faded[:, 0].min() > 0.1          # duller and lighter
+    assert np.ptp(faded[0]) < np.ptp(rgb[0])                             # less saturated
+    _, thin_tex = apply_wear(SockWear(thinning=1.0), rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed,
+                             inside=inside, texture_seed=1)
+    assert thin_tex.std() < 0.5 * tex.std()                              # flattened stitches
+    pilled, pill_tex = apply_wear(SockWear(pilling=1.0), rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed,
+                                  inside=inside, texture_seed=1)
+    changed = np.abs(pilled - rgb).max(axis=1) > 1e-6
+    assert not changed[inside].any() and 0.05 < changed[~inside].mean() < 0.6
+    again = apply_wear(SockWear(pilling=1.0), rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed,
+                       inside=inside, texture_seed=1)[0]
+    assert np.array_equal(again, pilled)                                 # pills sit still
+    other = apply_wear(SockWear(pilling=1.0), rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed,
+                       inside=inside, texture_seed=2)[0]
+    assert not np.array_equal(other, pilled)                             # each sock its own

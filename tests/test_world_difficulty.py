@@ -11,7 +11,10 @@ from sim.world.dataset import _render_fitting
 KNOBS = [f.name for f in dataclasses.fields(WorldDifficulty)]
 SPEC_KNOBS = {"stitch_wale_mm", "stitch_scale_spread", "course_to_wale", "mate_length_sd_mm",
               "mate_colour_sd", "mate_pattern_shift_mm", "plain_share", "plain_hard_share",
-              "plain_colour_sd", "contrast_parts_share", "heather_share", "logo_share"}
+              "plain_colour_sd", "contrast_parts_share", "heather_share", "logo_share",
+              "worn_share", "fade_max", "pilling_max", "thinning_max", "mate_wear_sd",
+              "mate_stretch_sd", "mirrored_print_share", "multipack_share", "multipack_pairs",
+              "lookalike_share", "lookalike_size_share", "lookalike_size_step"}
 
 
 def _changed(name: str):
@@ -22,6 +25,10 @@ def _changed(name: str):
         return (-0.5, 0.5)
     if name == "bunched_looseness":
         return (0.5, 0.5) if value != (0.5, 0.5) else (0.0, 0.2)
+    if name == "multipack_pairs":
+        return (3, 5)
+    if name == "lookalike_size_step":
+        return (0.15, 0.2)
     if name == "bunched_share_spread":
         return 0.3 if value < 0.2 else 0.05
     if isinstance(value, tuple):
@@ -88,3 +95,12 @@ def test_bunched_knobs_are_validated():
         WorldDifficulty(bunched_inside_share=0.5, bunched_share_spread=0.6)
     with pytest.raises(ValueError, match="bunched_looseness"):
         WorldDifficulty(bunched_looseness=(0.2, 1.5))
+
+
+def test_multipack_and_lookalike_knobs_are_validated():
+    with pytest.raises(ValueError, match="multipack_pairs"):
+        WorldDifficulty(multipack_pairs=(1, 3))
+    with pytest.raises(ValueError, match="lookalike_size_step"):
+        WorldDifficulty(lookalike_size_step=(0.0, 0.1))
+    with pytest.raises(ValueError, match="fade_max"):
+        WorldDifficulty(fade_max=1.5)

@@ -22,7 +22,7 @@ import numpy as np
 
 from sim.world import labels as L
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
-from sim.world.specs import Design, SockShape
+from sim.world.specs import NO_WEAR, Design, SockShape, SockWear
 
 _FUZZ_SAMPLES = 1
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
@@ -59,7 +59,8 @@ def design_colour(design: Design, shape: SockShape, s_mm: np.ndarray, t_mm: np.n
     slot : (N,) int8, which yarn: 0 base, k >= 1 the k-th accent, -1 a contrasting part.
     """
     s = np.asarray(s_mm, dtype=np.float32) + np.float32(design.offset_s_mm)
-    t = np.asarray(t_mm, dtype=np.float32) + np.float32(design.offset_t_mm)
+    t = np.asarray(t_mm, dtype=np.float32)
+    t = (-t if design.mirrored else t) + np.float32(design.offset_t_mm)
     n = s.shape[0]
     slot = np.zeros(n, dtype=np.int8)
     period = np.float32(design.period_mm)
@@ -235,8 +236,9 @@ def sole_weight(shape: SockShape, mode: str, s_mm: np.ndarray, t_mm: np.ndarray)
 
 def shade_sock(design: Design, shape: SockShape, *, mode: str, s_mm: np.ndarray, t_mm: np.ndarray,
                inside: np.ndarray, part: np.ndarray, texture_seed: int, rng: np.random.Generator,
-               px_per_mm: float, difficulty: WorldDifficulty = DEFAULT_DIFFICULTY) -> np.ndarray:
-    """Colour of the visible sock points: design x micro-texture, per face and part.
+               px_per_mm: float, difficulty: WorldDifficulty = DEFAULT_DIFFICULTY,
+               wear: SockWear = NO_WEAR) -> np.ndarray:
+    """Colour of the visible sock points: design x micro-texture, per face and part, worn.
 
     Parameters
     ----------
@@ -251,6 +253,8 @@ def shade_sock(design: Design, shape: SockShape, *, mode: str, s_mm: np.ndarray,
     difficulty : knobs ``texture_contrast``, ``inside_outside_contrast``, ``inside_dullness``,
         ``inside_fuzz_mm``, ``fuzz_strength``, ``inside_fuzz_factor``, ``float_share``,
         ``terry_strength``.
+    wear : what wearing did to the sock (:class:`~sim.world.specs.SockWear`): faded dye, pills on
+        the outside, thinned heel, toe and sole (:func:`apply_wear`).
 
     Returns
     -------
@@ -336,6 +340,10 @@ def shade_sock(design: Design, shape: SockShape, *, mode: str, s_mm: np.ndarray,
         rgb = rgb * (1 - w) + other * w
         tex = tex * (1 - 0.3 * strand * c) + 1.1 * 0.3 * strand * c
 
+    if wear != NO_WEAR:
+        rubbed = np.clip(reinforced.astype(np.float32) + sole_weight(shape, mode, s, t), 0.0, 1.0)
+        rgb, tex = apply_wear(wear, rgb, tex, s_mm=s, t_mm=t, rubbed=rubbed, inside=inside,
+                              texture_seed=texture_seed)
     fuzz = np.float32(d.fuzz_strength) * np.where(inside, np.float32(d.inside_fuzz_factor), np.float32(1.0))
     # melange yarn: light and dark fibres, at the fibre (pixel) scale
     # (a pixel averages many fibres, so their spread shrinks with the pixel's size; ~0.1 mm fibres)
@@ -343,6 +351,63 @@ def shade_sock(design: Design, shape: SockShape, *, mode: str, s_mm: np.ndarray,
     noise = rng.normal(0.0, 1.0, n).astype(np.float32) * fuzz
     out = rgb * (tex + noise)[:, None]
     return soft_clip(out)
+
+
+#: pills: one may sit in each cell of this size (mm), with a radius in this range (mm)
+PILL_CELL_MM = 2.5
+PILL_RADIUS_MM = (0.4, 0.9)
+
+
+def apply_wear(wear: SockWear, rgb: np.ndarray, tex: np.ndarray, *, s_mm: np.ndarray,
+               t_mm: np.ndarray, rubbed: np.ndarray, inside: np.ndarray,
+               texture_seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wear on a sock's design colour and micro-texture.
+
+    Parameters
+    ----------
+    wear : the sock's :class:`~sim.world.specs.SockWear`.
+    rgb : (N, 3) float32 design colour in [0, 1]; tex : (N,) float32 micro-texture (mean ~1).
+    s_mm, t_mm : (N,) material coordinates; rubbed : (N,) float in [0, 1], how much the foot rubs
+        there (heel, toe, sole); inside : (N,) bool, the point shows the inside face.
+    texture_seed : the sock's own seed (where its pills sit).
+
+    Returns
+    -------
+    (rgb, tex) worn, same shapes and dtypes. Fading moves every colour towards a duller mid-light
+    tone (dark dyes lighten, saturated ones grey, whites dull); thinning flattens and lightens the
+    stitches where the foot rubs; pills (about 1 mm bobbles of loose fibre, flat and greyish,
+    over the stitches) sit on the outside, ``wear.pilling`` times as dense as one per cell where
+    it rubs most and a third of that elsewhere.
+    """
+    rgb = rgb.astype(np.float32, copy=True)
+    tex = tex.astype(np.float32, copy=True)
+    if wear.fade > 0:
+        f = np.float32(wear.fade)
+        grey = rgb @ _LUMA
+        rgb = rgb * (1 - 0.6 * f) + (0.6 * f * grey)[:, None]
+        rgb = rgb + 0.35 * f * (np.float32(0.7) - rgb)
+    if wear.thinning > 0:
+        w = (np.float32(wear.thinning) * rubbed).astype(np.float32)
+        grey = rgb @ _LUMA
+        rgb = rgb * (1 - 0.35 * w[:, None]) + (0.35 * w * (0.85 * grey + 0.1))[:, None]
+        tex = 1.0 + (tex - 1.0) * (1 - 0.6 * w)
+    if wear.pilling > 0:
+        ci = np.floor(s_mm / PILL_CELL_MM).astype(np.int64)
+        cj = np.floor(t_mm / PILL_CELL_MM).astype(np.int64)
+        seed = int(texture_seed) + 5
+        density = np.float32(wear.pilling) * (1 / 3 + 2 / 3 * rubbed)
+        present = (hash01(ci, cj, seed) < density) & ~inside
+        cs = (ci + 0.2 + 0.6 * hash01(ci, cj, seed + 1)) * PILL_CELL_MM
+        ct = (cj + 0.2 + 0.6 * hash01(ci, cj, seed + 2)) * PILL_CELL_MM
+        lo, hi = PILL_RADIUS_MM
+        r = lo + (hi - lo) * hash01(ci, cj, seed + 3)
+        dist = np.sqrt((s_mm - cs) ** 2 + (t_mm - ct) ** 2)
+        w = (np.sqrt(np.clip(1.0 - dist / r, 0.0, 1.0)) * present).astype(np.float32)
+        grey = rgb @ _LUMA
+        pill = rgb * 0.75 + (0.25 * grey + 0.06)[:, None]
+        rgb = rgb * (1 - 0.8 * w[:, None]) + pill * 0.8 * w[:, None]
+        tex = tex * (1 - w) + w * (1.08 + 0.12 * hash01(ci, cj, seed + 4))
+    return rgb, tex
 
 
 def soft_clip(x: np.ndarray, *, knee: float = 0.8) -> np.ndarray:

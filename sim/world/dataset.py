@@ -30,7 +30,7 @@ from sim.world.specs import SockSpec, sample_sock_specs
 from schemas.vocab import FLAT_MODES
 
 #: bump whenever a change to the generator changes its images
-GENERATOR_VERSION = "sockd-world-1.6"
+GENERATOR_VERSION = "sockd-world-1.7"
 SETS = ("paper", "pairing", "piles")
 _SET_CODES = {name: k for k, name in enumerate(SETS)}
 _THUMB_WH = (160, 120)
@@ -96,7 +96,7 @@ def _make_image(task: dict) -> tuple[dict, np.ndarray]:
     gt = write_scene(scene, out_dir, task["stem"])
     entry = {"image": f"{task['set']}/{gt['image']}", "truth": f"{task['set']}/{task['stem']}.json",
              "set": task["set"], "background": task["background"], "n_socks": len(specs),
-             "socks": [{k: s[k] for k in ("sock_id", "pair_id", "design_id", "mode", "inside_out")}
+             "socks": [{k: s[k] for k in ("sock_id", "pair_id", "design_id", "pairing_key", "mode", "inside_out")}
                        for s in gt["socks"]]}
     thumb = cv2.resize(scene.rgb, _THUMB_WH, interpolation=cv2.INTER_AREA)
     return entry, thumb

@@ -63,6 +63,29 @@ class WorldDifficulty:
     mate_length_sd_mm : standard deviation of a mate's leg and foot length difference, mm.
     mate_colour_sd : standard deviation of a mate's colour difference, per channel in [0, 1] units.
     mate_pattern_shift_mm : standard deviation of the shift of a mate's pattern, mm.
+    worn_share : share of pairs that have been worn and washed (the rest are new: no wear at all).
+    fade_max : colour lost by the most worn socks, in [0, 1]: dye washed out towards a duller,
+        mid-light tone (dark colours lighten, saturated ones grey, whites dull).
+    pilling_max : density of pills (bobbles of loose fibre, about 1 mm) on the most worn socks'
+        outside, in [0, 1] (1: a pill in every 2.5 mm cell of the sole and heel).
+    thinning_max : wear of the most worn socks' heel, toe and sole, in [0, 1]: flattened, lighter,
+        greyer stitches where the foot rubs.
+    mate_wear_sd : standard deviation of each sock's own wear about its pair's (washed together,
+        worn apart), in units of full wear.
+    mate_stretch_sd : relative standard deviation of how much each sock has stretched (width and
+        leg length), on top of ``mate_length_sd_mm``.
+    mirrored_print_share : share of designs knitted as a left and a right sock: the mate's print
+        (pattern, logo) is the mirror image across the sock's centre line.
+    multipack_share : share of designs sold as multipacks: several identical pairs of one design in
+        the drawer, any two of whose socks form a right pair (the benchmarks score them as
+        interchangeable; they carry one ``design_id``).
+    multipack_pairs : ``(low, high)`` number of pairs of one multipack in a pool (integers).
+    lookalike_share : share of designs that are another colourway or another size of a design
+        already drawn (hard negatives: same pattern, stitch and logo; own ``design_id``, and the
+        source's ``family_id``).
+    lookalike_size_share : of the look-alikes, the share that differ in size (the rest in colour).
+    lookalike_size_step : ``(low, high)`` relative size change of a size look-alike (one size up
+        or down: length and width scaled by ``1 +- step``).
     plain_share : share of designs that are plain (one colour, no pattern).
     plain_hard_share : share of plain designs that are white or black near-duplicates of each other.
     plain_colour_sd : colour spread between different plain white (or black) designs, [0, 1] units.
@@ -107,6 +130,18 @@ class WorldDifficulty:
     mate_length_sd_mm: float = 3.6
     mate_colour_sd: float = 0.008
     mate_pattern_shift_mm: float = 2.0
+    worn_share: float = 0.7
+    fade_max: float = 0.3
+    pilling_max: float = 0.5
+    thinning_max: float = 0.5
+    mate_wear_sd: float = 0.15
+    mate_stretch_sd: float = 0.02
+    mirrored_print_share: float = 0.3
+    multipack_share: float = 0.1
+    multipack_pairs: tuple[int, int] = (2, 3)
+    lookalike_share: float = 0.15
+    lookalike_size_share: float = 0.4
+    lookalike_size_step: tuple[float, float] = (0.06, 0.12)
     plain_share: float = 0.1
     plain_hard_share: float = 0.3
     plain_colour_sd: float = 0.02
@@ -118,7 +153,10 @@ class WorldDifficulty:
     def __post_init__(self) -> None:
         unit_knobs = ("inside_outside_contrast", "inside_dullness", "float_share", "terry_strength",
                       "edge_shading", "bunched_inside_share", "reflect_share", "plain_share",
-                      "plain_hard_share", "contrast_parts_share", "heather_share", "logo_share")
+                      "plain_hard_share", "contrast_parts_share", "heather_share", "logo_share",
+                      "worn_share", "fade_max", "pilling_max", "thinning_max",
+                      "mirrored_print_share", "multipack_share", "lookalike_share",
+                      "lookalike_size_share")
         for name in unit_knobs:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
@@ -128,7 +166,7 @@ class WorldDifficulty:
                         "lighting_gradient", "vignette", "white_balance_sd", "shadow_blur_mm",
                         "shot_noise", "mate_length_sd_mm", "mate_colour_sd",
                         "mate_pattern_shift_mm", "plain_colour_sd", "stitch_irregularity",
-                        "bunched_share_spread")
+                        "bunched_share_spread", "mate_wear_sd", "mate_stretch_sd")
         for name in non_negative:
             value = getattr(self, name)
             if value < 0:
@@ -156,6 +194,13 @@ class WorldDifficulty:
         lo, hi = self.jpeg_quality
         if not (1 <= lo <= hi <= 100):
             raise ValueError(f"WorldDifficulty.jpeg_quality must lie in [1, 100], got {self.jpeg_quality}")
+        lo, hi = self.multipack_pairs
+        if not (isinstance(lo, int) and isinstance(hi, int) and lo >= 2):
+            raise ValueError("WorldDifficulty.multipack_pairs must be whole numbers of pairs >= 2 "
+                             f"(a multipack holds several pairs), got {self.multipack_pairs}")
+        if not 0.0 < self.lookalike_size_step[0] <= self.lookalike_size_step[1] < 0.5:
+            raise ValueError("WorldDifficulty.lookalike_size_step must lie in (0, 0.5) (a relative "
+                             f"size step), got {self.lookalike_size_step}")
         if self.deform_wavelength_mm[0] <= 0:
             raise ValueError("WorldDifficulty.deform_wavelength_mm must be > 0, got "
                              f"{self.deform_wavelength_mm}")

@@ -155,7 +155,7 @@ def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float
     part = part_labels(spec.shape, mode, s, t)
     colour = shade_sock(spec.design, spec.shape, mode=mode, s_mm=s, t_mm=t, inside=inside, part=part,
                         texture_seed=spec.texture_seed, rng=rng, px_per_mm=px_per_mm,
-                        difficulty=difficulty)
+                        difficulty=difficulty, wear=spec.wear)
     shading = _shading(alpha, mat, layout, px_per_mm=px_per_mm, rng=rng, difficulty=difficulty)
     rgb = np.zeros((height, width, 3), dtype=np.float32)
     rgb[alpha] = colour * shading[alpha][:, None]

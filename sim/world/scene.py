@@ -12,7 +12,7 @@ import numpy as np
 from sim.world import labels as L
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.render import RenderedSock
-from sim.world.specs import as_generator
+from sim.world.specs import as_generator, pairing_key
 
 BACKGROUNDS = ("green_cloth", "grey_sheet", "light_floor")
 GT_FORMAT = "sockd-world-gt/1"
@@ -317,6 +317,9 @@ def _sock_truth(k: int, sock: RenderedSock, pos: tuple[int, int], ppm: float) ->
     return {
         "instance": k, "sock_id": spec.sock_id, "pair_id": spec.pair_id,
         "design_id": spec.design.design_id, "design_kind": spec.design.kind,
+        "pairing_key": pairing_key(spec), "family_id": spec.design.family_id,
+        "mirrored_print": spec.design.mirrored,
+        "wear": {k2: round(float(v), 4) for k2, v in vars(spec.wear).items()},
         "mode": sock.mode, "inside_out": sock.inside_out,
         "rotation_rad": round(sock.pose.rotation_rad, 5), "reflect": sock.pose.reflect,
         "bbox_px": [int(xs.min() + x0), int(ys.min() + y0), int(xs.max() + x0 + 1), int(ys.max() + y0 + 1)],
