@@ -2,7 +2,9 @@
 and the pybullet simulator with its task executive (this process).
 
 Data: synthetic, the default scenario of ``sim/scenario.py`` (six pairs and a stray from the sock
-world, some inside-out, some bunched) drawn with seeds 0..N-1. Outcomes from the simulator's
+world, some inside-out, some bunched) drawn with the REPORT seeds (:data:`SEED_SETS`): the
+executive's thresholds were tuned on the tuning seeds 0..19, so the figures come from seeds no
+choice has looked at (``--seeds tuning`` runs the tuning seeds). Outcomes from the simulator's
 ground truth. Each seed runs against the ground-truth responder (``sim.oracle``: perfect
 perception, the loop's upper bound; ``oracle_baseline``) and against the real daemon (the
 top-level numbers). Writes ``bench/out/loop.json`` and ``bench/out/loop.png``.
@@ -23,6 +25,19 @@ log = logging.getLogger("sockd.bench.loop")
 
 N_SCENARIOS = 20
 N_QUICK = 3
+#: scenario seeds: ``tuning`` for choosing the executive's and the daemon's constants (seeds
+#: 0..19, on which MIN_PAIR_CONFIDENCE, SURE_BUNCHED_P and BUNCH_REGRASP_SHARES were chosen),
+#: ``report`` for the figures (never used for a choice; keep them so)
+SEED_SETS = {"tuning": tuple(range(0, N_SCENARIOS)), "report": tuple(range(100, 100 + N_SCENARIOS))}
+
+
+def scenario_seeds(seed_set: str, *, quick: bool) -> tuple[int, ...]:
+    """The seeds a run uses: the named set (``tuning`` or ``report``), its first
+    :data:`N_QUICK` when ``quick``."""
+    if seed_set not in SEED_SETS:
+        raise ValueError(f"seed_set must be one of {sorted(SEED_SETS)}, got {seed_set!r}")
+    seeds = SEED_SETS[seed_set]
+    return seeds[:N_QUICK] if quick else seeds
 #: a scenario stops after this many primitives (13 socks, up to 4 tries each at one place)
 MAX_ACTIONS = 40
 
@@ -112,7 +127,7 @@ def _plot(path: Path, rows: list[dict]) -> None:
 
 
 def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[str],
-               looks: list[dict] | None = None) -> dict:
+               looks: list[dict] | None = None, seed_set: str = "report") -> dict:
     from sim.diagnosis import summarize
 
     from sim.world.dataset import GENERATOR_VERSION
@@ -123,8 +138,13 @@ def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[
         "world": GENERATOR_VERSION,
         "models": _model_record(),
         "commit": _commit(),
-        "data": "synthetic: default scenario (6 pairs + 1 stray, sim.world socks), seeds 0.."
-                f"{n_planned - 1}; outcomes from the simulator's ground truth; real daemon over Zenoh",
+        "data": "synthetic: default scenario (6 pairs + 1 stray, sim.world socks), the "
+                f"{seed_set} seeds {list(scenario_seeds(seed_set, quick=quick))[:n_planned]}; "
+                "outcomes from the simulator's ground truth; real daemon over Zenoh",
+        "seeds": {"used": seed_set, "tuning": list(SEED_SETS["tuning"]),
+                  "report": list(SEED_SETS["report"]),
+                  "rule": "constants are chosen on the tuning seeds; figures come from the "
+                          "report seeds, which no choice has looked at"},
         "quick": quick,
         "n_scenarios": len(rows),
         "n_scenarios_planned": n_planned,
@@ -220,7 +240,7 @@ ORACLE_KEYS = ("n_scenarios", "perception_errors", "completion_rate", "wrong_fli
                "sim_s_per_scenario", "scenarios")
 
 
-def fill_oracle_cache(out_dir: Path, *, quick: bool) -> int:
+def fill_oracle_cache(out_dir: Path, *, quick: bool, seed_set: str = "report") -> int:
     """Run the oracle baseline alone for the seeds the cache lacks (no daemon needed); returns
     how many it ran. ``main`` then reuses them."""
     import zenoh
@@ -234,7 +254,7 @@ def fill_oracle_cache(out_dir: Path, *, quick: bool) -> int:
     port, ran = free_port(), 0
     with zenoh.open(net.zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as responder, \
             zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
-        for seed in range(N_QUICK if quick else N_SCENARIOS):
+        for seed in scenario_seeds(seed_set, quick=quick):
             if seed not in cached:
                 looks: list[dict] = []
                 cached[seed] = {"row": _oracle_row(seed, responder, session, looks), "looks": looks}
@@ -243,7 +263,7 @@ def fill_oracle_cache(out_dir: Path, *, quick: bool) -> int:
     return ran
 
 
-def main(out_dir: Path, *, quick: bool) -> dict:
+def main(out_dir: Path, *, quick: bool, seed_set: str = "report") -> dict:
     """Each seed runs first against the ground-truth responder, then against the real daemon;
     ``loop.json`` is rewritten after each seed, so a run cut short still leaves honest numbers for
     the seeds it finished (``n_scenarios`` of ``n_scenarios_planned``). The oracle rows are kept in
@@ -260,7 +280,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     run_dir = out_dir / "cache" / "loop"
     run_dir.mkdir(parents=True, exist_ok=True)
-    n = N_QUICK if quick else N_SCENARIOS
+    seeds = scenario_seeds(seed_set, quick=quick)
+    n = len(seeds)
     port, oracle_port = free_port(), free_port()
     commit_at_start, models_at_start = _commit(), _model_record()
     daemon = _start_daemon(run_dir, port)
@@ -274,7 +295,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                        if "degraded: " in line})
 
     def summary() -> dict:
-        result = _aggregate(rows, n_planned=n, quick=quick, degraded=degraded(), looks=looks)
+        result = _aggregate(rows, n_planned=n, quick=quick, degraded=degraded(), looks=looks,
+                            seed_set=seed_set)
         # the daemon and simulator loaded the code of the start; others may commit meanwhile
         result["commit"], result["models"] = commit_at_start, models_at_start
         commit_now = _commit()
@@ -282,7 +304,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
             "commit": None if commit_now == commit_at_start else commit_now,
             "models": sorted(k for k, v in _model_record().items() if models_at_start.get(k) != v)}
         oracle = {k: v for k, v in _aggregate(oracle_rows, n_planned=n, quick=quick, degraded=[],
-                                              looks=oracle_looks).items() if k in ORACLE_KEYS}
+                                              looks=oracle_looks, seed_set=seed_set).items()
+                  if k in ORACLE_KEYS}
         oracle["data"] = "same seeds, perception from the simulator's ground truth (sim.oracle)"
         result["oracle_baseline"] = oracle
         return result
@@ -292,7 +315,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                 zenoh.open(net.zenoh_config(listen=[f"tcp/127.0.0.1:{oracle_port}"])) as responder, \
                 zenoh.open(net.zenoh_config(connect=[f"tcp/127.0.0.1:{oracle_port}"])) as oracle_session:
             cached = _load_oracle_cache(run_dir, quick=quick)
-            for seed in range(n):
+            for seed in seeds:
                 if seed in cached:
                     oracle_rows.append(cached[seed]["row"])
                     oracle_looks.extend(cached[seed]["looks"])

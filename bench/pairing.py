@@ -41,10 +41,13 @@ from daemon.perception.pairing.matching import (
 from daemon.perception.pairing.modelfile import save_pairing_model
 from daemon.perception.pairing.signature import (
     CUES,
+    HUE_KERNEL,
+    canonical_sock,
     default_layout,
     PAPER_CUES,
     SIGNATURE_VERSION,
     sock_signature,
+    soft_hue,
     weighted_signatures,
 )
 from daemon.perception.pairing.learn import (
@@ -53,6 +56,7 @@ from daemon.perception.pairing.learn import (
     learn_mode_cue_weights,
     learn_stray_threshold,
     precision_recall,
+    right_pairs_possible,
 )
 
 log = logging.getLogger("sockd.bench.pairing")
@@ -114,13 +118,15 @@ def _signature_of_scene(item) -> np.ndarray:
 
 
 def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                     workers: int = 2, mode: str = "sideways") -> tuple[list, list]:
-    """Rendered pool scenes ``[(jpeg, mask_png)]`` and pair ids (None for strays), cached on disk
+                     workers: int = 2, mode: str = "sideways") -> tuple[list, list, list]:
+    """Rendered pool scenes ``[(jpeg, mask_png)]``, pair ids (the physical pairs: subsets and
+    splits are drawn by these) and pairing keys (``sim.world.pairing_key``: what scoring counts
+    as a right pair, any two socks of one multipack included), None for strays; cached on disk
     (keyed by the generator version, the world's knobs and the pool parameters, not by the
     signature, so a signature change does not re-render). ``mode``: the flat mode every sock of
     the pool is rendered in ("sideways", "heel_up", "heel_down"; the same socks, rotations and
     mirrors in each, so pools of one seed in two modes show each sock twice)."""
-    from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION, sample_sock_specs
+    from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION, pairing_key, sample_sock_specs
 
     difficulty = DEFAULT_DIFFICULTY if difficulty is None else difficulty
     dj = difficulty.to_json()
@@ -134,8 +140,9 @@ def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, diffi
     if path.exists():
         with np.load(path, allow_pickle=False) as z:
             ids = [None if p < 0 else int(p) for p in z["pair_ids"]]
+            keys = [None if k < 0 else int(k) for k in z["pairing_keys"]]
             n = len(ids)
-            return [(z[f"jpeg_{i}"], z[f"mask_{i}"]) for i in range(n)], ids
+            return [(z[f"jpeg_{i}"], z[f"mask_{i}"]) for i in range(n)], ids, keys
     specs = sample_sock_specs(2 * n_pairs + n_strays, rng=np.random.default_rng([seed, 7]),
                               n_strays=n_strays, difficulty=difficulty)
     tasks = [{"spec": s.to_json(), "difficulty": dj, "seed": [seed, 11, i], "mode": mode}
@@ -144,11 +151,13 @@ def synthetic_images(name: str, *, n_pairs: int, n_strays: int, seed: int, diffi
     items = _map(_render_scene, tasks, workers=workers)
     log.info("pool %s: %d socks rendered in %.0f s", name, len(tasks), time.perf_counter() - t0)
     ids = [s.pair_id for s in specs]
+    keys = [pairing_key(s) for s in specs]
     CACHE.mkdir(parents=True, exist_ok=True)
     arrays = {f"jpeg_{i}": j for i, (j, _) in enumerate(items)}
     arrays.update({f"mask_{i}": m for i, (_, m) in enumerate(items)})
-    np.savez(path, pair_ids=np.array([-1 if p is None else p for p in ids]), **arrays)
-    return items, ids
+    np.savez(path, pair_ids=np.array([-1 if p is None else p for p in ids]),
+             pairing_keys=np.array([-1 if k is None else k for k in keys]), **arrays)
+    return items, ids, keys
 
 
 def _map(fn, tasks, *, workers: int) -> list:
@@ -163,27 +172,28 @@ def _signature_code_digest() -> str:
     """sha256 of the source files the signature is computed by (a cache key part)."""
     root = REPO / "daemon" / "perception"
     h = hashlib.sha256()
-    for name in ("pairing/signature.py", "pairing/design.py", "lbp.py", "color.py", "checks.py"):
+    for name in ("pairing/signature.py", "pairing/design.py", "texture/lbp.py", "texture/color.py",
+                 "checks.py"):
         h.update((root / name).read_bytes())
     return h.hexdigest()[:16]
 
 
 def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                   workers: int = 2, mode: str = "sideways") -> tuple[np.ndarray, list]:
-    """Signatures (n, D) and pair ids (None for strays) of a rendered pool (every sock flat in
-    ``mode``); the signatures are cached beside the images, keyed by the images and the
-    signature's source code."""
-    items, ids = synthetic_images(name, n_pairs=n_pairs, n_strays=n_strays, seed=seed,
-                                  difficulty=difficulty, workers=workers, mode=mode)
+                   workers: int = 2, mode: str = "sideways") -> tuple[np.ndarray, list, list]:
+    """Signatures (n, D), pair ids and pairing keys (None for strays; see
+    :func:`synthetic_images`) of a rendered pool (every sock flat in ``mode``); the signatures
+    are cached beside the images, keyed by the images and the signature's source code."""
+    items, ids, keys = synthetic_images(name, n_pairs=n_pairs, n_strays=n_strays, seed=seed,
+                                        difficulty=difficulty, workers=workers, mode=mode)
     h = hashlib.sha256(_signature_code_digest().encode())
     for jpeg, mask in items:
         h.update(hashlib.sha256(jpeg.tobytes() + mask.tobytes()).digest())
     path = CACHE / f"{name}_signatures_{h.hexdigest()[:16]}.npy"
     if path.exists():
-        return np.load(path, allow_pickle=False), ids
+        return np.load(path, allow_pickle=False), ids, keys
     x = np.stack(_map(_signature_of_scene, items, workers=workers))
     np.save(path, x, allow_pickle=False)
-    return x, ids
+    return x, ids, keys
 
 
 # --------------------------------------------------------------------------------------------
@@ -191,11 +201,35 @@ def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficu
 # --------------------------------------------------------------------------------------------
 
 
-def pair_accuracy(matching, ids) -> float:
-    """Share of the true pairs among the socks that the matching paired correctly."""
-    n_true = len({p for p in ids if p is not None and ids.count(p) == 2})
-    good = sum(1 for p in matching.pairs if ids[p.i] is not None and ids[p.i] == ids[p.j])
+def pair_accuracy(matching, keys) -> float:
+    """Share of the right pairs the socks can form that the matching made (``keys``: pairing
+    keys, so any two socks of one multipack count as a right pair)."""
+    n_true = right_pairs_possible(keys)
+    good = sum(1 for p in matching.pairs if keys[p.i] is not None and keys[p.i] == keys[p.j])
     return good / n_true if n_true else float("nan")
+
+
+def learning_subset(pair_ids, keys) -> np.ndarray:
+    """Indices of a pool's socks that the cue weights learn from: the strays and, of each
+    product, the socks of its first pair only (the learner takes every other sock for a
+    non-mate, and another pair of the same multipack is no non-mate)."""
+    first: dict = {}
+    keep = []
+    for i, (p, k) in enumerate(zip(pair_ids, keys)):
+        if p is None or first.setdefault(k, p) == p:
+            keep.append(i)
+    return np.array(keep, dtype=np.int64)
+
+
+def split_by_product(pair_ids, keys, *, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Two halves of a pool, split by product (mates and multipack siblings on one side);
+    strays split at random."""
+    products = sorted({k for k in keys if k is not None})
+    side = {k: bool(b) for k, b in zip(rng.permutation(products),
+                                       np.arange(len(products)) % 2)}
+    a = [i for i, k in enumerate(keys) if (side[k] if k is not None else rng.random() < 0.5)]
+    b = sorted(set(range(len(keys))) - set(a))
+    return np.array(a, dtype=np.int64), np.array(b, dtype=np.int64)
 
 
 def _pr_points(x, ids, thresholds) -> list[dict]:
@@ -513,45 +547,53 @@ def single_cue_weights(cue: str) -> dict:
 PAPER_COST_POWER = 1.0
 
 
-def table4(x, ids, weightings: dict, *, sizes, n_subsets, seed=0,
-           cost_powers: dict | None = None) -> dict:
-    """Share of true pairs found, per weighting ``{name: cue_weights}``, greedy and optimal, on
-    ``n_subsets`` random subsets of ``n`` socks (whole pairs) for each ``n`` in ``sizes``;
+def table4(x, ids, keys, weightings: dict, *, sizes, n_subsets, seed=0,
+           cost_powers: dict | None = None, methods=("greedy", "optimal")) -> dict:
+    """Share of right pairs found, per weighting ``{name: cue_weights}``, greedy and optimal, on
+    ``n_subsets`` random subsets of ``n`` socks (whole pairs, by pair id ``ids``) for each ``n``
+    in ``sizes``, scored by pairing ``keys`` (multipacks interchangeable);
     ``cost_powers[name]`` the matching cost's power (default ``pairing.COST_POWER``)."""
     layout = default_layout()
     pair_list = sorted({p for p in ids if p is not None})
     by_pair = {p: [i for i, q in enumerate(ids) if q == p] for p in pair_list}
     rng = np.random.default_rng(seed)
-    out = {c: {"greedy": {}, "optimal": {}} for c in weightings}
+    out = {c: {m: {} for m in methods} for c in weightings}
     for n in sizes:
         subsets = []
         for _ in range(n_subsets):
             chosen = rng.choice(pair_list, size=n // 2, replace=False)
             subsets.append([i for p in chosen for i in by_pair[int(p)]])
         for cue, w in weightings.items():
-            for method in ("greedy", "optimal"):
+            for method in methods:
                 accs = []
                 for idx in subsets:
                     m = match_socks(x[idx], method=method, cue_weights=w, layout=layout,
                                     cost_power=(cost_powers or {}).get(cue))
-                    accs.append(pair_accuracy(m, [ids[i] for i in idx]))
+                    accs.append(pair_accuracy(m, [keys[i] for i in idx]))
                 out[cue][method][str(n)] = {"mean": float(np.mean(accs)),
                                             "std": float(np.std(accs))}
     return out
 
 
-def calibration(x, ids, *, n_subsets=N_SUBSETS) -> dict:
-    """The world's difficulty baselines (size alone, colour alone at n = 100) against target."""
-    t = table4(x, ids, {c: single_cue_weights(c) for c in ("size", "color")}, sizes=(100,),
-               n_subsets=n_subsets, seed=1,
+#: subsets of n = 100 socks the calibration averages (the spread between subsets is several
+#: points, the target windows two)
+CALIBRATION_SUBSETS = 20
+
+
+def calibration(x, ids, keys, *, n_subsets=CALIBRATION_SUBSETS) -> dict:
+    """The world's difficulty baselines (size alone, colour alone at n = 100, optimal matching
+    on the plain chi2 sum, multipacks interchangeable) against target."""
+    t = table4(x, ids, keys, {c: single_cue_weights(c) for c in ("size", "color")},
+               sizes=(100,), n_subsets=n_subsets, seed=1, methods=("optimal",),
                cost_powers={c: PAPER_COST_POWER for c in ("size", "color")})
     res = {cue: t[cue]["optimal"]["100"] for cue in ("size", "color")}
     ok = {cue: CALIBRATION_TARGET[cue][0] <= res[cue]["mean"] <= CALIBRATION_TARGET[cue][1]
           for cue in res}
-    return {"n": 100, "optimal": res, "target": CALIBRATION_TARGET, "within_target": ok}
+    return {"n": 100, "subsets": n_subsets, "optimal": res, "target": CALIBRATION_TARGET,
+            "within_target": ok}
 
 
-def _plot_pr(curves: dict, path: Path) -> None:
+def _plot_pr(curves: dict, path: Path, *, learned: dict | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -561,6 +603,9 @@ def _plot_pr(curves: dict, path: Path) -> None:
     for k, pts in curves.items():
         ax.plot([p["recall"] for p in pts], [p["precision"] for p in pts], marker=".", ms=3,
                 label=f"{k} strays")
+    if learned is not None:
+        ax.plot([learned["recall"]], [learned["precision"]], "k*", ms=9,
+                label="learned threshold")
     ax.set_xlabel("recall (true pairs found)")
     ax.set_ylabel("precision (pairs that are true)")
     ax.set_title("Fig. 10: 50 pairs + strays (synthetic)")
@@ -586,7 +631,7 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0,
     from sim.cell.looks import world_looks
     from sim.cell.rules import frame_to_table, make_layout
     from sim.scenario import load_scenario
-    from sim.world.specs import sample_sock_specs
+    from sim.world.specs import pairing_key, sample_sock_specs
 
     camera = CameraSpec()
     ppm = camera.px_per_mm
@@ -611,7 +656,7 @@ def sim_renders(model: dict, layout, *, n_scenes: int, seed: int = 0,
         regions = segment_socks(rgb, px_per_mm=ppm)
         matched = _regions_to_socks(regions, outlines)
         sigs = np.stack([sock_signature(rgb, r.mask, px_per_mm=ppm) for r, _ in matched])
-        pid = [table.socks[t].pair_id for _, t in matched]
+        pid = [pairing_key(table.socks[t].spec) for _, t in matched]
         sock_modes = [modes[t] for _, t in matched]
         mode_opts = dict(modes=sock_modes,
                          cross_mode_weights=model.get("cross_mode_cue_weights"))
@@ -673,12 +718,17 @@ def _regions_to_socks(regions, outlines_px) -> list[tuple]:
     return [(rs[0], k) for k, rs in sorted(claims.items()) if len(rs) == 1]
 
 
-def learn_model(x, ids, *, layout, cues, precision_target: float, seed: int) -> dict:
-    """The pairing model from a training pool: logistic cue weights, intercept, stray cost."""
-    fit = learn_cue_weights_logistic(x, ids, layout=layout, rng=np.random.default_rng(seed),
-                                     cues=cues)
-    stray = learn_stray_threshold(x, ids, cue_weights=fit["cue_weights"], layout=layout,
-                                  precision_target=precision_target)
+def learn_model(x, ids, keys, *, layout, cues, precision_target: float, seed: int,
+                cost_power: float | None = None) -> dict:
+    """The pairing model from a training pool (pair ids ``ids``, pairing keys ``keys``):
+    logistic cue weights and intercept (on :func:`learning_subset`), stray cost (on the whole
+    pool, multipacks interchangeable)."""
+    sub = learning_subset(ids, keys)
+    fit = learn_cue_weights_logistic(x[sub], [ids[i] for i in sub], layout=layout,
+                                     rng=np.random.default_rng(seed), cues=cues,
+                                     cost_power=cost_power)
+    stray = learn_stray_threshold(x, keys, cue_weights=fit["cue_weights"], layout=layout,
+                                  precision_target=precision_target, cost_power=cost_power)
     return {"signature_version": SIGNATURE_VERSION, "cost_power": fit["cost_power"],
             "cue_weights": fit["cue_weights"],
             "confidence_intercept": fit["confidence_intercept"],
@@ -712,21 +762,24 @@ def mode_pool(by_mode: dict, ids: list, *, rng, cross_pairs: bool) -> tuple[np.n
     return x, pick
 
 
-def learn_mode_model(train_by_mode: dict, ids: list, *, layout, precision_target: float,
-                     seed: int) -> dict:
+def learn_mode_model(train_by_mode: dict, ids: list, keys: list, *, layout,
+                     precision_target: float, seed: int) -> dict:
     """The mode-aware pairing model from the training pool rendered in every flat mode.
 
     Weights: one logistic model (``learn_mode_cue_weights``) on the mate / non-mate pairs of the
     pool all sideways (same mode) and of the pool with each pair's socks in two different modes
     (cross mode). Stray threshold: on the pool with every sock in a random mode of its own
-    (a third of the pairs share a mode), matched with the modes known."""
+    (a third of the pairs share a mode), matched with the modes known. Weights learn from
+    :func:`learning_subset`; the threshold sees the whole pool, multipacks interchangeable."""
     rng = np.random.default_rng(seed)
-    n = len(ids)
-    x_cross, m_cross = mode_pool(train_by_mode, ids, rng=rng, cross_pairs=True)
-    fit = learn_mode_cue_weights([(train_by_mode["sideways"], ids, ["sideways"] * n),
-                                  (x_cross, ids, m_cross)], layout=layout, rng=rng)
+    sub = learning_subset(ids, keys)
+    sub_ids = [ids[i] for i in sub]
+    sub_by_mode = {m: x[sub] for m, x in train_by_mode.items()}
+    x_cross, m_cross = mode_pool(sub_by_mode, sub_ids, rng=rng, cross_pairs=True)
+    fit = learn_mode_cue_weights([(sub_by_mode["sideways"], sub_ids, ["sideways"] * len(sub)),
+                                  (x_cross, sub_ids, m_cross)], layout=layout, rng=rng)
     x_mix, m_mix = mode_pool(train_by_mode, ids, rng=rng, cross_pairs=False)
-    stray = learn_stray_threshold(x_mix, ids, cue_weights=fit["cue_weights"], layout=layout,
+    stray = learn_stray_threshold(x_mix, keys, cue_weights=fit["cue_weights"], layout=layout,
                                   precision_target=precision_target, modes=m_mix,
                                   cross_mode_weights=fit["cross_mode_cue_weights"])
     return {"signature_version": SIGNATURE_VERSION, "cost_power": fit["cost_power"],
@@ -741,7 +794,7 @@ def learn_mode_model(train_by_mode: dict, ids: list, *, layout, precision_target
                                                 "mode of its own, modes known")}
 
 
-def _matching_scores(x, ids, *, model, modes, use_modes: bool) -> dict:
+def _matching_scores(x, keys, *, model, modes, use_modes: bool) -> dict:
     """Perfect matching accuracy and, at the model's stray threshold, recall and precision."""
     layout = default_layout()
     opts = dict(cue_weights=model["cue_weights"], layout=layout)
@@ -749,12 +802,12 @@ def _matching_scores(x, ids, *, model, modes, use_modes: bool) -> dict:
         opts.update(modes=modes, cross_mode_weights=model["cross_mode_cue_weights"])
     perfect = match_socks(x, method="optimal", **opts)
     strays = match_socks(x, method="optimal", stray_cost=model["stray_cost"], **opts)
-    prec, rec = precision_recall(strays, ids)
-    return {"perfect_matching_accuracy": pair_accuracy(perfect, ids),
+    prec, rec = precision_recall(strays, keys)
+    return {"perfect_matching_accuracy": pair_accuracy(perfect, keys),
             "recall_at_stray_threshold": rec, "precision_at_stray_threshold": prec,
             "pairs_accepted": len(strays.pairs),
             "wrong_pairs_accepted": sum(1 for p in strays.pairs
-                                        if ids[p.i] is None or ids[p.i] != ids[p.j])}
+                                        if keys[p.i] is None or keys[p.i] != keys[p.j])}
 
 
 def _cue_terms(test_by_mode: dict, ids: list, x_cross: np.ndarray, weights: dict) -> dict:
@@ -777,7 +830,7 @@ def _cue_terms(test_by_mode: dict, ids: list, x_cross: np.ndarray, weights: dict
                 for k, c in enumerate(layout.slices)} for g, d in groups.items()}
 
 
-def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
+def cross_mode(test_by_mode: dict, ids: list, keys: list, *, before: dict, after: dict,
                strays_by_mode: dict | None = None, seed: int = 2,
                mode_error_rate: float = 0.105) -> dict:
     """The test pool with each pair's two socks in two different flat modes (world renders of
@@ -792,6 +845,8 @@ def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
     x, modes = mode_pool(test_by_mode, ids, rng=rng, cross_pairs=True)
     same_x = test_by_mode["sideways"]
     x_pairs = x
+    pair_ids = list(ids)
+    ids = list(keys)      # scored by pairing keys from here on (multipacks interchangeable)
     if strays_by_mode is not None:
         n_st = len(strays_by_mode["sideways"])
         xs, ms = mode_pool(strays_by_mode, [None] * n_st, rng=rng, cross_pairs=False)
@@ -820,8 +875,7 @@ def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
                   "same_mode_sideways_modes_unknown": _matching_scores(
                       same_x, ids, model=after, modes=None, use_modes=True)},
         "stray_cost": {"before": before["stray_cost"], "after": after["stray_cost"]},
-        "cue_terms_median": _cue_terms(test_by_mode, ids[:len(x_pairs)], x_pairs,
-                                       before["cue_weights"]),
+        "cue_terms_median": _cue_terms(test_by_mode, pair_ids, x_pairs, before["cue_weights"]),
         "n_strays": sum(1 for p in ids if p is None),
         "data": "synthetic test pool (seed 2000), each sock rendered by the world in all three "
                 "flat modes; each pair's socks in two different random modes "
@@ -834,9 +888,157 @@ def cross_mode(test_by_mode: dict, ids: list, *, before: dict, after: dict,
 #: training precision target of the stray threshold
 STRAY_PRECISION_TARGET = 0.99
 
+#: what the tuning pool chooses among: the matching cost's power and the hue smoothing kernel
+COST_POWER_CANDIDATES = (0.5, 0.75, 1.0)
+HUE_KERNEL_CANDIDATES = {"none": (0.0, 1.0, 0.0), "quarter_half_quarter": (0.25, 0.5, 0.25),
+                         "thirds": (1 / 3, 1 / 3, 1 / 3)}
+#: random product splits of the tuning pool each candidate is scored on
+TUNING_SPLITS = 3
 
-def main(out_dir: Path, *, quick: bool) -> dict:
-    from sim.world import GENERATOR_VERSION
+
+def _raw_hue(item) -> np.ndarray:
+    """The unsmoothed (20,) hue histogram of a cached pool scene, as the signature takes it."""
+    from daemon.perception.texture.color import hue_histogram
+
+    rgb, mask = decode_scene(*item)
+    rgb_c, mask_c, _ = canonical_sock(rgb, mask, px_per_mm=PX_PER_MM)
+    return hue_histogram(rgb_c, mask=mask_c)
+
+
+def _held_out_scores(x, ids, keys, *, cost_power: float, layout, seed: int) -> dict:
+    """Learn on one half of a pool (split by product), score the other, both ways, over
+    :data:`TUNING_SPLITS` random splits: perfect-matching accuracy with all cues, and recall and
+    precision with strays at the threshold learned on the learning half."""
+    acc, rec, prec = [], [], []
+    for k in range(TUNING_SPLITS):
+        a, b = split_by_product(ids, keys, rng=np.random.default_rng([seed, k]))
+        for tr, te in ((a, b), (b, a)):
+            model = learn_model(x[tr], [ids[i] for i in tr], [keys[i] for i in tr],
+                                layout=layout, cues=None, cost_power=cost_power,
+                                precision_target=STRAY_PRECISION_TARGET, seed=seed)
+            kte = [keys[i] for i in te]
+            opts = dict(method="optimal", cue_weights=model["cue_weights"], layout=layout,
+                        cost_power=cost_power)
+            acc.append(pair_accuracy(match_socks(x[te], **opts), kte))
+            p, r = precision_recall(match_socks(x[te], stray_cost=model["stray_cost"], **opts),
+                                    kte)
+            rec.append(r)
+            prec.append(p)
+    return {"perfect_matching_accuracy": float(np.mean(acc)),
+            "recall_at_learned_threshold": float(np.mean(rec)),
+            "precision_at_learned_threshold": float(np.mean(prec))}
+
+
+def _pick(scores: dict, shipped):
+    """The candidate with the best (accuracy, recall) on the tuning pool; the shipped one wins
+    ties."""
+    def rank(name):
+        s = scores[name]
+        return (round(s["perfect_matching_accuracy"], 6), round(s["recall_at_learned_threshold"],
+                                                                6), name == shipped)
+    return max(scores, key=rank)
+
+
+def tuning(x, ids, keys, items, *, layout, seed: int = 0) -> dict:
+    """Choose the matching cost's power and the hue smoothing on the TUNING pool alone (the
+    training pool, split by product into learning and held-out halves); the test pools never
+    enter. Reports the choice and whether the shipped constants (``pairing.COST_POWER``,
+    ``pairing.HUE_KERNEL``) agree: the figures on the test pools use the shipped constants,
+    since they are what the daemon runs."""
+    powers = {str(p): _held_out_scores(x, ids, keys, cost_power=p, layout=layout, seed=seed)
+              for p in COST_POWER_CANDIDATES}
+    chosen_power = _pick(powers, str(COST_POWER))
+    raw = np.stack(_map(_raw_hue, items, workers=2))
+    colour = layout.slices["color"]
+    kernels = {}
+    for name, kernel in HUE_KERNEL_CANDIDATES.items():
+        xk = x.copy()
+        xk[:, colour] = np.stack([soft_hue(h, kernel=kernel) for h in raw])
+        kernels[name] = _held_out_scores(xk, ids, keys, cost_power=COST_POWER, layout=layout,
+                                         seed=seed)
+        sub = table4(xk, ids, keys, {"color": single_cue_weights("color")},
+                     sizes=(min(100, 2 * len({p for p in ids if p is not None})),),
+                     n_subsets=5, seed=seed, methods=("optimal",),
+                     cost_powers={"color": PAPER_COST_POWER})
+        kernels[name]["colour_alone"] = next(iter(sub["color"]["optimal"].values()))["mean"]
+    shipped_kernel = next(k for k, v in HUE_KERNEL_CANDIDATES.items()
+                          if np.allclose(v, HUE_KERNEL))
+    chosen_kernel = _pick(kernels, shipped_kernel)
+    return {"pool": "the training pool (seed 1000) only, split by product into halves "
+                    f"({TUNING_SPLITS} random splits, each half learning and scoring in turn)",
+            "criterion": "held-out perfect-matching accuracy (all cues), then recall at the "
+                         "stray threshold learned on the learning half; the shipped value wins "
+                         "ties",
+            "cost_power": {"candidates": powers, "chosen": float(chosen_power),
+                           "shipped": COST_POWER,
+                           "shipped_agrees": float(chosen_power) == COST_POWER},
+            "hue_kernel": {"candidates": {k: dict(v, kernel=list(HUE_KERNEL_CANDIDATES[k]))
+                                          for k, v in kernels.items()},
+                           "chosen": chosen_kernel, "shipped": shipped_kernel,
+                           "shipped_agrees": chosen_kernel == shipped_kernel}}
+
+
+#: pool seeds. The training pool is the TUNING pool: it learns the model and makes every choice
+#: (``tuning``); the test and stray pools are only reported. The calibration pool tunes the
+#: world's knobs (``calibrate``); the test pool is their check.
+TRAIN_SEED, TEST_SEED, STRAYS_SEED, CALIBRATION_SEED = 1000, 2000, 3000, 4000
+CALIBRATION_PAIRS = 100
+CALIBRATION_FILE = "calibration_pairing.json"
+#: the knobs the pairing calibration is about (recorded with every probe)
+CALIBRATION_KNOBS = ("mate_length_sd_mm", "mate_colour_sd", "mate_pattern_shift_mm",
+                     "plain_share", "plain_hard_share", "plain_colour_sd",
+                     "contrast_parts_share", "worn_share", "fade_max", "pilling_max",
+                     "thinning_max", "mate_wear_sd", "mate_stretch_sd", "mirrored_print_share",
+                     "multipack_share", "multipack_pairs", "lookalike_share",
+                     "lookalike_size_share", "lookalike_size_step")
+
+
+def pool_composition(ids, keys) -> dict:
+    """How many pairs, strays, products and multipack pairs a pool holds."""
+    products: dict = {}
+    for p, k in zip(ids, keys):
+        if p is not None:
+            products.setdefault(k, set()).add(p)
+    return {"pairs": sum(len(v) for v in products.values()),
+            "strays": sum(1 for p in ids if p is None), "products": len(products),
+            "pairs_in_multipacks": sum(len(v) for v in products.values() if len(v) > 1),
+            "right_pairs_possible": right_pairs_possible(keys)}
+
+
+def calibrate(knobs: dict | None = None, *, workers: int = 2) -> dict:
+    """One probe of the world's pairing difficulty on the calibration (tuning) pool, seed
+    :data:`CALIBRATION_SEED`: size alone and colour alone at n = 100 with the default world's
+    knobs changed by ``knobs``."""
+    import dataclasses
+
+    from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION
+
+    difficulty = dataclasses.replace(DEFAULT_DIFFICULTY, **(knobs or {}))
+    x, ids, keys = synthetic_pool("calibration", n_pairs=CALIBRATION_PAIRS, n_strays=0,
+                                  seed=CALIBRATION_SEED, difficulty=difficulty, workers=workers)
+    res = calibration(x, ids, keys)
+    res.update(pool=f"calibration pool, seed {CALIBRATION_SEED} ({CALIBRATION_PAIRS} pairs)",
+               composition=pool_composition(ids, keys), generator_version=GENERATOR_VERSION,
+               knobs_changed=knobs or {},
+               knobs={k: _jsonable(getattr(difficulty, k)) for k in CALIBRATION_KNOBS})
+    return res
+
+
+def _jsonable(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _record_probe(out_dir: Path, probe: dict) -> None:
+    path = Path(out_dir) / CALIBRATION_FILE
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data.setdefault("probes", []).append(probe)
+    path.write_text(json.dumps(data, indent=1))
+
+
+def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
+    """The pairing benchmark; ``save_model`` (full runs only) writes the learned model to
+    ``daemon/models/pairing.json``, as ``sockd bench`` does."""
+    from sim.world import DEFAULT_DIFFICULTY, GENERATOR_VERSION
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -847,56 +1049,72 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     n_strays = 20 if quick else 50
     t_start = time.perf_counter()
     stage = _Stages()
-    xtr, idtr = synthetic_pool("train", n_pairs=n_train_pairs, n_strays=n_train_strays,
-                               seed=1000, workers=workers)
-    xte, idte = synthetic_pool("test", n_pairs=n_test_pairs, n_strays=0, seed=2000,
-                               workers=workers)
-    xst, _ = synthetic_pool("strays", n_pairs=0, n_strays=n_strays, seed=3000, workers=workers)
-    # the same train and test socks in the other flat modes (cross-mode learning and test)
-    train_by_mode = {"sideways": xtr}
-    test_by_mode = {"sideways": xte}
-    for mode in FLAT_MODES[1:]:
-        train_by_mode[mode] = synthetic_pool("train", n_pairs=n_train_pairs,
-                                             n_strays=n_train_strays, seed=1000,
-                                             workers=workers, mode=mode)[0]
-        test_by_mode[mode] = synthetic_pool("test", n_pairs=n_test_pairs, n_strays=0, seed=2000,
-                                            workers=workers, mode=mode)[0]
-
+    pool_args = {"train": dict(n_pairs=n_train_pairs, n_strays=n_train_strays, seed=TRAIN_SEED),
+                 "test": dict(n_pairs=n_test_pairs, n_strays=0, seed=TEST_SEED),
+                 "strays": dict(n_pairs=0, n_strays=n_strays, seed=STRAYS_SEED)}
+    by_mode = {name: {} for name in pool_args}
+    for name, args in pool_args.items():
+        for mode in FLAT_MODES:
+            x, ids, keys = synthetic_pool(name, workers=workers, mode=mode, **args)
+            by_mode[name][mode] = x
+            pool_args[name].update(ids=ids, keys=keys)
+    xtr, idtr, ktr = by_mode["train"]["sideways"], pool_args["train"]["ids"], pool_args["train"]["keys"]
+    xte, idte, kte = by_mode["test"]["sideways"], pool_args["test"]["ids"], pool_args["test"]["keys"]
+    xst = by_mode["strays"]["sideways"]
     stage("pools")
-    model = learn_mode_model(train_by_mode, idtr, layout=layout,
+
+    train_items = synthetic_images("train", n_pairs=n_train_pairs, n_strays=n_train_strays,
+                                   seed=TRAIN_SEED, workers=workers)[0]
+    tuned = tuning(xtr, idtr, ktr, train_items, layout=layout)
+    for what in ("cost_power", "hue_kernel"):
+        if not tuned[what]["shipped_agrees"]:
+            log.warning("the tuning pool prefers %s %s over the shipped %s: change the constant in "
+                        "daemon/perception/pairing.py", what, tuned[what]["chosen"],
+                        tuned[what]["shipped"])
+    stage("tuning")
+
+    model = learn_mode_model(by_mode["train"], idtr, ktr, layout=layout,
                              precision_target=STRAY_PRECISION_TARGET, seed=0)
     model["learned_from"] = (f"synthetic train pool ({GENERATOR_VERSION}): {n_train_pairs} pairs + "
-                             f"{n_train_strays} strays, seed 1000 (disjoint from the test pools), "
-                             "rendered in each flat mode (sideways, heel_up, heel_down)")
+                             f"{n_train_strays} strays, seed {TRAIN_SEED} (disjoint from the test "
+                             "pools), rendered in each flat mode (sideways, heel_up, heel_down)")
     # the sideways-only model (how the shipped model was learned before the modes): the
     # cross-mode experiment's "before"
-    sideways_model = learn_model(xtr, idtr, layout=layout, cues=None,
+    sideways_model = learn_model(xtr, idtr, ktr, layout=layout, cues=None,
                                  precision_target=STRAY_PRECISION_TARGET, seed=0)
-    paper_model = learn_model(xtr, idtr, layout=layout, cues=PAPER_CUES,
+    paper_model = learn_model(xtr, idtr, ktr, layout=layout, cues=PAPER_CUES,
                               precision_target=STRAY_PRECISION_TARGET, seed=0)
-    if not quick:
+    if not quick and save_model:
         save_pairing_model(MODEL_PATH, model)
-
     stage("learning")
+
     sizes = tuple(s for s in SIZES if s <= 2 * n_test_pairs)
     weightings = {c: single_cue_weights(c) for c in CUES}
     weightings["paper_all"] = paper_model["cue_weights"]
     weightings["all"] = model["cue_weights"]
     weightings["all_cross_mode_weights"] = model["cross_mode_cue_weights"]
-    t4 = table4(xte, idte, weightings, sizes=sizes, n_subsets=N_SUBSETS,
+    t4 = table4(xte, idte, kte, weightings, sizes=sizes, n_subsets=N_SUBSETS,
                 cost_powers={c: PAPER_COST_POWER for c in CUES})
     t4_cost_power = {name: PAPER_COST_POWER if name in CUES else COST_POWER
                      for name in weightings}
-    calib = calibration(xte, idte) if 2 * n_test_pairs >= 100 else {"skipped": "quick"}
-
     stage("table4")
-    # Fig. 10: 50 test pairs + k strays, threshold swept
-    pairs50 = sorted({p for p in idte if p is not None})[:50]
-    base_idx = [i for i, p in enumerate(idte) if p in set(pairs50)]
+    if quick:
+        calib = {"skipped": "quick"}
+    else:
+        calib = {"tuning": calibrate(workers=workers),
+                 "check": dict(calibration(xte, idte, kte),
+                               pool=f"test pool, seed {TEST_SEED} ({n_test_pairs} pairs)",
+                               composition=pool_composition(idte, kte))}
+    stage("calibration")
+
+    # Fig. 10: 50 test pairs + k strays, threshold swept; the result is read at the LEARNED
+    # threshold (the curve's best point is the test pool's own choice: shown, not reported)
+    pairs50 = set(sorted({p for p in idte if p is not None})[:50])
+    base_idx = [i for i, p in enumerate(idte) if p in pairs50]
     curves = {}
     for k in range(0, n_strays + 1, 10):
         x = np.vstack([xte[base_idx], xst[:k]])
-        ids = [idte[i] for i in base_idx] + [None] * k
+        keys = [kte[i] for i in base_idx] + [None] * k
         xw = weighted_signatures(x, layout=layout, cue_weights=model["cue_weights"])
         mm = match_socks(xw, method="optimal")
         costs = np.array(sorted(p.cost for p in mm.pairs))
@@ -904,27 +1122,29 @@ def main(out_dir: Path, *, quick: bool) -> dict:
             # the curves of fewer strays only for the figure: at most 40 thresholds each
             costs = costs[np.unique(np.linspace(0, len(costs) - 1, 40).round().astype(int))]
         thresholds = np.unique(np.concatenate([costs * (1 + 1e-9), [model["stray_cost"]]]))
-        curves[str(k)] = _pr_points(xw, ids, thresholds)
+        curves[str(k)] = _pr_points(xw, keys, thresholds)
     full = curves[str(n_strays)]
     learned_pt = [p for p in full if p["stray_cost"] == model["stray_cost"]][0]
     x_all = np.vstack([xte[base_idx], xst])
-    ids_all = [idte[i] for i in base_idx] + [None] * n_strays
+    keys_all = [kte[i] for i in base_idx] + [None] * n_strays
     strays_out = {"n_pairs": len(pairs50), "n_strays": n_strays,
-                  "recall_at_precision_0.98": _recall_at_precision(full, 0.98),
-                  "recall_at_precision_0.99": _recall_at_precision(full, 0.99),
                   "at_learned_threshold": learned_pt,
-                  "confidence_reliability": confidence_reliability(x_all, ids_all, model,
+                  "threshold": f"learned on the training pool (seed {TRAIN_SEED}) for a training "
+                               f"precision of {STRAY_PRECISION_TARGET}; never moved on the test "
+                               "curve",
+                  "best_threshold_on_the_test_curve": {
+                      "recall_at_precision_0.98": _recall_at_precision(full, 0.98),
+                      "recall_at_precision_0.99": _recall_at_precision(full, 0.99),
+                      "note": "the threshold read off the test curve itself: headroom, not a "
+                              "result"},
+                  "confidence_reliability": confidence_reliability(x_all, keys_all, model,
                                                                    layout=layout),
                   "points": full, "curves": curves}
-    _plot_pr(curves, out_dir / "pairing_strays_pr.png")
-
+    _plot_pr(curves, out_dir / "pairing_strays_pr.png", learned=learned_pt)
     stage("strays")
-    strays_by_mode = {"sideways": xst}
-    for mode in FLAT_MODES[1:]:
-        strays_by_mode[mode] = synthetic_pool("strays", n_pairs=0, n_strays=n_strays, seed=3000,
-                                              workers=workers, mode=mode)[0]
-    xmode = cross_mode(test_by_mode, idte, before=sideways_model, after=model,
-                       strays_by_mode=strays_by_mode)
+
+    xmode = cross_mode(by_mode["test"], idte, kte, before=sideways_model, after=model,
+                       strays_by_mode=by_mode["strays"])
     stage("cross_mode")
     piles = real_piles(model, layout)
     singles = real_singles(model, layout)
@@ -942,17 +1162,35 @@ def main(out_dir: Path, *, quick: bool) -> dict:
             "synthetic": f"sock world {GENERATOR_VERSION}, {PX_PER_MM} px/mm, flat sideways "
                          "rightside-out, random rotation and mirror, on green cloth with the "
                          "world's camera effects (compose_scene), ground-truth masks; pools: "
-                         f"train seed 1000 ({n_train_pairs} pairs + {n_train_strays} strays), "
-                         f"test seed 2000 ({n_test_pairs} pairs), strays seed 3000 ({n_strays}); "
-                         "train and test also rendered heel_up and heel_down (same socks, "
-                         "rotations, mirrors) for the mode-aware model and cross_mode",
+                         f"train seed {TRAIN_SEED} ({n_train_pairs} pairs + {n_train_strays} "
+                         f"strays), test seed {TEST_SEED} ({n_test_pairs} pairs), strays seed "
+                         f"{STRAYS_SEED} ({n_strays}); train and test also rendered heel_up and "
+                         "heel_down (same socks, rotations, mirrors) for the mode-aware model "
+                         "and cross_mode",
             "generator_version": GENERATOR_VERSION,
+            "pools": {name: pool_composition(a["ids"], a["keys"])
+                      for name, a in pool_args.items()},
+            "scoring": "a pair is right when its two socks share a pairing key (sim.world."
+                       "pairing_key): mates, or any two socks of one multipack; accuracy = "
+                       "right pairs made / right pairs possible (k // 2 per key of k socks)",
             "real": f"{REAL_PHOTOS_DIR} piles-* (4 photos) and socks-colorful-* (6 photos)",
             "sim": sim["data"],
             "timing": "random histogram signatures (Dirichlet designs + mate noise), same layout",
             "quick": quick,
         },
+        "splits": {
+            "tuning": f"train pool, seed {TRAIN_SEED}: learns the cue weights, the confidence and "
+                      "the stray threshold, and chooses the cost power and the hue smoothing "
+                      "(`tuning`); weights learn from each product's first pair and the strays",
+            "report": f"test pool seed {TEST_SEED} (Table IV, cross-mode, calibration check) and "
+                      f"stray pool seed {STRAYS_SEED}: no choice looked at them",
+            "by_pair": "every pool is its own draw of socks, so mates and multipack siblings "
+                       "never straddle two pools; the tuning halves split by product",
+            "calibration": f"world knobs tuned on the calibration pool seed {CALIBRATION_SEED}, "
+                           f"checked on the test pool seed {TEST_SEED}",
+        },
         "paper": PAPER,
+        "tuning": tuned,
         "model": model,
         "paper_cues_model": paper_model,
         "table4": t4,
@@ -973,14 +1211,16 @@ def main(out_dir: Path, *, quick: bool) -> dict:
         "stage_s": stage.times,
     }
     (out_dir / "pairing.json").write_text(json.dumps(result, indent=1, default=_json_default))
-    if not quick and "skipped" not in calib:
-        from sim.world import DEFAULT_DIFFICULTY
-
-        knobs = ("mate_length_sd_mm", "mate_colour_sd", "mate_pattern_shift_mm", "plain_share",
-                 "plain_hard_share", "plain_colour_sd", "contrast_parts_share")
-        cal = dict(calib, knobs={k: getattr(DEFAULT_DIFFICULTY, k) for k in knobs},
-                   data=result["data"]["synthetic"])
-        (out_dir / "calibration_pairing.json").write_text(json.dumps(cal, indent=1))
+    if not quick:
+        path = out_dir / CALIBRATION_FILE
+        old = json.loads(path.read_text()) if path.exists() else {}
+        probes = [p for p in old.get("probes", [])
+                  if p.get("generator_version") == GENERATOR_VERSION]
+        cal = dict(calib, probes=probes, data=result["data"]["synthetic"],
+                   knobs={k: _jsonable(getattr(DEFAULT_DIFFICULTY, k)) for k in CALIBRATION_KNOBS},
+                   rule="knobs chosen on the calibration pool (`tuning`, probes below, "
+                        "`python -m bench.pairing --calibrate KNOBS`); `check` is the test pool")
+        path.write_text(json.dumps(cal, indent=1, default=_json_default))
     return result
 
 
@@ -1014,5 +1254,17 @@ if __name__ == "__main__":  # pragma: no cover - manual runs
     logging.basicConfig(level=logging.INFO)
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-save-model", action="store_true",
+                    help="do not write daemon/models/pairing.json")
+    ap.add_argument("--calibrate", metavar="KNOBS",
+                    help="JSON of world knobs to change: one probe on the calibration pool, "
+                         f"appended to bench/out/{CALIBRATION_FILE}")
     a = ap.parse_args()
-    main(REPO / "bench" / "out", quick=a.quick)
+    if a.calibrate is not None:
+        knobs = {k: tuple(v) if isinstance(v, list) else v
+                 for k, v in json.loads(a.calibrate).items()}
+        probe = calibrate(knobs)
+        _record_probe(REPO / "bench" / "out", probe)
+        print(json.dumps({k: probe[k] for k in ("optimal", "within_target", "knobs_changed")}))
+    else:
+        main(REPO / "bench" / "out", quick=a.quick, save_model=not a.no_save_model)

@@ -123,12 +123,12 @@ def test_real_single_socks_are_their_own_nearest_neighbours():
 
 
 def test_soft_hue_golden():
-    from daemon.perception.pairing.signature import _soft_hue
+    from daemon.perception.pairing.signature import soft_hue
 
     h = np.zeros(20)
     h[0] = 0.6
     h[19] = 0.4  # the non-colour bin is left alone
-    out = _soft_hue(h)
+    out = soft_hue(h)
     expected = np.zeros(20)
     expected[[18, 0, 1]] = [0.15, 0.3, 0.15]
     expected[19] = 0.4

@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from schemas.vocab import FLAT_MODES
+from sim.world.specs import SockSpec, right_pair
 
 #: table cell size for overlap tests (m)
 OCCUPANCY_CELL_M = 0.004
@@ -78,6 +79,12 @@ class SockState:
     place: str = "table"
     binned_with: int | None = None
     version: int = 0                  # bumped at every change (the renderer re-meshes)
+
+    def pairs_with(self, other: "SockState") -> bool:
+        """A right pair: mates, or two socks of one multipack (``sim.world.right_pair``)."""
+        if isinstance(self.spec, SockSpec) and isinstance(other.spec, SockSpec):
+            return right_pair(self.spec, other.spec)
+        return self.pair_id is not None and self.pair_id == other.pair_id
 
     @property
     def flat(self) -> bool:
@@ -480,7 +487,7 @@ class Table:
         if err_place > self.rules.place_tolerance_m or err_b > self.rules.opening_tolerance_m:
             return Outcome("pair", False, pair_misaligned_reason(err_place, err_b, self.rules),
                            (a.index, b.index), grasp_error_m=err_a)
-        correct = a.pair_id is not None and a.pair_id == b.pair_id
+        correct = a.pairs_with(b)
         for s, other in ((a, b), (b, a)):
             s.place = "bin"
             s.binned_with = other.index
@@ -504,7 +511,7 @@ class Table:
             if s.pair_id is not None:
                 if s.place != "bin":
                     problems.append(f"sock {s.index} not paired")
-                elif self.socks[s.binned_with].pair_id != s.pair_id:
+                elif not s.pairs_with(self.socks[s.binned_with]):
                     problems.append(f"sock {s.index} binned with a non-mate")
         return {"complete": not problems, "problems": problems,
                 "on_table": sum(s.place == "table" for s in self.socks),

@@ -276,10 +276,22 @@ def mate_probability(cost, intercept: float) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-(intercept - c)))
 
 
+def right_pairs_possible(pair_ids) -> int:
+    """How many right pairs the socks can form: ``k // 2`` per id shared by ``k`` socks (a pair
+    of mates gives one; a multipack of identical pairs, scored as interchangeable under one id,
+    as many as it has pairs); strays (None) none."""
+    counts: dict = {}
+    for p in pair_ids:
+        if p is not None:
+            counts[p] = counts.get(p, 0) + 1
+    return sum(k // 2 for k in counts.values())
+
+
 def precision_recall(matching, pair_ids) -> tuple[float, float]:
-    """(precision, recall) of a matching's pairs against true pair ids (None: stray)."""
+    """(precision, recall) of a matching's pairs against true pair ids (None: stray); socks that
+    share an id are interchangeable (any two of them form a right pair)."""
     ids = list(pair_ids)
-    n_true = len({p for p in ids if p is not None and ids.count(p) == 2})
+    n_true = right_pairs_possible(ids)
     good = sum(1 for p in matching.pairs if ids[p.i] is not None and ids[p.i] == ids[p.j])
     prec = good / len(matching.pairs) if matching.pairs else 1.0
     return prec, (good / n_true if n_true else float("nan"))

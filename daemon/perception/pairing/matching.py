@@ -83,6 +83,7 @@ _DENSE_ASSIGNMENT_MAX = 2000
 #: 2.33 + 3.55 = 5.88 against 3.36 + 2.49 = 5.85, swapped at n = 20..100 while greedy kept
 #: them; their square roots sum to 3.4105 against 3.4110). The learned model is calibrated in
 #: these units (``pairing.learn``), so ``stray_cost``, ``Pair.cost`` and the confidence are too.
+#: ``bench/pairing.py`` (``tuning``) checks the choice on its tuning pool, never the test pool.
 COST_POWER = 0.5
 
 

@@ -280,21 +280,26 @@ def sock_signature(rgb, mask, *, px_per_mm: float) -> np.ndarray:
         raise ValueError("sock too small for the macro texture cue at half resolution")
     macro = _symmetrised(lbp_histogram(local_binary_pattern(gray2, method=LBP_METHOD),
                                        mask=mask2, method=LBP_METHOD))
-    color = _soft_hue(hue_histogram(rgb_c, mask=mask_c))
+    color = soft_hue(hue_histogram(rgb_c, mask=mask_c))
     design = design_cues(rgb_c, mask_c, px_per_mm=CANONICAL_PX_PER_MM, symmetrise=_symmetrised)
     return np.concatenate([micro, macro, color, size_mm / SIZE_SCALE_MM]
                           + [design[c] for c in DESIGN_CUES])
 
 
 #: circular smoothing of the 19 hue bins: a hue near a bin edge (lighting, white balance, dye
-#: lot) then counts in both neighbours, which made mates' chi2 far less noisy (colour-only
-#: pairing 68% -> 76% at n = 100 on the synthetic test pool)
-_HUE_KERNEL = np.array([0.25, 0.5, 0.25])
+#: lot) then counts in both neighbours, which makes mates' chi2 far less noisy; chosen on the
+#: pairing benchmark's tuning pool among no smoothing and wider kernels (``bench/pairing.py``
+#: ``tuning``, which reports whether the tuning pool still prefers it)
+HUE_KERNEL = (0.25, 0.5, 0.25)
 
 
-def _soft_hue(hist: np.ndarray) -> np.ndarray:
-    """(20,) hue histogram with its 19 hue bins smoothed circularly; the non-colour bin kept."""
+def soft_hue(hist: np.ndarray, *, kernel=HUE_KERNEL) -> np.ndarray:
+    """(20,) hue histogram with its 19 hue bins smoothed circularly by the 3-tap ``kernel``
+    (previous, own, next bin); the non-colour bin kept."""
+    k = np.asarray(kernel, dtype=np.float64)
+    if k.shape != (3,) or (k < 0).any() or not np.isclose(k.sum(), 1.0):
+        raise ValueError(f"kernel must be 3 non-negative weights summing to 1, got {kernel}")
     hue = hist[:-1]
     out = hist.copy()
-    out[:-1] = _HUE_KERNEL[0] * np.roll(hue, 1) + _HUE_KERNEL[1] * hue + _HUE_KERNEL[2] * np.roll(hue, -1)
+    out[:-1] = k[0] * np.roll(hue, 1) + k[1] * hue + k[2] * np.roll(hue, -1)
     return out
