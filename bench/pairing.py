@@ -939,16 +939,17 @@ def _pick(scores: dict, shipped):
     return max(scores, key=rank)
 
 
-def tuning(x, ids, keys, items, *, layout, seed: int = 0) -> dict:
+def tuning(x, ids, keys, raw_hue, *, layout, seed: int = 0) -> dict:
     """Choose the matching cost's power and the hue smoothing on the TUNING pool alone (the
     training pool, split by product into learning and held-out halves); the test pools never
     enter. Reports the choice and whether the shipped constants (``pairing.COST_POWER``,
     ``pairing.HUE_KERNEL``) agree: the figures on the test pools use the shipped constants,
-    since they are what the daemon runs."""
+    since they are what the daemon runs. ``raw_hue``: (n, 20) unsmoothed hue histograms of the
+    pool's socks (:func:`_raw_hue`), smoothed by each candidate kernel in turn."""
     powers = {str(p): _held_out_scores(x, ids, keys, cost_power=p, layout=layout, seed=seed)
               for p in COST_POWER_CANDIDATES}
     chosen_power = _pick(powers, str(COST_POWER))
-    raw = np.stack(_map(_raw_hue, items, workers=2))
+    raw = np.asarray(raw_hue, dtype=np.float64)
     colour = layout.slices["color"]
     kernels = {}
     for name, kernel in HUE_KERNEL_CANDIDATES.items():
@@ -987,7 +988,7 @@ CALIBRATION_FILE = "calibration_pairing.json"
 #: the knobs the pairing calibration is about (recorded with every probe)
 CALIBRATION_KNOBS = ("mate_length_sd_mm", "mate_colour_sd", "mate_pattern_shift_mm",
                      "plain_share", "plain_hard_share", "plain_colour_sd",
-                     "contrast_parts_share", "worn_share", "fade_max", "pilling_max",
+                     "contrast_parts_share", "palette_jitter", "worn_share", "fade_max", "pilling_max",
                      "thinning_max", "mate_wear_sd", "mate_stretch_sd", "mirrored_print_share",
                      "multipack_share", "multipack_pairs", "lookalike_share",
                      "lookalike_size_share", "lookalike_size_step")
@@ -1065,7 +1066,8 @@ def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
 
     train_items = synthetic_images("train", n_pairs=n_train_pairs, n_strays=n_train_strays,
                                    seed=TRAIN_SEED, workers=workers)[0]
-    tuned = tuning(xtr, idtr, ktr, train_items, layout=layout)
+    tuned = tuning(xtr, idtr, ktr, np.stack(_map(_raw_hue, train_items, workers=workers)),
+                   layout=layout)
     for what in ("cost_power", "hue_kernel"):
         if not tuned[what]["shipped_agrees"]:
             log.warning("the tuning pool prefers %s %s over the shipped %s: change the constant in "

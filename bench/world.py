@@ -95,6 +95,67 @@ def texture_statistics(*, n_socks: int) -> tuple[dict, list]:
     return result, list(zip(real, examples)) if real else examples
 
 
+def population(*, n_socks: int, seed: int = 2026) -> dict:
+    """What the world's sampler makes of ``n_socks`` socks (specs only, no rendering): products,
+    multipacks, look-alikes, left / right designs, wear, and how far mates lie apart next to the
+    look-alikes (the hard negatives)."""
+    from sim.world import pairing_key, sample_sock_specs
+
+    specs = sample_sock_specs(n_socks, rng=np.random.default_rng([seed, 3]))
+    mates = list(zip(specs[::2], specs[1::2]))
+    keys = [pairing_key(s) for s in specs]
+    per_key: dict = {}
+    for k in keys:
+        per_key[k] = per_key.get(k, 0) + 1
+    firsts = [a for a, _ in mates]
+    by_id = {s.design.design_id: s for s in firsts}
+    alike = [(s, by_id[s.design.family_id]) for s in firsts
+             if s.design.family_id is not None and s.design.family_id in by_id]
+
+    def med(v):
+        return round(float(np.median(v)), 4) if len(v) else None
+
+    return {
+        "data": f"synthetic specs (sample_sock_specs, default knobs), {n_socks} socks, seed {seed}",
+        "pairs": len(mates), "products": len(per_key),
+        "pairs_in_multipacks": sum(n // 2 for n in per_key.values() if n > 2),
+        "lookalike_pairs": sum(1 for s in firsts if s.design.family_id is not None),
+        "left_right_pairs": sum(1 for _, b in mates if b.design.mirrored),
+        "worn_socks": sum(1 for s in specs if s.wear.fade > 0),
+        "median_abs_difference": {
+            "mates_fade": med([abs(a.wear.fade - b.wear.fade) for a, b in mates]),
+            "mates_leg_mm": med([abs(a.shape.leg_length_mm - b.shape.leg_length_mm)
+                                 for a, b in mates]),
+            "mates_width_mm": med([abs(a.shape.width_mm - b.shape.width_mm) for a, b in mates]),
+            "mates_base_rgb": med([float(np.abs(np.subtract(a.design.base_rgb,
+                                                            b.design.base_rgb)).max())
+                                   for a, b in mates]),
+            "lookalike_vs_source_base_rgb": med([float(np.abs(np.subtract(
+                a.design.base_rgb, b.design.base_rgb)).max()) for a, b in alike]),
+            "lookalike_vs_source_width_mm": med([abs(a.shape.width_mm - b.shape.width_mm)
+                                                 for a, b in alike])},
+    }
+
+
+def render_time(*, n_socks: int = 8, px_per_mm: float = 3.0) -> dict:
+    """Wall and CPU seconds to render and compose one single-sock 1280 x 960 image (this
+    process, one thread), median over ``n_socks`` socks in a flat mode."""
+    from sim.world import compose_scene, render_sock, sample_sock_specs
+
+    specs = sample_sock_specs(n_socks, rng=np.random.default_rng([2026, 5]))
+    walls, cpus = [], []
+    for k, spec in enumerate(specs):
+        t0, c0 = time.perf_counter(), time.process_time()
+        sock = render_sock(spec, mode="heel_up", inside_out=False, px_per_mm=px_per_mm, rng=k)
+        compose_scene([sock], rng=k, size_wh=(1280, 960))
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return {"images": n_socks, "px_per_mm": px_per_mm,
+            "wall_s_median": round(float(np.median(walls)), 3),
+            "cpu_s_median": round(float(np.median(cpus)), 3),
+            "load_average_1min": round(os.getloadavg()[0], 2)}
+
+
 def generation_cost(*, n_socks: int, out_dir: Path) -> dict:
     """Generate a data set of ``n_socks`` (2 workers) and time it (wall, and CPU of all processes)."""
     from sim.world import make_dataset
@@ -144,6 +205,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     result = {"benchmark": "world", "quick": quick, "generator_version": GENERATOR_VERSION,
               "lbp": "skimage uniform P=8 R=1, 10 bins; chi2 = 0.5 sum (a-b)^2/(a+b)",
               "texture": texture, "generation": cost,
+              "population": population(n_socks=40 if quick else 400),
+              "render_one_image": render_time(n_socks=4 if quick else 8),
               "plot": "world.png: rows real knit close-up (grey) / synthetic outside / synthetic "
                       f"inside at {CLOSEUP_PX_PER_MM:g} px/mm"}
     (out_dir / "world.json").write_text(json.dumps(result, indent=2))

@@ -11,7 +11,7 @@ from sim.world.dataset import _render_fitting
 KNOBS = [f.name for f in dataclasses.fields(WorldDifficulty)]
 SPEC_KNOBS = {"stitch_wale_mm", "stitch_scale_spread", "course_to_wale", "mate_length_sd_mm",
               "mate_colour_sd", "mate_pattern_shift_mm", "plain_share", "plain_hard_share",
-              "plain_colour_sd", "contrast_parts_share", "heather_share", "logo_share",
+              "plain_colour_sd", "contrast_parts_share", "heather_share", "logo_share", "palette_jitter",
               "worn_share", "fade_max", "pilling_max", "thinning_max", "mate_wear_sd",
               "mate_stretch_sd", "mirrored_print_share", "multipack_share", "multipack_pairs",
               "lookalike_share", "lookalike_size_share", "lookalike_size_step"}

@@ -61,3 +61,39 @@ def test_loop_reports_seeds_never_used_for_tuning():
     assert loop.scenario_seeds("report", quick=True) == tuple(sorted(report))[:loop.N_QUICK]
     with pytest.raises(ValueError, match="seed_set"):
         loop.scenario_seeds("test", quick=False)
+
+
+def test_tuning_chooses_on_held_out_halves_of_the_tuning_pool(monkeypatch):
+    from bench import pairing
+    from daemon.perception.pairing import default_layout
+
+    monkeypatch.setattr(pairing, "TUNING_SPLITS", 1)
+    rng = np.random.default_rng(4)
+    x = pairing._timing_instance(40, rng)            # 20 designs, mates consecutive
+    x = np.vstack([x, pairing._timing_instance(6, rng)[::2]])     # 3 strays
+    ids = [i // 2 for i in range(40)] + [None] * 3
+    keys = [k // 4 for k in range(40)] + [None] * 3   # multipacks of two pairs
+    layout = default_layout()
+    raw = x[:, layout.slices["color"]]
+    out = pairing.tuning(x, ids, keys, raw, layout=layout)
+    for what in ("cost_power", "hue_kernel"):
+        cands = out[what]["candidates"]
+        assert out[what]["chosen"] in {float(k) if what == "cost_power" else k for k in cands}
+        assert out[what]["shipped_agrees"] == (out[what]["chosen"] == out[what]["shipped"])
+        for scores in cands.values():
+            assert 0.0 <= scores["perfect_matching_accuracy"] <= 1.0
+    assert out["hue_kernel"]["shipped"] == "quarter_half_quarter"
+
+
+def test_simulator_scores_two_socks_of_one_multipack_as_a_right_pair():
+    from sim.rules import SockState
+
+    packs = dataclasses.replace(DEFAULT_DIFFICULTY, multipack_share=1.0, lookalike_share=0.0)
+    specs = sample_sock_specs(8, rng=2, difficulty=packs)
+    states = [SockState(index=i, spec=s, pair_id=s.pair_id, mode="sideways", inside_out=False,
+                        xy_m=np.zeros(2), yaw_rad=0.0) for i, s in enumerate(specs)]
+    same = [b for b in states[2:] if pairing_key(b.spec) == pairing_key(states[0].spec)]
+    other = [b for b in states if pairing_key(b.spec) != pairing_key(states[0].spec)]
+    assert same and other
+    assert states[0].pairs_with(states[1]) and states[0].pairs_with(same[0])
+    assert same[0].pair_id != states[0].pair_id and not states[0].pairs_with(other[0])

@@ -90,6 +90,8 @@ class WorldDifficulty:
     plain_hard_share : share of plain designs that are white or black near-duplicates of each other.
     plain_colour_sd : colour spread between different plain white (or black) designs, [0, 1] units.
     contrast_parts_share : share of designs with a contrasting cuff, heel and toe.
+    palette_jitter : standard deviation of a design's yarn colours about the palette's 16 yarns,
+        per channel in [0, 1] units (real dyes are not 16 colours).
     heather_share : share of plain designs knitted from a melange (heathered) yarn.
     logo_share : share of plain designs with a small logo (the detail that tells plain socks apart).
     stitch_irregularity : relative brightness spread from stitch to stitch (uneven yarn tension).
@@ -146,6 +148,7 @@ class WorldDifficulty:
     plain_hard_share: float = 0.3
     plain_colour_sd: float = 0.02
     contrast_parts_share: float = 0.8
+    palette_jitter: float = 0.04
     heather_share: float = 0.3
     logo_share: float = 0.5
     stitch_irregularity: float = 0.08
@@ -164,7 +167,7 @@ class WorldDifficulty:
         non_negative = ("stitch_scale_spread", "texture_contrast", "inside_fuzz_mm", "fuzz_strength",
                         "inside_fuzz_factor", "wrinkle_shading", "deform_mm", "bunched_deform_mm",
                         "lighting_gradient", "vignette", "white_balance_sd", "shadow_blur_mm",
-                        "shot_noise", "mate_length_sd_mm", "mate_colour_sd",
+                        "shot_noise", "mate_length_sd_mm", "mate_colour_sd", "palette_jitter",
                         "mate_pattern_shift_mm", "plain_colour_sd", "stitch_irregularity",
                         "bunched_share_spread", "mate_wear_sd", "mate_stretch_sd")
         for name in non_negative:

@@ -235,10 +235,11 @@ _PLAIN_LEVELS = (0.90, 0.50, 0.11)
 _PLAIN_LEVEL_SHARES = (0.5, 0.2, 0.3)
 
 
-def _colour(rng: np.random.Generator, exclude: list[int] | None = None) -> tuple[int, RGB]:
+def _colour(rng: np.random.Generator, exclude: list[int] | None = None, *,
+            jitter_sd: float = DEFAULT_DIFFICULTY.palette_jitter) -> tuple[int, RGB]:
     choices = [i for i in range(len(_PALETTE)) if not exclude or i not in exclude]
     idx = int(rng.choice(choices))
-    jitter = rng.normal(0.0, 0.04, 3)
+    jitter = rng.normal(0.0, jitter_sd, 3)
     return idx, tuple(float(v) for v in np.clip(_PALETTE[idx] + jitter, 0.02, 0.98))
 
 
@@ -251,7 +252,8 @@ def sample_design(design_id: int, *, rng: np.random.Generator | int,
     design_id : int, the id both mates carry.
     rng : numpy Generator or int seed.
     difficulty : the world's knobs (``plain_share``, ``plain_hard_share``, ``plain_colour_sd``,
-        ``contrast_parts_share``, ``stitch_wale_mm``, ``stitch_scale_spread``, ``course_to_wale``).
+        ``contrast_parts_share``, ``palette_jitter``, ``stitch_wale_mm``,
+        ``stitch_scale_spread``, ``course_to_wale``).
     """
     rng = as_generator(rng)
     wale = float(difficulty.stitch_wale_mm * np.exp(rng.normal(0.0, difficulty.stitch_scale_spread)))
@@ -263,7 +265,7 @@ def sample_design(design_id: int, *, rng: np.random.Generator | int,
         if rng.random() < difficulty.heather_share:
             common["heather"] = float(rng.uniform(0.2, 0.8))
         if rng.random() < difficulty.logo_share:
-            _, logo = _colour(rng)
+            _, logo = _colour(rng, jitter_sd=difficulty.palette_jitter)
             common.update(logo_rgb=logo, logo_s_mm=float(rng.uniform(35.0, 70.0)),
                           logo_t_mm=float(rng.uniform(-25.0, 25.0)),
                           logo_size_mm=float(rng.uniform(5.0, 12.0)))
@@ -277,19 +279,19 @@ def sample_design(design_id: int, *, rng: np.random.Generator | int,
                 heel = tuple(float(v) for v in np.clip(base + rng.normal(0, 0.05), 0.02, 0.98))
             return Design(kind="plain", base_rgb=tuple(float(v) for v in base),
                           heel_rgb=heel, toe_rgb=heel, **common)
-        _, base = _colour(rng)
+        _, base = _colour(rng, jitter_sd=difficulty.palette_jitter)
         return Design(kind="plain", base_rgb=base, **common)
     kind = str(rng.choice(DESIGN_KINDS[1:]))
-    base_idx, base = _colour(rng)
+    base_idx, base = _colour(rng, jitter_sd=difficulty.palette_jitter)
     used = [base_idx]
     accents = []
     for _ in range(int(rng.integers(1, 4))):
-        idx, col = _colour(rng, used)
+        idx, col = _colour(rng, used, jitter_sd=difficulty.palette_jitter)
         used.append(idx)
         accents.append(col)
     parts: dict[str, RGB | None] = {"cuff_rgb": None, "heel_rgb": None, "toe_rgb": None}
     if rng.random() < difficulty.contrast_parts_share:
-        idx, col = _colour(rng, used)
+        idx, col = _colour(rng, used, jitter_sd=difficulty.palette_jitter)
         parts = {"cuff_rgb": col if rng.random() < 0.8 else None, "heel_rgb": col, "toe_rgb": col}
     period = float(rng.uniform(12.0, 40.0))
     size = float(rng.uniform(0.25, 0.6) * period)
@@ -378,7 +380,8 @@ def sample_wear(pair_age: float | None, *, rng: np.random.Generator | int,
                     thinning=d.thinning_max * age, stretch=stretch)
 
 
-def colourway_of(design: Design, *, design_id: int, rng: np.random.Generator | int) -> Design:
+def colourway_of(design: Design, *, design_id: int, rng: np.random.Generator | int,
+                 difficulty: WorldDifficulty = DEFAULT_DIFFICULTY) -> Design:
     """The same design in other colours (a hard negative): pattern, stitch, logo place kept; base,
     accents and contrasting parts redrawn from the palette (plain white / grey / black socks move
     to another of those levels or to a palette colour)."""
@@ -386,7 +389,7 @@ def colourway_of(design: Design, *, design_id: int, rng: np.random.Generator | i
     used: list[int] = []
 
     def fresh() -> RGB:
-        idx, col = _colour(rng, used)
+        idx, col = _colour(rng, used, jitter_sd=difficulty.palette_jitter)
         used.append(idx)
         return col
 
@@ -435,7 +438,7 @@ def _new_product(design_id: int, products: list, *, rng: np.random.Generator,
             family = src_design.design_id if src_design.family_id is None else src_design.family_id
             return (replace(src_design, design_id=design_id, family_id=family),
                     resized(src_shape, factor))
-        return colourway_of(src_design, design_id=design_id, rng=rng), src_shape
+        return colourway_of(src_design, design_id=design_id, rng=rng, difficulty=d), src_shape
     design = sample_design(design_id, rng=rng, difficulty=d)
     return design, sample_shape(rng=rng)
 
