@@ -65,7 +65,7 @@ def test_loop_reports_seeds_never_used_for_tuning():
 
 def test_tuning_chooses_on_held_out_halves_of_the_tuning_pool(monkeypatch):
     from bench import pairing
-    from daemon.perception.pairing import default_layout
+    from daemon.perception.pairing.signature import default_layout
 
     monkeypatch.setattr(pairing, "TUNING_SPLITS", 1)
     rng = np.random.default_rng(4)
@@ -86,7 +86,7 @@ def test_tuning_chooses_on_held_out_halves_of_the_tuning_pool(monkeypatch):
 
 
 def test_simulator_scores_two_socks_of_one_multipack_as_a_right_pair():
-    from sim.rules import SockState
+    from sim.cell.rules import SockState
 
     packs = dataclasses.replace(DEFAULT_DIFFICULTY, multipack_share=1.0, lookalike_share=0.0)
     specs = sample_sock_specs(8, rng=2, difficulty=packs)
