@@ -991,7 +991,7 @@ CALIBRATION_KNOBS = ("mate_length_sd_mm", "mate_colour_sd", "mate_pattern_shift_
                      "contrast_parts_share", "palette_jitter", "worn_share", "fade_max", "pilling_max",
                      "thinning_max", "mate_wear_sd", "mate_stretch_sd", "mirrored_print_share",
                      "multipack_share", "multipack_pairs", "lookalike_share",
-                     "lookalike_size_share", "lookalike_size_step")
+                     "lookalike_size_share", "lookalike_size_step", "white_balance_sd")
 
 
 def pool_composition(ids, keys) -> dict:

@@ -49,7 +49,8 @@ class WorldDifficulty:
     lighting_gradient : maximum relative brightness change across the image from the light's
         direction (0 = uniform).
     vignette : relative darkening of the image corners.
-    white_balance_sd : per-channel standard deviation of the camera's colour gains, relative.
+    white_balance_sd : per-channel standard deviation of the camera's colour gains (one white
+        balance error per image), relative; the colour baseline's main knob (docs/world.md).
     exposure_range : ``(low, high)`` global brightness gain.
     shadow_strength : ``(low, high)`` darkening of the background by a sock's cast shadow.
     shadow_offset_mm : ``(low, high)`` offset of the cast shadow from the sock, mm.
@@ -118,7 +119,7 @@ class WorldDifficulty:
     bunched_looseness: tuple[float, float] = (0.0, 1.0)
     lighting_gradient: float = 0.25
     vignette: float = 0.15
-    white_balance_sd: float = 0.04
+    white_balance_sd: float = 0.02
     exposure_range: tuple[float, float] = (0.85, 1.1)
     shadow_strength: tuple[float, float] = (0.15, 0.4)
     shadow_offset_mm: tuple[float, float] = (1.0, 5.0)
