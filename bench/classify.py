@@ -2,9 +2,13 @@
 Fig. 7), per-sock inside-out, timing per 1280x960 frame, LBP speed against scikit-image.
 
 Data: ``daemon.training.datasets.paper_dataset()`` (synthetic, 100 socks x 8 configurations). Features on the
-ground-truth sock masks. Splits: 5 random equal splits of the socks (a sock's images on one side
-only); C and gamma by grouped 3-fold cross-validation inside the training half. Textons (MR8) are
-learned without labels from a sample of the images.
+ground-truth sock masks. Splits: 5 random splits of the PAIRS (a sock and its mate on one side
+only) into train / tune / test (``SPLIT_SHARES``); C and gamma by 3-fold cross-validation grouped
+by pair inside the training part; the evidence gate's distance and the sock calibration on the
+tuning part; every figure on the test part. Textons (MR8) are learned without labels from a
+sample of the images. The real photographs (``real_photos``) go through the shipped models on
+the daemon's photo path (its segmentation with ``PHOTO_OPTIONS``, its scale estimate), tuning and
+check halves apart.
 
 Writes ``bench/out/classify.json`` and ``classify_resolution.png``.
 """
@@ -31,14 +35,16 @@ TRAIN_PATCHES_PER_SOCK = 8
 TABLE1_GAMMA_GRID = (1.0,)
 
 
-def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=None, limit=None):
+def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=None, limit=None,
+                 scale_errors=(1.0,)):
     from sim.world.dataset import load_dataset
     from daemon.training.classify import extract_samples
 
     items = load_dataset(root, subset="paper")
     if limit is not None:
         items = (x for i, x in enumerate(items) if i < limit)
-    return extract_samples(items, params=params, textons=textons, scale=scale, modes=modes)
+    return extract_samples(items, params=params, textons=textons, scale=scale, modes=modes,
+                           scale_errors=scale_errors)
 
 
 def dataset_textons(root: Path, *, params, n_images: int = 120, n_textons: int = 256, seed: int = 0):
@@ -74,11 +80,11 @@ def patch_accuracy(train, test, *, feature: str, kernel: str, seed: int) -> floa
 def baselines(samples, *, seed: int = 0, n_splits: int = 1, kernels=("linear",),
               features=("mr8", "lbp"), skip=()) -> dict:
     """Mean patch accuracy over ``n_splits`` splits for each feature x kernel (but ``skip``)."""
-    from daemon.training.classify import split_by_sock
+    from daemon.training.classify import split_by_pair
 
     out = {f: {k: [] for k in kernels if (f, k) not in skip} for f in features}
     for split in range(n_splits):
-        train, test = split_by_sock(samples, rng=np.random.default_rng([seed, split]))
+        train, _, test = split_by_pair(samples, rng=np.random.default_rng([seed, split]))
         for f in features:
             for k in out[f]:
                 t0 = time.perf_counter()
@@ -172,6 +178,171 @@ def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = 
     }
 
 
+#: scale the daemon assumes without CameraInfo (``config.toml`` ``fallback_px_per_mm``): the real
+#: photographs are also classified at it, as the daemon on its defaults would see them
+DAEMON_FALLBACK_PX_PER_MM = 2.0
+
+
+def real_photos(clf, *, out_png: Path | None = None) -> dict:
+    """The classifiers on every real photograph (``dev/``, ``extra/``): every sock region the
+    daemon's photo segmentation finds (``PHOTO_OPTIONS``, at the scale it estimates, on the full
+    photograph) classified at that scale and at :data:`DAEMON_FALLBACK_PX_PER_MM`. All real
+    socks are right side out and (by eye) flat. Tuning and check halves (by scene) apart; the
+    shipped models saw the tuning half's socks as outside-face examples, so only the check half
+    is a measurement. ``out_png``: a contact sheet of the ``dev/`` photographs, each region's
+    outline coloured by the answer at the estimated scale (red inside out, green right side
+    out, yellow unsure) with its probability."""
+    import cv2
+
+    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+    from daemon.training.classify import REAL_TUNE_PHOTOS, real_socks_dir
+
+    root = real_socks_dir()
+    if root is None:
+        return {"skipped": "real photographs not found ($SOCKD_REAL_SOCKS, ../shared/real-socks)"}
+    rows, sheet = [], []
+    tune = {p for pattern in REAL_TUNE_PHOTOS for p in root.glob(pattern)}
+    for path in sorted(root.glob("dev/*.jpg")) + sorted(root.glob("extra/*/*.jpg")):
+        if path.name.endswith("_processed.jpg"):   # the graveyard's own cut-out of *_original
+            continue
+        rgb = np.ascontiguousarray(cv2.imread(str(path), cv2.IMREAD_COLOR)[:, :, ::-1])
+        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        shown = rgb.copy() if path.parent.name == "dev" else None
+        for k, region in enumerate(segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)):
+            row = {"photo": str(path.relative_to(root)), "half": "tune" if path in tune else "check",
+                   "region": k, "area_px": int(region.area_px), "px_per_mm": round(float(ppm), 3)}
+            for name, scale in (("estimated", ppm), ("fallback", DAEMON_FALLBACK_PX_PER_MM)):
+                r = clf.inside_out(rgb, region, px_per_mm=scale)
+                row[name] = {"p_inside_out": round(r.p_inside_out, 4), "inside_out": r.decision,
+                             "unsure": r.unsure, "familiar_share": round(r.familiar_share, 3),
+                             "n_patches": r.n_patches,
+                             "p_bunched": round(clf.bunched(rgb, region, px_per_mm=scale), 4)}
+            rows.append(row)
+            if shown is not None:
+                answer = row["estimated"]["inside_out"]
+                colour = (255, 0, 0) if answer is True else (0, 200, 0) if answer is False else (255, 220, 0)
+                width = max(3, rgb.shape[0] // 300)
+                cv2.polylines(shown, [region.contour_px.astype(np.int32).reshape(-1, 1, 2)], True,
+                              colour, width)
+                x, y = (int(v) for v in region.contour_px.mean(0))
+                cv2.putText(shown, f"{row['estimated']['p_inside_out']:.2f}", (x, y),
+                            cv2.FONT_HERSHEY_SIMPLEX, rgb.shape[0] / 1200, colour, width)
+        if shown is not None:
+            h = 600
+            sheet.append(cv2.resize(shown, (int(shown.shape[1] * h / shown.shape[0]), h),
+                                    interpolation=cv2.INTER_AREA))
+    if out_png is not None and sheet:
+        cv2.imwrite(str(out_png), np.hstack(sheet)[:, :, ::-1])
+
+    def summary(half: str, scale: str) -> dict:
+        sel = [r[scale] for r in rows if r["half"] == half]
+        return {"socks": len(sel),
+                "called_inside_out": sum(r["inside_out"] is True for r in sel),
+                "called_right_side_out": sum(r["inside_out"] is False for r in sel),
+                "unsure": sum(r["inside_out"] is None for r in sel),
+                "unsure_reasons": {k: sum(r["unsure"] == k for r in sel)
+                                   for k in sorted({r["unsure"] for r in sel if r["unsure"]})},
+                "called_bunched": sum(r["p_bunched"] >= 0.5 for r in sel)}
+
+    return {"data": {"kind": "real photographs", "root": str(root),
+                     "truth": "every sock right side out; flat (by eye)",
+                     "masks": "the daemon's segmentation (PHOTO_OPTIONS, estimated scale): "
+                              "regions may be part of a sock or several socks",
+                     "tune_half": list(REAL_TUNE_PHOTOS)},
+            "summary": {f"{half}_{scale}": summary(half, scale) for half in ("tune", "check")
+                        for scale in ("estimated", "fallback")},
+            "socks": rows}
+
+
+def shipped_pipeline_splits(samples, *, params, n_splits: int) -> tuple[list, list]:
+    """The shipped pipeline (LBP + chi2 inside-out with its gate and calibration, bunched) on
+    ``n_splits`` splits by pair: trained on the train part, gate and calibration on the tune
+    part, scored on the test part. Returns per-split inside-out and bunched results."""
+    from daemon.training.classify import (evaluate_bunched, evaluate_inside_out, split_by_pair,
+                                          train_classifiers)
+
+    per_sock, bunched = [], []
+    errors = sorted({s.scale_error for s in samples})
+    for split in range(n_splits):
+        train, tune, test = split_by_pair(samples, rng=np.random.default_rng([0, split]))
+        clf, info = train_classifiers(train, tune, params=params, seed=split)
+        true_scale = [s for s in test if s.scale_error == 1.0]
+        per_sock.append({**evaluate_inside_out(clf, true_scale), "cv_best": info["inside_out"]["best"],
+                         "gate": info["inside_out"]["gate"],
+                         "scale_off": {f"x{e:g}": evaluate_inside_out(clf, [s for s in test if s.scale_error == e])
+                                       for e in errors if e != 1.0},
+                         "socks": {"train": len(train), "tune": len(tune), "test": len(test),
+                                   "scale_errors_in_training": errors}})
+        bunched.append(evaluate_bunched(clf, true_scale))
+        log.info("split %d shipped pipeline: %s, bunched %s", split, per_sock[-1], bunched[-1])
+    return per_sock, bunched
+
+
+def _mean_of(rows, key):
+    return float(np.mean([r[key] for r in rows]))
+
+
+def per_sock_summary(per_sock: list) -> dict:
+    return {"accuracy": _mean_of(per_sock, "sock_accuracy"),
+            "reject_rate": _mean_of(per_sock, "reject_rate"),
+            "accepted_accuracy": _mean_of(per_sock, "accepted_accuracy"),
+            "confident_wrong": int(sum(r["confident_wrong"] for r in per_sock)),
+            "n_test_socks": int(sum(r["n_socks"] for r in per_sock)),
+            "patch_accuracy_shipped_pipeline": _mean_of(per_sock, "patch_accuracy"),
+            "patch_accuracy_std": float(np.std([r["patch_accuracy"] for r in per_sock])),
+            "splits": per_sock}
+
+
+def bunched_summary(bunched: list) -> dict:
+    return {"bunched": _mean_of(bunched, "bunched"), "non_bunched": _mean_of(bunched, "non_bunched"),
+            "splits": bunched}
+
+
+def inside_out_by_pair(out_dir: Path, *, n_splits: int = 5) -> dict:
+    """The shipped pipeline's part of :func:`main` alone (no MR8 baselines, no resolution
+    sweep): Table I LBP + chi2, per sock and bunched on splits by pair, and the real
+    photographs through the shipped models. Writes ``classify_inside_out.json``."""
+    from daemon.perception.classify.classifiers import SockClassifiers
+    from daemon.perception.texture.features import FeatureParams
+    from daemon.training.classify import SPLIT_SHARES, TRAIN_SCALE_ERRORS
+    from daemon.training.datasets import paper_dataset
+    from sim.world.dataset import dataset_index
+
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    root = paper_dataset(n_socks=100)
+    params = FeatureParams()
+    samples = load_samples(root, params=params, scale_errors=TRAIN_SCALE_ERRORS)
+    per_sock, bunched = shipped_pipeline_splits(samples, params=params, n_splits=n_splits)
+    shipped = SockClassifiers.load()
+    scale_off = {k: {"accuracy": float(np.mean([r["scale_off"][k]["sock_accuracy"] for r in per_sock])),
+                     "reject_rate": float(np.mean([r["scale_off"][k]["reject_rate"] for r in per_sock])),
+                     "confident_wrong": int(sum(r["scale_off"][k]["confident_wrong"] for r in per_sock)),
+                     "patch_accuracy": float(np.mean([r["scale_off"][k]["patch_accuracy"] for r in per_sock]))}
+                 for k in per_sock[0]["scale_off"]}
+    result = {"data": {"kind": "synthetic", "root": str(root),
+                       "generator": dataset_index(root)["generator_version"],
+                       "features_on": "ground-truth sock masks", "splits": n_splits,
+                       "split": {"by": "pair (mates on one side)",
+                                 "shares_train_tune_test": list(SPLIT_SHARES),
+                                 "train": "SVMs; C and gamma by 3-fold CV grouped by pair",
+                                 "tune": "evidence gate distance and sock calibration",
+                                 "test": "every synthetic figure here (at the true scale; "
+                                         "per_sock_inside_out_scale_off: read with the scale off)"},
+                       "scale_errors_in_training": list(TRAIN_SCALE_ERRORS)},
+              "table1_lbp_chi2": {"mean": _mean_of(per_sock, "patch_accuracy"),
+                                  "std": float(np.std([r["patch_accuracy"] for r in per_sock]))},
+              "per_sock_inside_out": per_sock_summary(per_sock),
+              "per_sock_inside_out_scale_off": scale_off,
+              "bunched": bunched_summary(bunched),
+              "shipped_models": {k: shipped.info.get(k, {}).get("data") for k in ("inside_out", "bunched")},
+              "real_photos": real_photos(shipped, out_png=out_dir / "classify_real.png"),
+              "wall_s": time.perf_counter() - t0}
+    (out_dir / "classify_inside_out.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
 def _plot_resolution(points, out_png: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -194,8 +365,8 @@ def _plot_resolution(points, out_png: Path) -> None:
 
 def main(out_dir: Path, *, quick: bool) -> dict:
     from daemon.training.datasets import paper_dataset
-    from daemon.training.classify import (evaluate_bunched, evaluate_inside_out, split_by_sock,
-                                          train_classifiers)
+    from daemon.training.classify import (SPLIT_SHARES, TRAIN_SCALE_ERRORS, evaluate_inside_out,
+                                          split_by_pair, train_classifiers)
     from daemon.perception.texture.features import FeatureParams
     from sim.world.dataset import dataset_index, load_dataset
 
@@ -209,26 +380,18 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     textons = dataset_textons(root, params=params, n_images=30 if quick else 120,
                               n_textons=64 if quick else 256)
     log.info("extracting features of %s", root)
-    samples = load_samples(root, params=params, textons=textons)
+    every = load_samples(root, params=params, textons=textons, scale_errors=TRAIN_SCALE_ERRORS)
+    samples = [s for s in every if s.scale_error == 1.0]
     log.info("%d socks' features in %.0f s", len(samples), time.perf_counter() - t_start)
 
     # LBP + chi2 is the shipped inside-out classifier: its Table I entry comes from the same
     # training as the per-sock and bunched results (same splits, same seeds)
     table1 = baselines(samples, n_splits=n_splits, kernels=KERNELS,
                        skip=(("lbp", "chi2"),))
-    per_sock, bunched, lbp_chi2 = [], [], []
-    for split in range(n_splits):
-        train, test = split_by_sock(samples, rng=np.random.default_rng([0, split]))
-        clf, _ = train_classifiers(train, params=params, seed=split)
-        per_sock.append(evaluate_inside_out(clf, test))
-        bunched.append(evaluate_bunched(clf, test))
-        lbp_chi2.append(per_sock[-1]["patch_accuracy"])
-        log.info("split %d shipped pipeline: %s, bunched %s", split, per_sock[-1], bunched[-1])
+    per_sock, bunched = shipped_pipeline_splits(every, params=params, n_splits=n_splits)
+    lbp_chi2 = [r["patch_accuracy"] for r in per_sock]
     table1["lbp"]["chi2"] = {"mean": float(np.mean(lbp_chi2)), "std": float(np.std(lbp_chi2)),
                              "splits": lbp_chi2}
-
-    def mean_of(rows, key):
-        return float(np.mean([r[key] for r in rows]))
 
     # Fig. 7: train and test at each resolution on split 0
     scales = (1.0, 0.5, 0.25) if not quick else (1.0, 0.5)
@@ -236,8 +399,8 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     for scale in scales:
         s_samples = samples if scale == 1.0 else load_samples(root, params=params, scale=scale,
                                                               modes=FLAT_MODES)
-        train, test = split_by_sock(s_samples, rng=np.random.default_rng([0, 0]))
-        clf, _ = train_classifiers(train, params=params, seed=0, train_bunched=False)
+        train, tune, test = split_by_pair(s_samples, rng=np.random.default_rng([0, 0]))
+        clf, _ = train_classifiers(train, tune, params=params, seed=0, train_bunched=False)
         ev = evaluate_inside_out(clf, test)
         info = dataset_index(root)["params"]["size_wh"]
         resolution.append({"scale": scale, "megapixels": info[0] * info[1] * scale ** 2 / 1e6,
@@ -247,7 +410,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     _plot_resolution(resolution, out_dir / "classify_resolution.png")
 
     # timing with the classifiers trained on split 0, on a 1280x960 one-sock frame
-    clf, _ = train_classifiers(split_by_sock(samples, rng=np.random.default_rng([0, 0]))[0],
+    clf, _ = train_classifiers(*split_by_pair(samples, rng=np.random.default_rng([0, 0]))[:2],
                                params=params, seed=0)
     rgb, gt = next(iter(load_dataset(root, subset="paper")))
     timing = _timing(params, clf, rgb, gt)
@@ -274,13 +437,18 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     else:
         sim["shipped"] = sim_renders(shipped, n_renders=n_sim)
         sim["shipped"]["models"] = {k: shipped.info.get(k, {}).get("data") for k in ("inside_out", "bunched")}
+    real = (real_photos(shipped, out_png=out_dir / "classify_real.png") if "skipped" not in sim["shipped"]
+            else {"skipped": "shipped models do not load"})
 
     result = {
         "data": {"kind": "synthetic", "root": str(root), "n_socks": n_socks,
                  "n_images": len({s.image for s in samples}),
                  "generator": dataset_index(root)["generator_version"],
                  "features_on": "ground-truth sock masks", "splits": n_splits,
-                 "split": "random equal halves of the socks", "quick": quick},
+                 "split": {"by": "pair (mates on one side)", "shares_train_tune_test": list(SPLIT_SHARES),
+                           "train": "SVMs; C and gamma by 3-fold CV grouped by pair",
+                           "tune": "evidence gate distance and sock calibration",
+                           "test": "every figure reported here"}, "quick": quick},
         "feature_params": params.to_json(),
         "table1_cv": {"C": "grouped 3-fold CV over (0.1, 1, 10) on the training half",
                       "gamma": "x1 the data scale (rbf, chi2: 1 / median distance; poly: 1 / D); "
@@ -290,19 +458,15 @@ def main(out_dir: Path, *, quick: bool) -> dict:
                    for f, d in table1.items()},
         "table1_splits": {f: {k: v["splits"] for k, v in d.items()} for f, d in table1.items()},
         "paper_table1": PAPER_TABLE1,
-        "per_sock_inside_out": {"accuracy": mean_of(per_sock, "sock_accuracy"),
-                                "reject_rate": mean_of(per_sock, "reject_rate"),
-                                "accepted_accuracy": mean_of(per_sock, "accepted_accuracy"),
-                                "patch_accuracy_shipped_pipeline": mean_of(per_sock, "patch_accuracy"),
-                                "splits": per_sock},
-        "bunched": {"bunched": mean_of(bunched, "bunched"), "non_bunched": mean_of(bunched, "non_bunched"),
-                    "splits": bunched},
+        "per_sock_inside_out": per_sock_summary(per_sock),
+        "bunched": bunched_summary(bunched),
         "paper_table3": PAPER_TABLE3,
         "resolution": resolution,
         "timing": timing,
         "lbp_speed": lbp_speed,
         "lbp_speedup_vs_skimage": lbp_speedup,
         "sim_renders": sim,
+        "real_photos": real,
         "wall_s": time.perf_counter() - t_start,
     }
     (out_dir / "classify.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -364,12 +528,12 @@ def calibration_probe(knobs: dict, *, out_dir: Path, n_socks: int = 30, seed: in
                       "generator": GENERATOR_VERSION, "flat_images": len(flat), "splits": n_splits},
              "baselines": {f"{f}.{k}": v["mean"] for f, d in res.items() for k, v in d.items()}}
     if len(samples) > len(flat):   # Table III with the shipped pipeline on the same splits
-        from daemon.training.classify import evaluate_bunched, split_by_sock, train_classifiers
+        from daemon.training.classify import evaluate_bunched, split_by_pair, train_classifiers
 
         rows = []
         for split in range(n_splits):
-            train, test = split_by_sock(samples, rng=np.random.default_rng([0, split]))
-            clf, _ = train_classifiers(train, params=params, seed=split)
+            train, tune, test = split_by_pair(samples, rng=np.random.default_rng([0, split]))
+            clf, _ = train_classifiers(train, tune, params=params, seed=split)
             rows.append(evaluate_bunched(clf, test))
         entry["bunched"] = {k: float(np.mean([r[k] for r in rows])) for k in ("bunched", "non_bunched")}
     record_calibration(out_dir, entry)
@@ -419,7 +583,11 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description="inside-out calibration probe of the world's knobs")
-    parser.add_argument("--knobs", required=True, help="JSON dict of WorldDifficulty knobs to change")
+    parser.add_argument("--knobs", help="JSON dict of WorldDifficulty knobs to change")
+    parser.add_argument("--inside-out", action="store_true",
+                        help="only the shipped pipeline on splits by pair and the real photographs "
+                             "(classify_inside_out.json)")
+    parser.add_argument("--splits", type=int, default=5, help="splits by pair for --inside-out")
     parser.add_argument("--socks", type=int, default=None,
                         help="socks in the probe set (default 30; 100 with --only-linear)")
     parser.add_argument("--only-linear", action="store_true",
@@ -428,7 +596,13 @@ if __name__ == "__main__":
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     a = parser.parse_args()
     logging.basicConfig(level=logging.INFO)
-    if a.only_linear:
+    if a.inside_out:
+        result = inside_out_by_pair(a.out, n_splits=a.splits)
+        result = {k: v for k, v in result.items() if k != "real_photos"} | {
+            "real_photos": result["real_photos"].get("summary", result["real_photos"])}
+    elif a.knobs is None:
+        parser.error("--knobs is required (or --inside-out)")
+    elif a.only_linear:
         result = linear_probe(json.loads(a.knobs), out_dir=a.out, n_socks=a.socks or 100, note=a.note)
     else:
         result = calibration_probe(json.loads(a.knobs), out_dir=a.out, n_socks=a.socks or 30)

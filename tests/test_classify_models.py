@@ -92,7 +92,7 @@ def small_run():
 
 @pytest.mark.slow
 def test_small_training_run_beats_chance_on_held_out_socks(small_run):
-    # 5 training socks, 3 unseen test socks, LBP + chi2: chance is 0.5
+    # 2 training pairs, 1 tuning pair, 1 unseen test pair, LBP + chi2: chance is 0.5
     assert small_run["patch_accuracy"] > 0.75, small_run
     assert small_run["sock_accuracy"] >= 5 / 6, small_run
 
@@ -117,8 +117,9 @@ def test_shipped_models_load_and_classify():
 
     clf = SockClassifiers.load()
     assert clf.params == FeatureParams()
-    rgb, mask, _, mode, inside_out, ppm = render_small_set(n_socks=2, seed=11, modes=("sideways",))[0]
-    region = region_from_mask(mask)
+    item = render_small_set(n_socks=2, seed=11, modes=("sideways",))[0]
+    rgb, ppm = item["rgb"], item["px_per_mm"]
+    region = region_from_mask(item["mask"])
     res = clf.inside_out(rgb, region, px_per_mm=ppm)
     assert 0.0 <= res.p_inside_out <= 1.0 and res.decision in (True, False, None)
     assert res.n_patches > 10

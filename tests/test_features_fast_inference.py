@@ -76,7 +76,6 @@ def test_classifier_fast_decision_matches_svm(classifiers):
 
 def test_classifier_outputs_match_float64_reference_on_a_sock(classifiers):
     from bench.daemon_bench import synthetic_frame
-    from daemon.perception.classify.classifiers import InsideOutResult
     from daemon.perception.texture.features import bunched_features
     from daemon.perception.segment.core import segment_socks
 
@@ -87,10 +86,10 @@ def test_classifier_outputs_match_float64_reference_on_a_sock(classifiers):
     got = classifiers.inside_out(rgb, region, px_per_mm=1.0)
     got_bunched = classifiers.bunched(rgb, region, px_per_mm=1.0)
     view, X = classifiers._features(rgb, region, 1.0)
-    p = classifiers.sock_probability(classifiers.inside_out_svm.decision_function(X))
-    expected = InsideOutResult(p, classifiers.decide(p), len(X))
+    expected = classifiers.inside_out_from_patches(
+        X, source_px_per_mm=1.0, decisions=classifiers.inside_out_svm.decision_function(X))
     assert got.n_patches == expected.n_patches > 0
     assert abs(got.p_inside_out - expected.p_inside_out) < 1e-5
-    assert got.decision == expected.decision
+    assert (got.decision, got.unsure) == (expected.decision, expected.unsure)
     x = bunched_features(view, classifiers.params, patch_lbp=X)
     assert abs(got_bunched - float(classifiers.bunched_svm.predict_proba(x[None, :])[0])) < 1e-5

@@ -6,7 +6,7 @@ data set's images (3 px/mm, ground-truth masks) do not cover. :func:`sim_render_
 seeded scenes with ``sim.cell.rules.make_layout`` and ``sim.cell.bullet.BulletScene`` exactly as the
 simulator does, renders them, segments each frame with the daemon's segmentation and keeps the
 regions that match one true sock (intersection over union >= ``min_iou``). The items have the form
-of ``sim.world.load_dataset``'s, so ``classify_training.extract_samples`` takes them: the masks
+of ``sim.world.load_dataset``'s, so ``daemon.training.classify.extract_samples`` takes them: the masks
 are the *segmented* ones, as the daemon sees them.
 """
 
@@ -79,7 +79,7 @@ def sim_render_items(*, n_renders: int, seed: int, socks_per_render: int = 13,
     ------
     ``(rgb, gt)``: ``rgb`` (H, W, 3) uint8 the camera frame; ``gt`` with ``image``, ``px_per_mm``,
     ``instances`` (int32 map of the matched segmented regions, 1..n) and ``socks`` (``instance``,
-    ``sock_id``, ``mode``, ``inside_out``, ``iou``).
+    ``sock_id``, ``pair_id`` (None for a stray), ``mode``, ``inside_out``, ``iou``).
     """
     if n_renders < 1:
         raise ValueError(f"n_renders must be >= 1, got {n_renders}")
@@ -118,8 +118,9 @@ def sim_render_items(*, n_renders: int, seed: int, socks_per_render: int = 13,
         for j, (region, t, iou) in enumerate(matched, start=1):
             instances[region.mask] = j
             s = table.socks[t]
-            socks.append({"instance": j, "sock_id": int(seed * 100000 + k * 100 + t), "mode": s.mode,
-                          "inside_out": bool(s.inside_out), "iou": iou})
+            socks.append({"instance": j, "sock_id": int(seed * 100000 + k * 100 + t),
+                          "pair_id": None if s.pair_id is None else int(seed * 100000 + k * 100 + s.pair_id),
+                          "mode": s.mode, "inside_out": bool(s.inside_out), "iou": iou})
         if stats is not None:
             stats["n_true"] += len(table.socks)
             stats["n_matched"] += len(matched)

@@ -1,9 +1,16 @@
 """The shipped sock classifiers: inside-out (per patch, aggregated per sock) and bunched.
 
 Inside-out: an SVM (chi-squared kernel on 256-bin LBP histograms, the paper's best) scores each
-rotation-normalised patch of the sock; the sock's score is the mean patch decision value, turned
-into a probability by a logistic (Platt) fit on training socks' out-of-fold scores. When the
-probability is within ``reject_margin`` of 0.5 the decision is None (unsure: look again).
+rotation-normalised patch of the sock; the sock's score is the mean decision value of its
+*familiar* patches, turned into a probability by a logistic (Platt) fit on the tuning socks.
+The evidence gate (:class:`EvidenceGate`) says when that probability may be believed: a patch is
+familiar when its chi-squared distance to the nearest of a sample of training patches
+(``reference_patches``) is within what held-out training-world patches reach; the probability is
+pulled towards 0.5 by the share of unfamiliar patches (``p = 0.5 + share * (p_svm - 0.5)``: an
+unfamiliar patch is no evidence), and the decision is None (unsure: look again) when too few
+patches are familiar, when there are too few patches, when the image is coarser than the
+features' scale (the stitches the SVM reads are not in it), or when ``p`` is within
+``reject_margin`` of 0.5.
 
 Bunched: an SVM (chi-squared kernel) on the sock's mean LBP histogram plus its global shape
 (HOG of the upright mask, thickness profile, size, fill, solidity).
@@ -14,13 +21,13 @@ Models live in ``daemon/models/`` as ``inside_out.{npz,json}`` and ``bunched.{np
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from daemon.perception.classify.svm import SvmModel, svm_arrays, svm_from_arrays
-from daemon.perception.modelio import load_model, save_model
+from daemon.perception.modelio import ModelFormatError, load_model, save_model
 from daemon.perception.texture.distance import ReferenceHistograms
 from daemon.perception.texture.features import FeatureParams, bunched_features, patch_lbp_features, sock_view
 from daemon.perception.types import SockRegion
@@ -30,13 +37,66 @@ INSIDE_OUT_KIND = "sockd.inside_out"
 BUNCHED_KIND = "sockd.bunched"
 
 
+#: why an inside-out answer is None (``InsideOutResult.unsure``)
+UNSURE_REASONS = ("few_patches", "coarse_image", "unfamiliar", "margin")
+
+
+@dataclass(frozen=True)
+class EvidenceGate:
+    """When the inside-out classifier answers, and how far its probability is trusted.
+
+    ``max_patch_distance`` is learned (a high quantile of the tuning socks' patch distances to
+    the reference patches, :func:`daemon.classify_training.train_classifiers`); the others are
+    fixed rules: :data:`GATE_RULES`.
+
+    Attributes
+    ----------
+    max_patch_distance : chi-squared distance to the nearest reference patch above which a
+        patch is unfamiliar (counts as no evidence).
+    min_familiar_share : least share of familiar patches for an answer.
+    min_patches : least number of patches for an answer.
+    min_source_px_per_mm : least scale of the image the sock comes from; below it the view is
+        upsampled and holds no stitch texture.
+    reject_margin : the answer is None when ``|p - 0.5| < reject_margin``.
+    """
+
+    max_patch_distance: float
+    min_familiar_share: float = 0.5
+    min_patches: int = 8
+    min_source_px_per_mm: float = 1.5
+    reject_margin: float = 0.3
+
+    def __post_init__(self):
+        if not self.max_patch_distance > 0:
+            raise ValueError(f"max_patch_distance must be > 0, got {self.max_patch_distance}")
+        if not 0.0 <= self.min_familiar_share <= 1.0:
+            raise ValueError(f"min_familiar_share must be in [0, 1], got {self.min_familiar_share}")
+        if self.min_patches < 1:
+            raise ValueError(f"min_patches must be >= 1, got {self.min_patches}")
+        if not 0.0 <= self.reject_margin < 0.5:
+            raise ValueError(f"reject_margin must be in [0, 0.5), got {self.reject_margin}")
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+#: the gate's fixed rules (everything but the learned distance): half the patches familiar, at
+#: least 8 patches (an eighth of ``FeatureParams.max_patches``), the image at least 3/4 of the
+#: features' 2 px/mm, and p outside [0.2, 0.8]
+GATE_RULES = {"min_familiar_share": 0.5, "min_patches": 8, "min_source_px_per_mm": 1.5,
+              "reject_margin": 0.3}
+
+
 @dataclass(frozen=True)
 class InsideOutResult:
-    """``p_inside_out`` in [0, 1]; ``decision`` True / False, or None when rejected as unsure."""
+    """``p_inside_out`` in [0, 1]; ``decision`` True / False, or None when unsure, with the
+    first reason of :data:`UNSURE_REASONS` that applies in ``unsure``."""
 
     p_inside_out: float
     decision: bool | None
     n_patches: int = 0
+    familiar_share: float = 0.0
+    unsure: str | None = None
 
 
 def _sigmoid(z: float) -> float:
@@ -50,7 +110,9 @@ class SockClassifiers:
     params: FeatureParams
     inside_out_svm: SvmModel
     sock_platt: tuple[float, float]
-    reject_margin: float
+    gate: EvidenceGate
+    #: (M, n_bins) training patch histograms, the gate's reference of what is familiar
+    reference_patches: np.ndarray
     bunched_svm: SvmModel | None
     info: dict
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
@@ -98,24 +160,51 @@ class SockClassifiers:
             return np.zeros(0)
         return self._decision("inside_out", self.inside_out_svm, X)
 
+    def patch_distances(self, X) -> np.ndarray:
+        """Chi-squared distance of each patch histogram (N, n_bins) to its nearest reference
+        patch: (N,) float64."""
+        X = np.asarray(X, dtype=np.float64)
+        if len(X) == 0:
+            return np.zeros(0)
+        reference = self._references.get("gate")
+        if reference is None:
+            reference = self._references["gate"] = ReferenceHistograms(self.reference_patches)
+        return reference.chi2_distances(X).min(axis=1).astype(np.float64)
+
     def sock_probability(self, patch_decisions: np.ndarray) -> float:
-        """Probability that the sock is inside out from its patches' decision values."""
+        """Probability that the sock is inside out from its (familiar) patches' decision values,
+        before the gate's pull towards 0.5."""
         a, b = self.sock_platt
         return _sigmoid(a * float(np.mean(patch_decisions)) + b)
 
     def decide(self, p: float) -> bool | None:
-        """True / False, or None when ``p`` is within ``reject_margin`` of 0.5."""
-        if abs(p - 0.5) < self.reject_margin:
+        """True / False, or None when ``p`` is within the gate's ``reject_margin`` of 0.5."""
+        if abs(p - 0.5) < self.gate.reject_margin:
             return None
         return bool(p > 0.5)
 
+    def inside_out_from_patches(self, X, *, source_px_per_mm: float,
+                                decisions: np.ndarray | None = None) -> InsideOutResult:
+        """The gated inside-out answer for a sock's patch histograms ``X`` (N, n_bins) from an
+        image of ``source_px_per_mm`` (``decisions``: their SVM decision values, if known)."""
+        n = len(X)
+        if n == 0:
+            return InsideOutResult(0.5, None, 0, 0.0, "few_patches")
+        d = self._decision("inside_out", self.inside_out_svm, X) if decisions is None else decisions
+        familiar = self.patch_distances(X) <= self.gate.max_patch_distance
+        share = float(familiar.mean())
+        p = 0.5 if not familiar.any() else 0.5 + share * (self.sock_probability(d[familiar]) - 0.5)
+        gate = self.gate
+        unsure = ("few_patches" if n < gate.min_patches else
+                  "coarse_image" if source_px_per_mm < gate.min_source_px_per_mm else
+                  "unfamiliar" if share < gate.min_familiar_share else
+                  "margin" if self.decide(p) is None else None)
+        return InsideOutResult(p, None if unsure else bool(p > 0.5), n, share, unsure)
+
     def inside_out(self, rgb, region: SockRegion, *, px_per_mm: float) -> InsideOutResult:
         """Is this (flat) sock inside out? Probability and decision (None = unsure)."""
-        dec = self.inside_out_patches(rgb, region, px_per_mm=px_per_mm)
-        if len(dec) == 0:
-            return InsideOutResult(0.5, None, 0)
-        p = self.sock_probability(dec)
-        return InsideOutResult(p, self.decide(p), int(len(dec)))
+        _, X = self._features(rgb, region, px_per_mm)
+        return self.inside_out_from_patches(X, source_px_per_mm=float(px_per_mm))
 
     def bunched(self, rgb, region: SockRegion, *, px_per_mm: float) -> float:
         """Probability that the sock is bunched (opening rolled over)."""
@@ -132,9 +221,10 @@ class SockClassifiers:
         models_dir = Path(models_dir)
         fp = self.params.to_json()
         arrays, svm_params = svm_arrays(self.inside_out_svm)
+        arrays["reference_patches"] = np.asarray(self.reference_patches, dtype=np.float32)
         save_model(models_dir / "inside_out", kind=INSIDE_OUT_KIND, arrays=arrays,
                    params={"features": fp, "svm": svm_params,
-                           "sock_platt": list(self.sock_platt), "reject_margin": self.reject_margin},
+                           "sock_platt": list(self.sock_platt), "gate": self.gate.to_json()},
                    info=self.info.get("inside_out", {}))
         if self.bunched_svm is None:
             raise ValueError("cannot save classifiers trained without the bunched SVM")
@@ -156,8 +246,12 @@ class SockClassifiers:
                                         expect_params=expect)
         b_arrays, b_meta = load_model(models_dir / "bunched", kind=BUNCHED_KIND, expect_params=expect)
         p = io_meta["params"]
+        if "gate" not in p or "reference_patches" not in io_arrays:
+            raise ModelFormatError(f"{models_dir / 'inside_out'} has no evidence gate (made before "
+                                   "it); run `sockd train` to refresh it")
         return cls(params=params, inside_out_svm=svm_from_arrays(io_arrays, p["svm"]),
                    sock_platt=(float(p["sock_platt"][0]), float(p["sock_platt"][1])),
-                   reject_margin=float(p["reject_margin"]),
+                   gate=EvidenceGate(**p["gate"]),
+                   reference_patches=np.asarray(io_arrays["reference_patches"], dtype=np.float64),
                    bunched_svm=svm_from_arrays(b_arrays, b_meta["params"]["svm"]),
                    info={"inside_out": io_meta.get("info", {}), "bunched": b_meta.get("info", {})})
