@@ -183,13 +183,13 @@ def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = 
 DAEMON_FALLBACK_PX_PER_MM = 2.0
 
 
-def real_photos(clf, *, out_png: Path | None = None) -> dict:
+def real_photos(clf, *, out_image: Path | None = None) -> dict:
     """The classifiers on every real photograph (``dev/``, ``extra/``): every sock region the
     daemon's photo segmentation finds (``PHOTO_OPTIONS``, at the scale it estimates, on the full
     photograph) classified at that scale and at :data:`DAEMON_FALLBACK_PX_PER_MM`. All real
     socks are right side out and (by eye) flat. Tuning and check halves (by scene) apart; the
     shipped models saw the tuning half's socks as outside-face examples, so only the check half
-    is a measurement. ``out_png``: a contact sheet of the ``dev/`` photographs, each region's
+    is a measurement. ``out_image``: a JPEG contact sheet of the ``dev/`` photographs, each region's
     outline coloured by the answer at the estimated scale (red inside out, green right side
     out, yellow unsure) with its probability."""
     import cv2
@@ -228,11 +228,11 @@ def real_photos(clf, *, out_png: Path | None = None) -> dict:
                 cv2.putText(shown, f"{row['estimated']['p_inside_out']:.2f}", (x, y),
                             cv2.FONT_HERSHEY_SIMPLEX, rgb.shape[0] / 1200, colour, width)
         if shown is not None:
-            h = 600
+            h = 400
             sheet.append(cv2.resize(shown, (int(shown.shape[1] * h / shown.shape[0]), h),
                                     interpolation=cv2.INTER_AREA))
-    if out_png is not None and sheet:
-        cv2.imwrite(str(out_png), np.hstack(sheet)[:, :, ::-1])
+    if out_image is not None and sheet:
+        cv2.imwrite(str(out_image), np.hstack(sheet)[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 85])
 
     def summary(half: str, scale: str) -> dict:
         sel = [r[scale] for r in rows if r["half"] == half]
@@ -337,7 +337,7 @@ def inside_out_by_pair(out_dir: Path, *, n_splits: int = 5) -> dict:
               "per_sock_inside_out_scale_off": scale_off,
               "bunched": bunched_summary(bunched),
               "shipped_models": {k: shipped.info.get(k, {}).get("data") for k in ("inside_out", "bunched")},
-              "real_photos": real_photos(shipped, out_png=out_dir / "classify_real.png"),
+              "real_photos": real_photos(shipped, out_image=out_dir / "classify_real.jpg"),
               "wall_s": time.perf_counter() - t0}
     (out_dir / "classify_inside_out.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -437,7 +437,7 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     else:
         sim["shipped"] = sim_renders(shipped, n_renders=n_sim)
         sim["shipped"]["models"] = {k: shipped.info.get(k, {}).get("data") for k in ("inside_out", "bunched")}
-    real = (real_photos(shipped, out_png=out_dir / "classify_real.png") if "skipped" not in sim["shipped"]
+    real = (real_photos(shipped, out_image=out_dir / "classify_real.jpg") if "skipped" not in sim["shipped"]
             else {"skipped": "shipped models do not load"})
 
     result = {
