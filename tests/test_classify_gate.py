@@ -129,3 +129,15 @@ def test_a_synthetic_inside_out_sock_is_called_inside_out(shipped):
         r = shipped.inside_out(item["rgb"], region_from_mask(item["mask"]), px_per_mm=item["px_per_mm"])
         assert r.unsure is None and r.decision is item["inside_out"], (item["inside_out"], r)
         assert r.familiar_share > 0.9
+
+
+def test_pair_group_keeps_a_multipack_together_and_strays_apart():
+    from daemon.training.classify import pair_group
+
+    # two pairs of one multipack share the design: one group; a stray is its own
+    a = pair_group({"sock_id": 0, "pair_id": 0, "design_id": 7})
+    b = pair_group({"sock_id": 3, "pair_id": 1, "design_id": 7})
+    other = pair_group({"sock_id": 4, "pair_id": 2, "design_id": 8})
+    stray = pair_group({"sock_id": 9, "pair_id": None, "design_id": 9})
+    assert a == b != other and stray < 0 and stray != pair_group({"sock_id": 10, "pair_id": None})
+    assert pair_group({"sock_id": 5, "pair_id": 3}) == 3

@@ -36,7 +36,8 @@ class SockSample:
 
     image: str
     sock_id: int
-    #: the sock's pair (its mate has the same); a stray's own group, ``-1 - sock_id``
+    #: the sock's split group, :func:`pair_group`: its pair or multipack (its mate has the
+    #: same); a stray's own group
     pair_id: int
     mode: str
     inside_out: bool
@@ -62,9 +63,12 @@ def _scaled(rgb: np.ndarray, mask: np.ndarray, scale: float):
 
 
 def pair_group(sock_gt: dict) -> int:
-    """The split group of a ground-truth sock: its ``pair_id``, or ``-1 - sock_id`` for a stray."""
-    pair = sock_gt.get("pair_id")
-    return int(pair) if pair is not None else -1 - int(sock_gt["sock_id"])
+    """The split group of a ground-truth sock: its product (``design_id``: the pair, or every
+    pair of a multipack, whose socks are interchangeable) when it has a mate (``pair_id`` set),
+    else ``-1 - sock_id`` (a stray, its own group). Without ``design_id``, the ``pair_id``."""
+    if sock_gt.get("pair_id") is None:
+        return -1 - int(sock_gt["sock_id"])
+    return int(sock_gt["design_id"] if sock_gt.get("design_id") is not None else sock_gt["pair_id"])
 
 
 def iter_socks(items: Iterable, *, modes=None):
@@ -294,7 +298,8 @@ def render_small_set(*, n_socks: int = 8, seed: int = 0, px_per_mm: float = 2.0,
                 rgb = np.where(sock.alpha[..., None], sock.rgb, np.array([40, 120, 60], np.uint8))
                 out.append({"rgb": np.ascontiguousarray(rgb, dtype=np.uint8), "mask": sock.alpha,
                             "sock_id": int(spec.sock_id),
-                            "pair_id": pair_group({"sock_id": spec.sock_id, "pair_id": spec.pair_id}),
+                            "pair_id": pair_group({"sock_id": spec.sock_id, "pair_id": spec.pair_id,
+                                                   "design_id": spec.design.design_id}),
                             "mode": mode, "inside_out": inside_out, "px_per_mm": px_per_mm})
     return out
 

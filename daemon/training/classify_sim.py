@@ -79,7 +79,8 @@ def sim_render_items(*, n_renders: int, seed: int, socks_per_render: int = 13,
     ------
     ``(rgb, gt)``: ``rgb`` (H, W, 3) uint8 the camera frame; ``gt`` with ``image``, ``px_per_mm``,
     ``instances`` (int32 map of the matched segmented regions, 1..n) and ``socks`` (``instance``,
-    ``sock_id``, ``pair_id`` (None for a stray), ``mode``, ``inside_out``, ``iou``).
+    ``sock_id``, ``pair_id`` (None for a stray), ``design_id`` (the product), ``mode``,
+    ``inside_out``, ``iou``).
     """
     if n_renders < 1:
         raise ValueError(f"n_renders must be >= 1, got {n_renders}")
@@ -120,6 +121,8 @@ def sim_render_items(*, n_renders: int, seed: int, socks_per_render: int = 13,
             s = table.socks[t]
             socks.append({"instance": j, "sock_id": int(seed * 100000 + k * 100 + t),
                           "pair_id": None if s.pair_id is None else int(seed * 100000 + k * 100 + s.pair_id),
+                          # the product (pair or multipack) as a split group, unique per frame
+                          "design_id": int(seed * 100000 + k * 100 + s.spec.design.design_id),
                           "mode": s.mode, "inside_out": bool(s.inside_out), "iou": iou})
         if stats is not None:
             stats["n_true"] += len(table.socks)
