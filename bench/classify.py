@@ -37,8 +37,8 @@ TABLE1_GAMMA_GRID = (1.0,)
 
 def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=None, limit=None,
                  scale_errors=(1.0,)):
-    from sim.world.dataset import load_dataset
     from daemon.training.classify import extract_samples
+    from sim.world.dataset import load_dataset
 
     items = load_dataset(root, subset="paper")
     if limit is not None:
@@ -48,9 +48,10 @@ def load_samples(root: Path, *, params, textons=None, scale: float = 1.0, modes=
 
 
 def dataset_textons(root: Path, *, params, n_images: int = 120, n_textons: int = 256, seed: int = 0):
-    from sim.world.dataset import dataset_index, read_ground_truth
-    from daemon.training.classify import learn_dataset_textons
     import cv2
+
+    from daemon.training.classify import learn_dataset_textons
+    from sim.world.dataset import dataset_index, read_ground_truth
 
     entries = [e for e in dataset_index(root)["images"] if e["set"] == "paper"]
     rng = np.random.default_rng(seed)
@@ -66,8 +67,8 @@ def dataset_textons(root: Path, *, params, n_images: int = 120, n_textons: int =
 
 def patch_accuracy(train, test, *, feature: str, kernel: str, seed: int) -> float:
     """Train an SVM on the train socks' patches and score all test patches."""
-    from daemon.training.classify import patch_arrays
     from daemon.perception.classify.svm import train_svm
+    from daemon.training.classify import patch_arrays
 
     X, y, g, _ = patch_arrays(train, feature=feature, per_sock=TRAIN_PATCHES_PER_SOCK, seed=seed)
     # C by cross-validation; gamma fixed at the data's own scale (1 / median distance for rbf and
@@ -96,10 +97,11 @@ def baselines(samples, *, seed: int = 0, n_splits: int = 1, kernels=("linear",),
 
 
 def _timing(params, clf, sample_rgb, sample_gt) -> dict:
+    import cv2
+    from skimage.feature import local_binary_pattern as skimage_lbp
+
     from daemon.perception.segment.core import segment_socks
     from daemon.perception.texture.lbp import local_binary_pattern
-    from skimage.feature import local_binary_pattern as skimage_lbp
-    import cv2
 
     rgb = sample_rgb
     ppm = sample_gt["px_per_mm"]
@@ -138,8 +140,8 @@ def sim_renders(clf, *, n_renders: int = 8, seed: int = 1000, background: str = 
 
     Returns accuracies of bunched vs flat, of the inside-out decision on flat socks (accepted
     decisions, reject rate, and on every flat sock with p > 0.5) and segmentation coverage."""
-    from daemon.training.classify_sim import sim_render_items
     from daemon.perception.segment.core import region_from_mask
+    from daemon.training.classify_sim import sim_render_items
 
     stats: dict = {}
     rows = []
@@ -195,13 +197,13 @@ def real_photos(clf, *, out_image: Path | None = None) -> dict:
     import cv2
 
     from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
-    from daemon.training.classify import REAL_TUNE_PHOTOS, real_socks_dir
+    from daemon.training.real_data import SPLIT_NAME, load_labels, photos_of, real_socks_dir
 
     root = real_socks_dir()
     if root is None:
         return {"skipped": "real photographs not found ($SOCKD_REAL_SOCKS, ../shared/real-socks)"}
     rows, sheet = [], []
-    tune = {p for pattern in REAL_TUNE_PHOTOS for p in root.glob(pattern)}
+    tune = {root / name for name in photos_of(load_labels(), "tune")}
     for path in sorted(root.glob("dev/*.jpg")) + sorted(root.glob("extra/*/*.jpg")):
         if path.name.endswith("_processed.jpg"):   # the graveyard's own cut-out of *_original
             continue
@@ -248,7 +250,7 @@ def real_photos(clf, *, out_image: Path | None = None) -> dict:
                      "truth": "every sock right side out; flat (by eye)",
                      "masks": "the daemon's segmentation (PHOTO_OPTIONS, estimated scale): "
                               "regions may be part of a sock or several socks",
-                     "tune_half": list(REAL_TUNE_PHOTOS)},
+                     "split": SPLIT_NAME, "tune_half": sorted(str(p.relative_to(root)) for p in tune)},
             "summary": {f"{half}_{scale}": summary(half, scale) for half in ("tune", "check")
                         for scale in ("estimated", "fallback")},
             "socks": rows}
@@ -258,8 +260,7 @@ def shipped_pipeline_splits(samples, *, params, n_splits: int) -> tuple[list, li
     """The shipped pipeline (LBP + chi2 inside-out with its gate and calibration, bunched) on
     ``n_splits`` splits by pair: trained on the train part, gate and calibration on the tune
     part, scored on the test part. Returns per-split inside-out and bunched results."""
-    from daemon.training.classify import (evaluate_bunched, evaluate_inside_out, split_by_pair,
-                                          train_classifiers)
+    from daemon.training.classify import evaluate_bunched, evaluate_inside_out, split_by_pair, train_classifiers
 
     per_sock, bunched = [], []
     errors = sorted({s.scale_error for s in samples})
@@ -364,10 +365,15 @@ def _plot_resolution(points, out_png: Path) -> None:
 
 
 def main(out_dir: Path, *, quick: bool) -> dict:
-    from daemon.training.datasets import paper_dataset
-    from daemon.training.classify import (SPLIT_SHARES, TRAIN_SCALE_ERRORS, evaluate_inside_out,
-                                          split_by_pair, train_classifiers)
     from daemon.perception.texture.features import FeatureParams
+    from daemon.training.classify import (
+        SPLIT_SHARES,
+        TRAIN_SCALE_ERRORS,
+        evaluate_inside_out,
+        split_by_pair,
+        train_classifiers,
+    )
+    from daemon.training.datasets import paper_dataset
     from sim.world.dataset import dataset_index, load_dataset
 
     out_dir = Path(out_dir)
@@ -547,7 +553,6 @@ def linear_probe(knobs: dict, *, out_dir: Path, n_socks: int = 100, seed: int = 
     Table I measures), MR8 and LBP with the linear kernel only, ``n_splits`` splits as Table I;
     recorded in the calibration file. About 10 min of one core for 100 socks."""
     from dataclasses import replace
-
 
     from daemon.perception.texture.features import FeatureParams
     from sim.world.dataset import GENERATOR_VERSION, make_dataset

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.real_data import DEFAULT_REAL_SOCKS_DIR, real_socks_dir
+from daemon.training.real_data import DEFAULT_REAL_SOCKS_DIR, real_socks_dir
 
 #: the real photographs' dev folder (read in place, never copied into the repository); where the
-#: photo folder is: bench.real_data.real_socks_dir ($SOCKD_REAL_SOCKS or ../shared/real-socks)
+#: photo folder is: daemon.training.real_data.real_socks_dir ($SOCKD_REAL_SOCKS or ../shared/real-socks)
 REAL_PHOTOS_DIR = (real_socks_dir() or DEFAULT_REAL_SOCKS_DIR) / "dev"
 #: processing size (long side) of the real photographs (they are ~4000 px)
 REAL_LONG_SIDE_PX = 1600

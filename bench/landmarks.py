@@ -172,9 +172,9 @@ def toe_end_right(toe_px, label: dict) -> bool | None:
 
 def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> dict:
     """Fit the side-view real photographs; write small overlay PNGs; say where the toe is and,
-    against ``bench/real_labels.json``, whether it is the right end (per half of the split)."""
-    from bench.real_data import SPLIT_NAME, load_labels
+    against ``daemon/training/real_labels.json``, whether it is the right end (per half of the split)."""
     from daemon.perception.segment.core import segment_socks
+    from daemon.training.real_data import SPLIT_NAME, load_labels
 
     labels = load_labels()
     toe_end = {split: {"photos": 0, "fitted": 0, "scored": 0, "right": 0}
@@ -291,8 +291,8 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
          score_on: str = "report") -> dict:
     """Run the benchmark; ``data``: an existing paper-set folder instead of ``paper_dataset()``;
     ``score_on``: "report" (the figures to publish) or "tuning" (for choosing settings)."""
-    from daemon.training.datasets import paper_dataset
     from daemon.perception.sockmodel.model import FitSettings, SockModelFitter, with_weights
+    from daemon.training.datasets import paper_dataset
     from daemon.training.sockmodel import collect_patches, train_from_patches
     from sim.world.dataset import dataset_index
 
@@ -391,7 +391,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
                  f"{n_splits} random splits by pair: detectors trained on half of the tuning "
                  f"pairs, fits scored on the {score_on} pairs (8 images per sock); real: the "
                  f"side-view close-ups in ../shared/real-socks/dev (overlays, and the toe end "
-                 f"against bench/real_labels.json per half of the real-photo split)"),
+                 f"against daemon/training/real_labels.json per half of the real-photo split)"),
         "quick": quick,
         "split": {"by": "pair", "scored": score_on,
                   "report_pairs": [p for p in REPORT_PAIRS if p in set(pair_of.values())],

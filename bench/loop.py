@@ -85,9 +85,9 @@ def _row(seed: int, report: dict) -> dict:
 def _oracle_row(seed: int, responder_session, session, looks: list) -> dict:
     """One seed against the ground-truth responder (both Zenoh sessions in this process)."""
     from sim.cell.bullet import BulletScene
+    from sim.cell.looks import world_looks
     from sim.executive.link import DaemonLink
     from sim.executive.loop import Executive
-    from sim.cell.looks import world_looks
     from sim.oracle import OracleResponder
     from sim.scenario import build_table, load_scenario
 
@@ -129,7 +129,6 @@ def _plot(path: Path, rows: list[dict]) -> None:
 def _aggregate(rows: list[dict], *, n_planned: int, quick: bool, degraded: list[str],
                looks: list[dict] | None = None, seed_set: str = "report") -> dict:
     from sim.diagnosis import summarize
-
     from sim.world.dataset import GENERATOR_VERSION
 
     walls = [r["wall_s"] for r in rows] or [float("nan")]
@@ -245,8 +244,8 @@ def fill_oracle_cache(out_dir: Path, *, quick: bool, seed_set: str = "report") -
     how many it ran. ``main`` then reuses them."""
     import zenoh
 
-    from schemas import net
     from daemon.cli.run import free_port
+    from schemas import net
 
     run_dir = Path(out_dir) / "cache" / "loop"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -271,8 +270,8 @@ def main(out_dir: Path, *, quick: bool, seed_set: str = "report") -> dict:
     unchanged (perfect perception does not depend on the daemon)."""
     import zenoh
 
-    from schemas import net
     from daemon.cli.run import free_port
+    from schemas import net
     from sim.cli import run_scenario
     from sim.scenario import load_scenario
 

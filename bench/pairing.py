@@ -31,25 +31,6 @@ import cv2
 import numpy as np
 
 from bench.common import REAL_LONG_SIDE_PX, REAL_PHOTOS_DIR, load_real_photo
-from daemon.perception.pairing.matching import (
-    COST_POWER,
-    exact_perfect_matching_networkx,
-    FLAT_MODES,
-    match_socks,
-    pairwise_chi2,
-)
-from daemon.perception.pairing.modelfile import save_pairing_model
-from daemon.perception.pairing.signature import (
-    CUES,
-    HUE_KERNEL,
-    canonical_sock,
-    default_layout,
-    PAPER_CUES,
-    SIGNATURE_VERSION,
-    sock_signature,
-    soft_hue,
-    weighted_signatures,
-)
 from daemon.perception.pairing.learn import (
     cue_distances,
     learn_cue_weights_logistic,
@@ -57,6 +38,25 @@ from daemon.perception.pairing.learn import (
     learn_stray_threshold,
     precision_recall,
     right_pairs_possible,
+)
+from daemon.perception.pairing.matching import (
+    COST_POWER,
+    FLAT_MODES,
+    exact_perfect_matching_networkx,
+    match_socks,
+    pairwise_chi2,
+)
+from daemon.perception.pairing.modelfile import save_pairing_model
+from daemon.perception.pairing.signature import (
+    CUES,
+    HUE_KERNEL,
+    PAPER_CUES,
+    SIGNATURE_VERSION,
+    canonical_sock,
+    default_layout,
+    sock_signature,
+    soft_hue,
+    weighted_signatures,
 )
 
 log = logging.getLogger("sockd.bench.pairing")

@@ -1,7 +1,7 @@
 """Real-photo benchmark: every labelled photograph through the daemon's own path, scored.
 
 Data: real (the photographs in ``../shared/real-socks/dev`` and ``extra``, see
-:mod:`bench.real_data`), labelled by looking (``bench/real_labels.json``); inputs: the daemon's
+:mod:`daemon.training.real_data`), labelled by looking (``daemon/training/real_labels.json``); inputs: the daemon's
 own segmentation. A real ``sockd daemon`` subprocess on loopback runs its DEFAULT configuration
 (only the endpoint, id, ``--rerun off`` and a temporary inventory are set); each photograph goes
 to it as a ROS 2 ``sensor_msgs/CompressedImage`` holding the photo's JPEG bytes as they are (no
@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import real_data
+from daemon.training import real_data
 
 log = logging.getLogger("sockd.bench.real")
 
@@ -587,7 +587,7 @@ def main(out_dir: Path, *, quick: bool, only: Sequence[str] | None = None) -> di
         "data": "real",
         "inputs": "daemon segmentation",
         "photos": f"{len(names)} labelled photographs under ../shared/real-socks (dev, extra)",
-        "labels": "bench/real_labels.json (written by looking at the photographs)",
+        "labels": "daemon/training/real_labels.json (written by looking at the photographs)",
         "split": {"name": real_data.SPLIT_NAME, "tune": real_data.photos_of({n: labels[n] for n in names}, "tune"),
                   "check": real_data.photos_of({n: labels[n] for n in names}, "check"),
                   "note": "constants may be chosen on tune only; check is reported beside it"},

@@ -103,8 +103,8 @@ def _stats_ms(values_s) -> dict:
 def record_throughput(tmp: Path, *, duration_s: float, burst_frames: int) -> dict:
     import zenoh
 
-    from schemas import bag, net, rosmsg
     from bench.daemon_bench import _free_port
+    from schemas import bag, net, rosmsg
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     rgb = np.random.default_rng(0).integers(0, 256, (960, 1280, 3), dtype=np.uint8)
@@ -150,8 +150,8 @@ def record_throughput(tmp: Path, *, duration_s: float, burst_frames: int) -> dic
 def replay_pacing(tmp: Path, *, n_frames: int) -> tuple[dict, dict]:
     import zenoh
 
-    from schemas import bag, net, rosmsg
     from bench.daemon_bench import _free_port, synthetic_frame
+    from schemas import bag, net, rosmsg
 
     rgb, _ = synthetic_frame(2, seed=1, size_wh=(640, 480))
     t0_ns = 1_700_000_000_000_000_000
@@ -199,9 +199,9 @@ def replay_pacing(tmp: Path, *, n_frames: int) -> tuple[dict, dict]:
 
 
 def sim_round_trip(tmp: Path, *, max_actions: int) -> dict:
-    from schemas import bag
-    from daemon.cli.replay import comparable
     from bench.daemon_bench import DaemonUnderTest
+    from daemon.cli.replay import comparable
+    from schemas import bag
 
     (tmp / "scenario.toml").write_text(SIM_SCENARIO.format(max_actions=max_actions))
     dut = DaemonUnderTest()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.real_data import real_socks_path
+from daemon.training.real_data import real_socks_path
 
 log = logging.getLogger("sockd.bench.world")
 

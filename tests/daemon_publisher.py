@@ -14,8 +14,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
-from schemas import net  # noqa: E402
-from schemas import rosmsg
+from schemas import (
+    net,  # noqa: E402
+    rosmsg,
+)
 from schemas.net import image_publisher  # noqa: E402
 from tests.daemon_fakes import scene  # noqa: E402
 from tests.proc_helpers import wait_matching  # noqa: E402

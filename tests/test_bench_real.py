@@ -9,7 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from bench import real, real_data
+from bench import real
+from daemon.training import real_data
 
 
 def _square(x0, y0, x1, y1):

@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.classify.classifiers import (GATE_RULES, EvidenceGate, SockClassifiers,
-                                                    UNSURE_REASONS)
+from daemon.perception.classify.classifiers import GATE_RULES, UNSURE_REASONS, EvidenceGate, SockClassifiers
 from daemon.perception.classify.svm import SvmModel
-from daemon.training.classify import SockSample, real_socks_dir, split_by_pair
+from daemon.training.classify import SockSample, split_by_pair
+from daemon.training.real_data import real_socks_dir
 
 
 def _toy_classifiers(*, max_patch_distance=0.5, **rules):

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.perception.modelio import FORMAT_VERSION, ModelFormatError, load_model, save_model
 from daemon.perception.classify.svm import KERNELS, load_svm, save_svm, train_svm
+from daemon.perception.modelio import FORMAT_VERSION, ModelFormatError, load_model, save_model
 
 MODELS = Path(__file__).resolve().parents[1] / "daemon" / "models"
 
@@ -24,6 +24,7 @@ def _toy(n=240, d=16, seed=0):
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_svm_learns_and_numpy_decision_matches_sklearn(kernel):
     from sklearn.svm import SVC
+
     from daemon.perception.classify.svm import kernel_matrix
 
     X, y, g = _toy()
@@ -110,10 +111,10 @@ def test_retraining_from_seed_reproduces_the_recorded_check(small_run):
 
 
 def test_shipped_models_load_and_classify():
-    from daemon.training.classify import render_small_set
     from daemon.perception.classify.classifiers import SockClassifiers
-    from daemon.perception.texture.features import FeatureParams
     from daemon.perception.segment.core import region_from_mask
+    from daemon.perception.texture.features import FeatureParams
+    from daemon.training.classify import render_small_set
 
     clf = SockClassifiers.load()
     assert clf.params == FeatureParams()

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.real_data import real_socks_path
 from daemon.perception.segment.core import region_from_mask, segment_socks, split_touching
+from daemon.training.real_data import real_socks_path
 
 REAL = real_socks_path("dev")
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from daemon.training.classify_sim import match_regions
 from daemon.perception.segment.core import region_from_mask
+from daemon.training.classify_sim import match_regions
 
 
 def _box(shape, x0, y0, x1, y1):

@@ -59,9 +59,9 @@ def test_record_with_no_publisher_says_so_and_writes_no_bag(tmp_path):
 
 
 def test_a_bag_named_run_mcap_holds_run_mcap_and_replays(tmp_path):
-    from schemas import bag, rosmsg
-
     import numpy as np
+
+    from schemas import bag, rosmsg
 
     path = tmp_path / "RUN.mcap"
     img = rosmsg.encode_image(np.zeros((4, 6, 3), np.uint8), stamp_ns=5)

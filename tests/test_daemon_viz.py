@@ -153,10 +153,10 @@ def test_a_rerun_port_in_use_is_a_clear_error():
 def test_the_robot_logs_its_work_cell_into_the_daemons_recording(tmp_path):
     """The simulator's CellView joins the daemon's live recording (the ids its status gives), as a
     real robot would; a late viewer gets the camera frames and the 3-D cell in one recording."""
-    from primitives import DEFAULT_WORKSPACE
     from rerun.chunk import RrdReader
 
     from daemon.node import viz as viz_module
+    from primitives import DEFAULT_WORKSPACE
     from sim.cell import view as cell_view
     from sim.cell.bullet import TABLE_HALF_EXTENTS_M, CameraSpec
 

@@ -76,8 +76,8 @@ def test_classifier_fast_decision_matches_svm(classifiers):
 
 def test_classifier_outputs_match_float64_reference_on_a_sock(classifiers):
     from bench.daemon_bench import synthetic_frame
-    from daemon.perception.texture.features import bunched_features
     from daemon.perception.segment.core import segment_socks
+    from daemon.perception.texture.features import bunched_features
 
     rgb, _ = synthetic_frame(1, seed=2, size_wh=(640, 480))
     regions = segment_socks(rgb, px_per_mm=1.0)

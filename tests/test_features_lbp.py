@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from skimage.feature import local_binary_pattern as skimage_lbp
 
-from bench.real_data import real_socks_path
 from daemon.perception.texture.lbp import METHODS, N_BINS, lbp_histogram, local_binary_pattern
+from daemon.training.real_data import real_socks_path
 
 REAL = real_socks_path("dev")
 

@@ -4,11 +4,11 @@ import cv2
 import numpy as np
 import pytest
 
+from daemon.perception.segment.core import region_from_mask
 from daemon.perception.texture.features import FeatureParams, patch_lbp_features, shape_features, sock_view
 from daemon.perception.texture.hog import hog_descriptor
 from daemon.perception.texture.mr8 import N_RESPONSES, learn_textons, mr8_responses, texton_histogram, texton_map
-from daemon.perception.texture.patches import (PatchSpec, extract_patches, principal_angle_rad, sock_patches)
-from daemon.perception.segment.core import region_from_mask
+from daemon.perception.texture.patches import PatchSpec, extract_patches, principal_angle_rad, sock_patches
 
 
 def _ellipse(angle_deg=20.0, shape=(240, 360), axes=(140, 45)):

@@ -7,11 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from daemon.perception.sockmodel import detect as det
 from daemon.perception.modelio import ModelFormatError
+from daemon.perception.sockmodel import detect as det
 from daemon.perception.sockmodel.model import SockModelFitter, region_from_mask
-from daemon.training.sockmodel import (LandmarkSample, sample_patches,
-                                               train_landmark_detectors)
+from daemon.training.sockmodel import LandmarkSample, sample_patches, train_landmark_detectors
 
 PPM = 3.0
 MODES = ("sideways", "heel_up", "heel_down", "bunched")

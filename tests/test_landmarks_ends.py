@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from daemon.perception.sockmodel import fit as sf
-from daemon.perception.sockmodel.model import (FitSettings, ModelFit, SockModelFitter, approach_angles,
-                                         region_from_mask)
+from daemon.perception.sockmodel.model import FitSettings, ModelFit, SockModelFitter, approach_angles, region_from_mask
 
 HALF = 50.0                       # half width of the test tube, px
 

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from daemon.perception.sockmodel import detect as det, fit as sf, geometry as geo
+from daemon.perception.sockmodel import detect as det
+from daemon.perception.sockmodel import fit as sf
+from daemon.perception.sockmodel import geometry as geo
 from daemon.perception.sockmodel.model import FitSettings
 
 
@@ -162,8 +165,8 @@ def test_heel_side_features_see_a_darker_middle_and_are_rotation_invariant():
 
 
 def test_heel_side_classifier_trains_saves_and_loads(tmp_path):
-    from daemon.training.sockmodel import train_heel_side
     from daemon.perception.classify.svm import SvmModel
+    from daemon.training.sockmodel import train_heel_side
 
     rng = np.random.default_rng(4)
     n_f = len(det.HEEL_SIDE_FEATURES)

@@ -5,11 +5,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
-from daemon.perception.sockmodel import fit as sf, geometry as geo
-from daemon.perception.sockmodel.model import (FitSettings, SockModelFitter, approach_angles,
-                                         region_from_mask, with_weights)
+from daemon.perception.sockmodel import fit as sf
+from daemon.perception.sockmodel import geometry as geo
+from daemon.perception.sockmodel.model import (
+    FitSettings,
+    SockModelFitter,
+    approach_angles,
+    region_from_mask,
+    with_weights,
+)
 
 PPM = 3.0
 IMAGE_HW = (960, 1280)

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from daemon.perception.sockmodel import geometry as geo
-from daemon.perception.sockmodel.model import (FitSettings, SockModelFitter, region_from_mask,
-                                               resampled_box)
+from daemon.perception.sockmodel.model import FitSettings, SockModelFitter, region_from_mask, resampled_box
 
 PPM = 6.0
 

@@ -5,7 +5,8 @@ integer dtypes) for every method."""
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from skimage.feature import local_binary_pattern as skimage_lbp
 
 from daemon.perception.texture import lbp

@@ -15,8 +15,18 @@ import time
 
 import pytest
 
-from tests.proc_helpers import (REPO, SocketWatch, finish, free_port, late_viewer_entities, listening_sockets,
-                                parse_proc_net, process_tree, sockd, stop)
+from tests.proc_helpers import (
+    REPO,
+    SocketWatch,
+    finish,
+    free_port,
+    late_viewer_entities,
+    listening_sockets,
+    parse_proc_net,
+    process_tree,
+    sockd,
+    stop,
+)
 
 pytestmark = pytest.mark.network
 

@@ -6,8 +6,6 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.pairing.matching import chi2_rows
-from daemon.perception.pairing.signature import default_layout, sock_signature, _symmetrised
 from daemon.perception.pairing.design import (
     DESIGN_CUE_LENGTHS,
     DESIGN_CUES,
@@ -19,6 +17,8 @@ from daemon.perception.pairing.design import (
     colour_words,
     design_cues,
 )
+from daemon.perception.pairing.matching import chi2_rows
+from daemon.perception.pairing.signature import _symmetrised, default_layout, sock_signature
 
 LAYOUT = default_layout()
 

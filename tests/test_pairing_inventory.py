@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from daemon.node.inventory import APPLICATION_ID, SCHEMA_VERSION, Inventory, InventoryError
+from daemon.perception.pairing.learn import mate_probability
 from daemon.perception.pairing.modelfile import load_pairing_model
 from daemon.perception.pairing.signature import default_layout
-from daemon.perception.pairing.learn import mate_probability
 
 
 def test_version_1_inventory_is_refused_with_the_reason(tmp_path):

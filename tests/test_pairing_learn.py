@@ -5,9 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from daemon.perception.pairing.matching import match_socks
-from daemon.perception.pairing.modelfile import load_pairing_model, save_pairing_model
-from daemon.perception.pairing.signature import default_layout, make_layout, SIGNATURE_VERSION
 from daemon.perception.pairing.learn import (
     cue_distances,
     fit_nonnegative_logistic,
@@ -17,6 +14,9 @@ from daemon.perception.pairing.learn import (
     precision_recall,
     training_pairs,
 )
+from daemon.perception.pairing.matching import match_socks
+from daemon.perception.pairing.modelfile import load_pairing_model, save_pairing_model
+from daemon.perception.pairing.signature import SIGNATURE_VERSION, default_layout, make_layout
 
 #: a small layout: two 8-bin "histogram" cues and a 2-value size
 SMALL = make_layout(8, 8)

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daemon.perception.pairing.learn import learn_stray_cost
 from daemon.perception.pairing.matching import (
-    chi2_rows,
     COST_POWER,
+    chi2_rows,
     exact_perfect_matching_networkx,
     greedy_matching,
     half_of,

@@ -19,16 +19,15 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.real_data import real_socks_dir, where_looked
 from daemon.node.config import parse_config
 from daemon.node.inventory import Inventory
 from daemon.node.pipeline import Perceiver, Stages
 from daemon.node.service import Daemon
 from daemon.perception.pairing.signature import sock_signature
 from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+from daemon.training.real_data import real_socks_dir, where_looked
 from schemas import net, rosmsg
 from tests.daemon_fakes import FakeTransport
-
 
 
 def real_socks_root() -> Path:

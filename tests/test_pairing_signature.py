@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.real_data import real_socks_path
 from daemon.perception.pairing.matching import chi2_rows, match_socks
 from daemon.perception.pairing.signature import CUES, SIZE_SCALE_MM, default_layout, sock_signature
+from daemon.training.real_data import real_socks_path
 
 LAYOUT = default_layout()
 REAL = real_socks_path("dev")

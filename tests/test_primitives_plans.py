@@ -9,8 +9,7 @@ import jsonschema
 import numpy as np
 import pytest
 
-from primitives import (DEFAULT_WORKSPACE, Plan, PlanError, Waypoint, plan_flatten, plan_flip,
-                        plan_pair, validate_plan)
+from primitives import DEFAULT_WORKSPACE, Plan, PlanError, Waypoint, plan_flatten, plan_flip, plan_pair, validate_plan
 
 SCHEMA = json.loads((Path(__file__).parents[1] / "schemas" / "plan.schema.json").read_text())
 

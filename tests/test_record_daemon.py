@@ -15,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from schemas import bag, net, rosmsg
 from daemon.cli.replay import comparable
+from schemas import bag, net, rosmsg
 from schemas.camera import TOP_HEIGHT_M
 from tests.proc_helpers import finish, free_port, sock_world_frames, sockd, stop
 

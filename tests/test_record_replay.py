@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from schemas import bag, net, rosmsg
-
 from tests.proc_helpers import finish, free_port, sockd, stop, wait_matching
 
 pytestmark = pytest.mark.network

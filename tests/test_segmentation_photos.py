@@ -5,13 +5,13 @@ import cv2
 import numpy as np
 import pytest
 
-from daemon.perception.segment.sheet import complete_outlines, grow_into_light, local_sheet_score
 from daemon.perception.segment.core import (
     PHOTO_OPTIONS,
     estimate_px_per_mm,
     segment_socks,
     sock_width_px,
 )
+from daemon.perception.segment.sheet import complete_outlines, grow_into_light, local_sheet_score
 from tests.test_segmentation_splits import _scene, _sock_mask
 
 

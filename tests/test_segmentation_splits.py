@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.real_data import real_socks_path
 from daemon.perception.segment.core import (
     PHOTO_OPTIONS,
     bright_sock_cores,
@@ -18,6 +17,7 @@ from daemon.perception.segment.core import (
     segment_socks,
     split_side_by_side,
 )
+from daemon.training.real_data import real_socks_path
 
 REAL = real_socks_path("dev")
 

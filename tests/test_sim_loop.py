@@ -12,16 +12,15 @@ import socket
 
 import numpy as np
 import pytest
-
 import zenoh
 
 from schemas import net
 from sim.cell.bullet import BulletScene
+from sim.cell.looks import world_looks
 from sim.executive.link import DaemonLink
 from sim.executive.loop import Executive
 from sim.executive.policy import swapped_ends
 from sim.oracle import OracleResponder
-from sim.cell.looks import world_looks
 from sim.scenario import build_table, load_scenario
 
 pytestmark = pytest.mark.network

@@ -5,8 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from schemas import rosmsg
 from primitives import Plan, Waypoint
+from schemas import rosmsg
 from sim.cell.bullet import BulletScene, CameraSpec
 from sim.cell.rules import Rules, SockState, Table
 from tests.test_sim_rules import Spec, rect_looks

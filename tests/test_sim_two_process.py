@@ -58,7 +58,6 @@ def test_short_scenario_completes_across_processes(tmp_path, extra):
     assert all(_gone(pid) for pid in pids)
     if "--record" in extra:
         from schemas.bag import read_bag
-
         from schemas.rosmsg import decode_image
 
         images = [decode_image(cdr) for t, _, _, cdr in read_bag(tmp_path / "camera.mcap")

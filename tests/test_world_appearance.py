@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from skimage.feature import local_binary_pattern
 
-from bench.real_data import real_socks_path
+from daemon.training.real_data import real_socks_path
 from sim.world import Design, render_sock, sample_sock_specs
 from sim.world.appearance import body_patches, design_colour, hash01, knit_stitches, purl_bumps, soft_clip
 from sim.world.specs import SockShape

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.world import (compose_scene, load_dataset, make_dataset, render_sock, sample_sock_specs)
+from sim.world import compose_scene, load_dataset, make_dataset, render_sock, sample_sock_specs
 from sim.world.dataset import dataset_index
 
 

@@ -5,8 +5,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sim.world import (MODES, SmoothDeformation, SockPose, SockShape, layout_mode, plane_to_material,
-                       render_sock, sample_sock_specs, sock_texture)
+from sim.world import (
+    MODES,
+    SmoothDeformation,
+    SockPose,
+    SockShape,
+    layout_mode,
+    plane_to_material,
+    render_sock,
+    sample_sock_specs,
+    sock_texture,
+)
 from sim.world.geometry import frame_extent_mm, landmarks_mm
 from sim.world.render import frame_outline_mm
 

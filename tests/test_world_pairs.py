@@ -8,7 +8,6 @@ import pytest
 
 from sim.world import DEFAULT_DIFFICULTY, sample_sock_specs
 
-
 #: a world of single pairs only (no multipacks, no look-alikes): mates and designs one to one
 SINGLES = dataclasses.replace(DEFAULT_DIFFICULTY, multipack_share=0.0, lookalike_share=0.0)
 

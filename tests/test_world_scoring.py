@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 from bench import loop
-from bench.pairing import (learning_subset, pair_accuracy, pool_composition,
-                           split_by_product)
-from daemon.perception.pairing.matching import Matching, Pair
+from bench.pairing import learning_subset, pair_accuracy, pool_composition, split_by_product
 from daemon.perception.pairing.learn import precision_recall, right_pairs_possible
+from daemon.perception.pairing.matching import Matching, Pair
 from sim.world import DEFAULT_DIFFICULTY, pairing_key, sample_sock_specs
 
 

@@ -71,11 +71,16 @@ def train_sock_classifiers(root: Path, *, out: Path, seed: int, n_socks: int, si
     outside-face examples of the photographs' tuning half (training side only)."""
     from tqdm import tqdm
 
-    from daemon.perception.texture.features import FeatureParams
     from daemon.perception.classify.classifiers import GATE_RULES
-    from daemon.training.classify import (TRAIN_SCALE_ERRORS, extract_samples,
-                                          real_outside_samples, real_socks_dir, small_set_check,
-                                          split_by_pair, train_classifiers)
+    from daemon.perception.texture.features import FeatureParams
+    from daemon.training.classify import (
+        TRAIN_SCALE_ERRORS,
+        extract_samples,
+        real_outside_samples,
+        small_set_check,
+        split_by_pair,
+        train_classifiers,
+    )
     from sim.world.dataset import dataset_index, load_dataset
 
     index = dataset_index(root)
@@ -99,6 +104,8 @@ def train_sock_classifiers(root: Path, *, out: Path, seed: int, n_socks: int, si
     import numpy as np
 
     train, tune = split_by_pair(samples, rng=np.random.default_rng([seed, 11]), shares=SHIPPED_SPLIT)
+    from daemon.training.real_data import real_socks_dir
+
     real_root = real_socks_dir() if real else None
     real_samples = [] if real_root is None else real_outside_samples(
         real_root, params=params, min_px_per_mm=GATE_RULES["min_source_px_per_mm"],

@@ -342,43 +342,25 @@ def world_fingerprint() -> str:
     return f"{GENERATOR_VERSION}:{DEFAULT_DIFFICULTY.digest()[:12]}"
 
 
-#: the real photographs' tuning half (by scene; the lead's split, ``../shared/real-socks``):
-#: their socks, all right side out, join the training as outside-face examples; the check half
-#: is never read here
-REAL_TUNE_PHOTOS = ("dev/piles-straight_line-20260101_091152.jpg",
-                    "dev/piles-straight_line-20260101_091201.jpg",
-                    "dev/socks-colorful-sock12-*.jpg", "dev/socks-colorful-sock14-*.jpg",
-                    "extra/socksort/class-confluent-*.jpg", "extra/socksort/class-databricks-*.jpg",
-                    "extra/socksort/class-github-*.jpg", "extra/sock-graveyard/*_original.jpg")
 #: scales at which the knit close-ups (about 10 px/mm, scale unknown) are read
 KNIT_PX_PER_MM = (5.0, 10.0, 15.0)
 
 
-def real_socks_dir() -> Path | None:
-    """The real photographs' folder: ``$SOCKD_REAL_SOCKS``, else ``<repo>/../shared/real-socks``,
-    else ``/work/shared/real-socks``; None when none exists."""
-    import os
-
-    env = os.environ.get("SOCKD_REAL_SOCKS")
-    repo = Path(__file__).resolve().parents[2]
-    for path in ([Path(env)] if env else []) + [repo.parent / "shared" / "real-socks",
-                                                 Path("/work/shared/real-socks")]:
-        if path.is_dir():
-            return path
-    return None
-
-
 def real_outside_samples(root: Path, *, params: FeatureParams, min_px_per_mm: float,
                          min_patches: int, scale_errors: tuple[float, ...] = (1.0,)) -> list[SockSample]:
-    """Outside-face examples from real photographs: the socks of :data:`REAL_TUNE_PHOTOS`
-    (segmented by the daemon with ``PHOTO_OPTIONS`` at the scale it estimates, at full
+    """Outside-face examples from real photographs: the labelled socks of the photographs in the
+    tuning half of the real split (:mod:`daemon.training.real_data`; the check half is never read
+    here; a region counts when a labelled sock's point lies in it), segmented by the daemon with
+    ``PHOTO_OPTIONS`` at the scale it estimates, at full
     resolution; socks seen coarser than ``min_px_per_mm`` or with fewer
     than ``min_patches`` patches are left out, as the gate would leave them) and the knit
     close-ups (``knit/``, whole image, at :data:`KNIT_PX_PER_MM`; no ``bunched_x``), each photo
     sock read at its estimate times each of ``scale_errors``. Each sock or close-up is its own
     group."""
     from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+    from daemon.training.real_data import load_labels, photos_of
 
+    labels = load_labels()
     root = Path(root)
     out: list[SockSample] = []
 
@@ -391,8 +373,11 @@ def real_outside_samples(root: Path, *, params: FeatureParams, min_px_per_mm: fl
                               scale_error=error,
                               bunched_x=bunched_features(view, params, patch_lbp=lbp) if whole else None))
 
-    paths = sorted({p for pattern in REAL_TUNE_PHOTOS for p in root.glob(pattern)})
-    for path in paths:
+    for name in photos_of(labels, "tune"):
+        if labels[name].get("same_image_as"):
+            continue  # a copy of another tuning photograph
+        path = root / name
+        points = [s["point_px"] for s in labels[name]["socks"]]
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise ValueError(f"cannot read {path}")
@@ -401,6 +386,8 @@ def real_outside_samples(root: Path, *, params: FeatureParams, min_px_per_mm: fl
         if ppm < min_px_per_mm:
             continue
         for region in segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS):
+            if not any(region.mask[int(y), int(x)] for x, y in points):
+                continue  # glare, a fold of the sheet: no labelled sock
             group = len(out)
             for error in scale_errors:
                 add(str(path.relative_to(root)), group,

@@ -6,7 +6,7 @@ Where the photographs are
 set, else ``<repo>/../shared/real-socks`` if that exists, else None (tests skip with a message
 saying which paths were tried; the photographs are never copied into the repository).
 
-The labels file (``bench/real_labels.json``, format ``sockd.real_labels/1``)
+The labels file (``daemon/training/real_labels.json``, format ``sockd.real_labels/1``)
 ---------------------------------------------------------------------------
 Written by looking at every photograph under ``dev/`` and ``extra/`` (the ``knit/`` close-ups are
 texture references, not scenes). ``{"format": "sockd.real_labels/1", "photos": {PATH: PHOTO}}``,
@@ -50,15 +50,15 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: where the photographs are when ``$SOCKD_REAL_SOCKS`` is not set
 DEFAULT_REAL_SOCKS_DIR = REPO.parent / "shared" / "real-socks"
-LABELS_PATH = REPO / "bench" / "real_labels.json"
+LABELS_PATH = Path(__file__).resolve().parent / "real_labels.json"
 LABELS_FORMAT = "sockd.real_labels/1"
 ENV_VAR = "SOCKD_REAL_SOCKS"
 SPLITS = ("tune", "check")
 #: how bench results name the split
-SPLIT_NAME = "sockd real-photo split by scene (bench/real_labels.json 'split')"
+SPLIT_NAME = "sockd real-photo split by scene (daemon/training/real_labels.json 'split')"
 BACKGROUNDS = ("grey_sheet", "white_sheet", "stone_floor", "wood", "white_surface", "white_cutout")
 POSES = ("flat", "bunched")
 SIDES = ("outside", "inside")
