@@ -10,6 +10,10 @@ Data
   ``strays`` (socks without mates, added to 50 test pairs for Fig. 10).
 - real: the photographs in ``../shared/real-socks/dev/`` (piles of 10 socks; single socks
   photographed twice), segmented with ``daemon.perception.segment.core.segment_socks``.
+- spoiled: the test pool again with every sock's mask and light spoiled (``ImageNoise``: outline
+  moved, a bite out of it, another exposure and white balance), the imperfect masks of a real
+  segmentation; the white piles cut out from marked points (``point_seeded_masks``), as cut,
+  spoiled and at a wrong scale estimate.
 - timing: histogram signatures of the same layout drawn from a random model (Dirichlet designs,
   multiplicative mate noise), because rendering 10,000 socks would take hours; said so in the JSON.
 
@@ -25,6 +29,7 @@ import logging
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
@@ -112,8 +117,69 @@ def decode_scene(jpeg: np.ndarray, mask_png: np.ndarray) -> tuple[np.ndarray, np
     return rgb, cv2.imdecode(mask_png, cv2.IMREAD_UNCHANGED) > 0
 
 
-def _signature_of_scene(item) -> np.ndarray:
+@dataclass(frozen=True)
+class ImageNoise:
+    """How a training sock's image and mask are spoiled before its signature, so the learned
+    weights and stray threshold expect what a segmentation of a real photograph gives, not the
+    renderer's exact mask and light.
+
+    The outline moves in or out by up to ``boundary_mm`` (a uniform draw; in: the sock's edge
+    lost, out: background taken in); with probability ``bite_share`` a disk of radius drawn
+    from ``bite_radius_mm`` centred on the outline is cut away (a heel or toe the segmentation
+    lost); the image is scaled by a gain drawn from ``gain`` and each channel by a further
+    ``1 + N(0, channel_sd)`` (another exposure and white balance).
+    """
+
+    boundary_mm: float = 3.0
+    bite_share: float = 0.5
+    bite_radius_mm: tuple[float, float] = (5.0, 20.0)
+    gain: tuple[float, float] = (0.8, 1.15)
+    channel_sd: float = 0.04
+
+    @classmethod
+    def preset(cls, name: str) -> "ImageNoise | None":
+        """``"exact"``: none (ground-truth masks, the renderer's light: what the shipped model
+        is learned from); ``"photo"``: the defaults, what a segmentation of a photograph and
+        another exposure give (the robustness figures)."""
+        presets = {"exact": None, "photo": cls()}
+        if name not in presets:
+            raise ValueError(f"image noise preset must be one of {sorted(presets)}, got {name!r}")
+        return presets[name]
+
+    def key(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+
+def spoil(rgb: np.ndarray, mask: np.ndarray, *, px_per_mm: float, noise: ImageNoise,
+          rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``(rgb, mask)`` spoiled as ``noise`` says (see :class:`ImageNoise`); a mask that would
+    keep less than half of its pixels is left as it was."""
+    m8 = mask.astype(np.uint8)
+    shift_px = int(round(rng.uniform(-noise.boundary_mm, noise.boundary_mm) * px_per_mm))
+    if shift_px:
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * abs(shift_px) + 1,) * 2)
+        m8 = (cv2.dilate if shift_px > 0 else cv2.erode)(m8, disk)
+    if rng.random() < noise.bite_share:
+        outline = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0]
+        if outline:
+            pts = np.vstack([c[:, 0] for c in outline])
+            x, y = pts[rng.integers(len(pts))]
+            radius_px = int(round(rng.uniform(*noise.bite_radius_mm) * px_per_mm))
+            cv2.circle(m8, (int(x), int(y)), radius_px, 0, -1)
+    out_mask = m8.astype(bool)
+    if 2 * int(out_mask.sum()) < int(mask.sum()):
+        out_mask = mask
+    gain = rng.uniform(*noise.gain) * (1.0 + rng.normal(0.0, noise.channel_sd, 3))
+    out_rgb = np.clip(rgb.astype(np.float32) * gain.astype(np.float32), 0, 255).astype(np.uint8)
+    return out_rgb, out_mask
+
+
+def _signature_of_scene(task) -> np.ndarray:
+    item, noise, seed = task
     rgb, mask = decode_scene(*item)
+    if noise is not None:
+        rgb, mask = spoil(rgb, mask, px_per_mm=PX_PER_MM, noise=noise,
+                          rng=np.random.default_rng(seed))
     return sock_signature(rgb, mask, px_per_mm=PX_PER_MM)
 
 
@@ -179,19 +245,26 @@ def _signature_code_digest() -> str:
 
 
 def synthetic_pool(name: str, *, n_pairs: int, n_strays: int, seed: int, difficulty=None,
-                   workers: int = 2, mode: str = "sideways") -> tuple[np.ndarray, list, list]:
+                   workers: int = 2, mode: str = "sideways",
+                   noise: ImageNoise | None = None) -> tuple[np.ndarray, list, list]:
     """Signatures (n, D), pair ids and pairing keys (None for strays; see
-    :func:`synthetic_images`) of a rendered pool (every sock flat in ``mode``); the signatures
-    are cached beside the images, keyed by the images and the signature's source code."""
+    :func:`synthetic_images`) of a rendered pool (every sock flat in ``mode``), each sock's
+    image and mask spoiled by ``noise`` first (None: as rendered, with its ground-truth mask;
+    the draws are seeded by the pool's seed, mode and sock); the signatures are cached beside
+    the images, keyed by the images, the noise and the signature's source code."""
     items, ids, keys = synthetic_images(name, n_pairs=n_pairs, n_strays=n_strays, seed=seed,
                                         difficulty=difficulty, workers=workers, mode=mode)
     h = hashlib.sha256(_signature_code_digest().encode())
+    if noise is not None:
+        h.update(noise.key().encode())
     for jpeg, mask in items:
         h.update(hashlib.sha256(jpeg.tobytes() + mask.tobytes()).digest())
     path = CACHE / f"{name}_signatures_{h.hexdigest()[:16]}.npy"
     if path.exists():
         return np.load(path, allow_pickle=False), ids, keys
-    x = np.stack(_map(_signature_of_scene, items, workers=workers))
+    mode_index = FLAT_MODES.index(mode)
+    tasks = [(item, noise, [seed, 13, mode_index, i]) for i, item in enumerate(items)]
+    x = np.stack(_map(_signature_of_scene, tasks, workers=workers))
     np.save(path, x, allow_pickle=False)
     return x, ids, keys
 
@@ -447,6 +520,153 @@ def real_piles(model: dict, layout) -> dict:
             "scale": "px_per_mm from estimate_px_per_mm (the socks' widths), segmented with "
                      f"PHOTO_OPTIONS as bench/segmentation.py; photos resized to "
                      f"{REAL_LONG_SIDE_PX} px on the long side"}
+
+
+#: point-seeded masks (:func:`point_seeded_masks`): a sock's window reaches this far (px, at
+#: ``REAL_LONG_SIDE_PX``) past the half-way line to its neighbours' points, and this far either
+#: side of its own point; GrabCut's iterations; radii (px) of the surely-sock disk at the sock's
+#: point and the surely-background disks at the other socks' points
+SEEDED_BAND_PAD_PX = 25
+SEEDED_HALF_WIDTH_PX = 175
+SEEDED_GRABCUT_ITERATIONS = 6
+SEEDED_SOCK_DISK_PX = 15
+SEEDED_OTHER_DISK_PX = 20
+#: the image scale GrabCut works at: full, because white socks pair by small details of their
+#: outlines (at 0.5 two pairs of one white pile swap)
+SEEDED_WORK_SCALE = 1.0
+
+
+def point_seeded_masks(rgb: np.ndarray, points_px) -> list[np.ndarray]:
+    """One (H, W) bool mask per marked point (x, y) of a column of socks, deterministically:
+
+    1. each sock's window spans the column half-way to its neighbours' points (plus
+       :data:`SEEDED_BAND_PAD_PX`) and :data:`SEEDED_HALF_WIDTH_PX` either side of its point;
+    2. GrabCut (OpenCV's, its random generator seeded) in that window, on the image at
+       :data:`SEEDED_WORK_SCALE` (for speed): probably sock inside, surely sock a disk at the
+       sock's point, surely background the disks at the other socks' points and a margin
+       around the window (where GrabCut learns the cloth's colours);
+    3. the connected part holding the sock's point, opened by 5 x 5 px; a pixel that two
+       windows claim goes to the nearer point; back to full size (nearest neighbour).
+
+    A development stand-in for a segmentation of the white piles (the daemon's still merges
+    them): the masks are imperfect the way a segmentation's are (a dark logo or a grey heel on
+    the outline lost, a shadow taken in). Only for socks in one column with gaps between them.
+    Distances are px at ``REAL_LONG_SIDE_PX``.
+    """
+    f = SEEDED_WORK_SCALE
+    h0, w0 = rgb.shape[:2]
+    small = cv2.resize(rgb, (round(w0 * f), round(h0 * f)), interpolation=cv2.INTER_AREA)
+    h, w = small.shape[:2]
+    bgr = np.ascontiguousarray(small[:, :, ::-1])
+    pts = [(int(round(x * f)), int(round(y * f))) for x, y in points_px]
+    pad, half, margin = (round(v * f) for v in (SEEDED_BAND_PAD_PX, SEEDED_HALF_WIDTH_PX, 80))
+    ys = [y for _, y in pts]
+    masks = []
+    for k, (x, y) in enumerate(pts):
+        y0 = (ys[k - 1] + y) // 2 - pad if k > 0 else y - round(120 * f)
+        y1 = (ys[k + 1] + y) // 2 + pad if k < len(ys) - 1 else y + round(120 * f)
+        y0, y1 = max(0, y0), min(h, y1)
+        x0, x1 = max(0, x - half), min(w, x + half)
+        cx0, cy0 = max(0, x0 - margin // 2), max(0, y0 - margin // 2)
+        cx1, cy1 = min(w, x1 + margin // 2), min(h, y1 + margin // 2)
+        gc = np.full((cy1 - cy0, cx1 - cx0), cv2.GC_BGD, np.uint8)
+        gc[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0] = cv2.GC_PR_FGD
+        for j, (xo, yo) in enumerate(pts):
+            if j != k and cy0 <= yo < cy1:
+                cv2.circle(gc, (xo - cx0, yo - cy0), round(SEEDED_OTHER_DISK_PX * f),
+                           cv2.GC_BGD, -1)
+        cv2.circle(gc, (x - cx0, y - cy0), round(SEEDED_SOCK_DISK_PX * f), cv2.GC_FGD, -1)
+        cv2.setRNGSeed(0)
+        cv2.grabCut(bgr[cy0:cy1, cx0:cx1].copy(), gc, None, np.zeros((1, 65)),
+                    np.zeros((1, 65)), SEEDED_GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+        fg = ((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)).astype(np.uint8)
+        opening = max(3, round(5 * f) | 1)
+        fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((opening, opening), np.uint8))
+        _, label = cv2.connectedComponents(fg)
+        mask = np.zeros((h, w), bool)
+        mask[cy0:cy1, cx0:cx1] = (label == label[y - cy0, x - cx0]) & (fg > 0)
+        masks.append(mask)
+    stack = np.stack(masks)
+    yy, xx = np.nonzero(stack.sum(axis=0) > 1)
+    if len(yy):
+        d = np.stack([np.hypot(xx - px, yy - py) for px, py in pts])
+        d[~stack[:, yy, xx]] = np.inf
+        stack[:, yy, xx] = False
+        stack[np.argmin(d, axis=0), yy, xx] = True
+    return [cv2.resize(m.view(np.uint8), (w0, h0), interpolation=cv2.INTER_NEAREST).view(bool)
+            for m in stack]
+
+
+def own_length_scale(masks) -> float:
+    """px/mm of a photograph without a scale: its socks' median long side (minimum-area
+    rectangle) taken as :data:`REAL_SOCK_LENGTH_MM`."""
+    long_px = [max(cv2.minAreaRect(cv2.findNonZero(m.view(np.uint8)))[1]) for m in masks]
+    return float(np.median(long_px)) / REAL_SOCK_LENGTH_MM
+
+
+def daemon_pairing_options(model: dict, layout) -> dict:
+    """``match_socks`` options of the daemon's pair request for socks of unknown flat modes
+    (``daemon.node.handlers.learned_pairing`` with this model)."""
+    return {"stray_cost": float(model["stray_cost"]), "cue_weights": model["cue_weights"],
+            "layout": layout, "cross_mode_weights": model["cross_mode_cue_weights"],
+            "confidence_intercept": model["confidence_intercept"]}
+
+
+#: how the white piles' point-seeded masks and photographs are varied (:func:`real_white_piles`)
+WHITE_PILE_VARIANTS = ("as_cut", "spoiled", "scale_x0.6", "scale_x1.6")
+
+
+def real_white_piles(model: dict, layout) -> dict:
+    """The two white piles cut out by :func:`point_seeded_masks`, paired as the daemon's pair
+    request pairs them (:func:`daemon_pairing_options`, modes unknown) and by the perfect
+    matching (everybody paired), as cut, spoiled (every sock's mask and light by
+    ``ImageNoise.preset("photo")``, seeded per photo and sock) and at a scale estimate 0.6 and
+    1.6 times the photo's own (:func:`own_length_scale`)."""
+    files = [REAL_PHOTOS_DIR / name for name in REAL_WHITE_PILES]
+    if not all(f.is_file() for f in files):
+        return {"skipped": f"white pile photographs not found at {REAL_PHOTOS_DIR}"}
+    options = daemon_pairing_options(model, layout)
+    noise = ImageNoise.preset("photo")
+    per = {}
+    totals = {v: {"daemon_correct": 0, "daemon_wrong": 0, "perfect_correct": 0}
+              for v in WHITE_PILE_VARIANTS}
+    for f_i, f in enumerate(files):
+        rgb, _ = load_real_photo(f)
+        masks = point_seeded_masks(rgb, REAL_PILE_SOCK_POINTS_PX[f.name])
+        ppm = own_length_scale(masks)
+        entry = {"px_per_mm_estimated": round(ppm, 3)}
+        for variant in WHITE_PILE_VARIANTS:
+            scale = float(variant.split("_x")[1]) if variant.startswith("scale_x") else 1.0
+            sigs = []
+            for k, m in enumerate(masks):
+                img = rgb
+                if variant == "spoiled":
+                    img, m = spoil(rgb, m, px_per_mm=ppm, noise=noise,
+                                   rng=np.random.default_rng([f_i, k, 17]))
+                sigs.append(sock_signature(img, m, px_per_mm=ppm * scale))
+            x = np.stack(sigs)
+            daemon = match_socks(x, method="optimal", modes=None, **options)
+            perfect = match_socks(x, method="optimal", cue_weights=options["cue_weights"],
+                                  layout=layout, modes=None,
+                                  cross_mode_weights=options["cross_mode_weights"])
+            sc = {"daemon_correct": sum(p.i // 2 == p.j // 2 for p in daemon.pairs),
+                  "daemon_wrong": sum(p.i // 2 != p.j // 2 for p in daemon.pairs),
+                  "daemon_strays": len(daemon.strays),
+                  "perfect_correct": sum(p.i // 2 == p.j // 2 for p in perfect.pairs),
+                  "mate_costs": [round(float(c), 3) for c in sorted(
+                      p.cost for p in perfect.pairs if p.i // 2 == p.j // 2)]}
+            entry[variant] = sc
+            for key in totals[variant]:
+                totals[variant][key] += sc[key]
+        per[f.name] = entry
+    return {"per_photo": per, "totals": totals, "pairs_total": 5 * len(files),
+            "stray_cost": options["stray_cost"],
+            "masks": "point_seeded_masks from REAL_PILE_SOCK_POINTS_PX (GrabCut from one marked "
+                     "point per sock; development stand-in for the daemon's segmentation)",
+            "pairing": "daemon: the pair request's matching (learned model, its stray "
+                       "threshold, flat modes unknown: cross-mode weights); perfect: the same "
+                       "costs, every sock paired",
+            "split": "tune (the white pile scene)"}
 
 
 def real_singles(model: dict, layout) -> dict:
@@ -1148,7 +1368,19 @@ def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
     xmode = cross_mode(by_mode["test"], idte, kte, before=sideways_model, after=model,
                        strays_by_mode=by_mode["strays"])
     stage("cross_mode")
+    noise = ImageNoise.preset("photo")
+    x_spoiled, _, _ = synthetic_pool("test", workers=workers, noise=noise,
+                                     **{k: v for k, v in pool_args["test"].items()
+                                        if k in ("n_pairs", "n_strays", "seed")})
+    spoiled = {"noise": asdict(noise),
+               "same_mode_sideways": _matching_scores(x_spoiled, kte, model=model,
+                                                      modes=["sideways"] * len(kte),
+                                                      use_modes=True),
+               "modes_unknown": _matching_scores(x_spoiled, kte, model=model, modes=None,
+                                                 use_modes=True)}
+    stage("spoiled")
     piles = real_piles(model, layout)
+    white = real_white_piles(model, layout)
     singles = real_singles(model, layout)
     stage("real")
     sim = sim_renders(model, layout, n_scenes=1 if quick else 3)
@@ -1200,10 +1432,12 @@ def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
         "calibration": calib,
         "strays": strays_out,
         "cross_mode": xmode,
+        "spoiled_test_pool": spoiled,
         "sideways_only_model": sideways_model,
         "sim_renders": sim,
         "sim_renders_random_modes": sim_modes,
         "real_piles": piles,
+        "real_white_piles_seeded_masks": white,
         "real_singles": singles,
         "timing_s": {n: r["optimal_s"] for n, r in tim.items()},
         "timing": tim,

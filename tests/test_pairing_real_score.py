@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from bench.pairing import regions_of_points, score_pile
+from bench.pairing import ImageNoise, regions_of_points, score_pile, spoil
 from daemon.perception.pairing.matching import Matching, Pair
 
 
@@ -36,3 +37,29 @@ def test_score_pile_golden():
     assert sc["pairs_correct"] == 1 and sc["pairs_wrong"] == 1
     # a pair of mates in one merged region is not a found pair
     assert score_pile(_matching([(2, 3)]), sock_regions)["pairs_correct"] == 0
+
+
+def test_spoil_moves_the_outline_bites_and_relights_deterministically():
+    rgb = np.full((200, 300, 3), 100, np.uint8)
+    mask = np.zeros((200, 300), bool)
+    mask[50:150, 50:250] = True                       # 100 x 200 px at 2 px/mm
+    only_out = ImageNoise(boundary_mm=3.0, bite_share=0.0, gain=(1.0, 1.0), channel_sd=0.0)
+    areas = set()
+    for seed in range(6):
+        img, m = spoil(rgb, mask, px_per_mm=2.0, noise=only_out, rng=np.random.default_rng(seed))
+        assert (img == rgb).all()
+        # the outline moves by at most 3 mm = 6 px: the area stays within that band
+        assert 88 * 188 <= m.sum() <= 112 * 212
+        areas.add(int(m.sum()))
+    assert len(areas) > 1
+    bite = ImageNoise(boundary_mm=0.0, bite_share=1.0, bite_radius_mm=(10.0, 10.0),
+                      gain=(0.5, 0.5), channel_sd=0.0)
+    img, m = spoil(rgb, mask, px_per_mm=2.0, noise=bite, rng=np.random.default_rng(0))
+    lost = int(mask.sum() - m.sum())
+    assert 0 < lost < np.pi * 20 ** 2 and not (m & ~mask).any()
+    assert (img == 50).all()
+    again = spoil(rgb, mask, px_per_mm=2.0, noise=bite, rng=np.random.default_rng(0))
+    assert (again[1] == m).all()
+    with pytest.raises(ValueError, match="preset"):
+        ImageNoise.preset("studio")
+    assert ImageNoise.preset("exact") is None
