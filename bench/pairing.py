@@ -616,12 +616,23 @@ def daemon_pairing_options(model: dict, layout) -> dict:
 WHITE_PILE_VARIANTS = ("as_cut", "spoiled", "scale_x0.6", "scale_x1.6")
 
 
+def labelled_pile(name: str, scale: float) -> tuple[list[tuple[int, int]], list[str]]:
+    """A labelled photograph's sock points (x, y) in px of the photo resized by ``scale`` (as
+    ``load_real_photo`` returns it) and each sock's mate group (``bench/real_labels.json``)."""
+    from bench.real_data import load_labels
+
+    socks = load_labels()[f"dev/{name}"]["socks"]
+    return ([(int(round(s["point_px"][0] * scale)), int(round(s["point_px"][1] * scale)))
+             for s in socks], [s["mate_group"] for s in socks])
+
+
 def real_white_piles(model: dict, layout) -> dict:
-    """The two white piles cut out by :func:`point_seeded_masks`, paired as the daemon's pair
-    request pairs them (:func:`daemon_pairing_options`, modes unknown) and by the perfect
-    matching (everybody paired), as cut, spoiled (every sock's mask and light by
-    ``ImageNoise.preset("photo")``, seeded per photo and sock) and at a scale estimate 0.6 and
-    1.6 times the photo's own (:func:`own_length_scale`)."""
+    """The two white piles cut out by :func:`point_seeded_masks` from their labelled points,
+    paired as the daemon's pair request pairs them (:func:`daemon_pairing_options`, modes
+    unknown) and by the perfect matching (everybody paired), as cut, spoiled (every sock's mask
+    and light by ``ImageNoise.preset("photo")``, seeded per photo and sock) and at a scale
+    estimate 0.6 and 1.6 times the photo's own (:func:`own_length_scale`); scored by the
+    labels' mate groups."""
     files = [REAL_PHOTOS_DIR / name for name in REAL_WHITE_PILES]
     if not all(f.is_file() for f in files):
         return {"skipped": f"white pile photographs not found at {REAL_PHOTOS_DIR}"}
@@ -631,38 +642,41 @@ def real_white_piles(model: dict, layout) -> dict:
     totals = {v: {"daemon_correct": 0, "daemon_wrong": 0, "perfect_correct": 0}
               for v in WHITE_PILE_VARIANTS}
     for f_i, f in enumerate(files):
-        rgb, _ = load_real_photo(f)
-        masks = point_seeded_masks(rgb, REAL_PILE_SOCK_POINTS_PX[f.name])
+        rgb, scale = load_real_photo(f)
+        points, groups = labelled_pile(f.name, scale)
+        masks = point_seeded_masks(rgb, points)
         ppm = own_length_scale(masks)
         entry = {"px_per_mm_estimated": round(ppm, 3)}
         for variant in WHITE_PILE_VARIANTS:
-            scale = float(variant.split("_x")[1]) if variant.startswith("scale_x") else 1.0
+            factor = float(variant.split("_x")[1]) if variant.startswith("scale_x") else 1.0
             sigs = []
             for k, m in enumerate(masks):
                 img = rgb
                 if variant == "spoiled":
                     img, m = spoil(rgb, m, px_per_mm=ppm, noise=noise,
                                    rng=np.random.default_rng([f_i, k, 17]))
-                sigs.append(sock_signature(img, m, px_per_mm=ppm * scale))
+                sigs.append(sock_signature(img, m, px_per_mm=ppm * factor))
             x = np.stack(sigs)
             daemon = match_socks(x, method="optimal", modes=None, **options)
             perfect = match_socks(x, method="optimal", cue_weights=options["cue_weights"],
                                   layout=layout, modes=None,
                                   cross_mode_weights=options["cross_mode_weights"])
-            sc = {"daemon_correct": sum(p.i // 2 == p.j // 2 for p in daemon.pairs),
-                  "daemon_wrong": sum(p.i // 2 != p.j // 2 for p in daemon.pairs),
+            sc = {"daemon_correct": sum(groups[p.i] == groups[p.j] for p in daemon.pairs),
+                  "daemon_wrong": sum(groups[p.i] != groups[p.j] for p in daemon.pairs),
                   "daemon_strays": len(daemon.strays),
-                  "perfect_correct": sum(p.i // 2 == p.j // 2 for p in perfect.pairs),
-                  "mate_costs": [round(float(c), 3) for c in sorted(
-                      p.cost for p in perfect.pairs if p.i // 2 == p.j // 2)]}
+                  "perfect_correct": sum(groups[p.i] == groups[p.j] for p in perfect.pairs),
+                  "mate_costs": [round(float(p.cost), 3) for p in sorted(
+                      (p for p in perfect.pairs if groups[p.i] == groups[p.j]),
+                      key=lambda p: p.cost)]}
             entry[variant] = sc
             for key in totals[variant]:
                 totals[variant][key] += sc[key]
         per[f.name] = entry
     return {"per_photo": per, "totals": totals, "pairs_total": 5 * len(files),
             "stray_cost": options["stray_cost"],
-            "masks": "point_seeded_masks from REAL_PILE_SOCK_POINTS_PX (GrabCut from one marked "
-                     "point per sock; development stand-in for the daemon's segmentation)",
+            "masks": "point_seeded_masks from the labelled points (bench/real_labels.json; GrabCut "
+                     "from one point per sock): a development stand-in for the daemon's "
+                     "segmentation",
             "pairing": "daemon: the pair request's matching (learned model, its stray "
                        "threshold, flat modes unknown: cross-mode weights); perfect: the same "
                        "costs, every sock paired",

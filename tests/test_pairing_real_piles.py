@@ -1,10 +1,9 @@
 """Real white socks paired in one view: the two white pile photographs (tune split).
 
 ``dev/piles-straight_line-20260101_091152.jpg`` and ``..._091201.jpg`` each show ten white socks
-in a column, pairs (1, 2), (3, 4), ... from the top, that differ only in small details (a logo, a
-grey heel, a cuff band). The daemon's segmentation still merges them (issue 15, another branch's
-work), so this test cuts the socks out itself from one hand-marked point per sock
-(``bench.pairing.REAL_PILE_SOCK_POINTS_PX``, the benchmark's scoring points) by the documented,
+in a column that differ only in small details (a logo, a grey heel, a cuff band). The daemon's segmentation still merges them (issue 15, another branch's
+work), so this test cuts the socks out itself from one labelled point per sock
+(``bench/real_labels.json``, which also names each sock's mate group) by the documented,
 deterministic procedure of ``bench.pairing.point_seeded_masks`` (GrabCut in a window between
 the neighbours' points): masks imperfect the way a segmentation's are (a dark logo or grey heel
 on the outline lost, a shadow taken in). The scale is estimated from the socks' own lengths
@@ -20,15 +19,10 @@ import numpy as np
 import pytest
 
 from bench.common import load_real_photo
-from bench.pairing import (
-    REAL_PILE_SOCK_POINTS_PX,
-    REAL_WHITE_PILES,
-    own_length_scale,
-    point_seeded_masks,
-)
+from bench.pairing import REAL_WHITE_PILES, labelled_pile, own_length_scale, point_seeded_masks
+from bench.real_data import real_socks_dir, where_looked
 from daemon.node.handlers import pair_socks
 from daemon.perception.pairing.signature import sock_signature
-from tests.test_pairing_real_sequence import real_socks_dir
 
 
 def test_point_seeded_masks_golden():
@@ -48,13 +42,16 @@ def test_point_seeded_masks_golden():
 
 @pytest.mark.parametrize("photo", REAL_WHITE_PILES)
 def test_real_white_pile_pairs_through_the_daemons_pairing(photo):
-    folder = real_socks_dir()
-    rgb, _ = load_real_photo(folder / "dev" / photo)
-    masks = point_seeded_masks(rgb, REAL_PILE_SOCK_POINTS_PX[photo])
+    root = real_socks_dir()
+    if root is None:
+        pytest.skip(f"real sock photographs not found (looked at {where_looked()})")
+    rgb, scale = load_real_photo(root / "dev" / photo)
+    points, groups = labelled_pile(photo, scale)
+    masks = point_seeded_masks(rgb, points)
     px_per_mm = own_length_scale(masks)
     order = np.random.default_rng(7).permutation(len(masks))
-    ids = [f"sock{int(k) + 1}" for k in order]
+    ids = [f"sock{int(k)}" for k in order]
     signatures = [sock_signature(rgb, masks[k], px_per_mm=px_per_mm) for k in order]
     pairs, strays = pair_socks(ids, signatures, modes=None)
-    got = sorted(tuple(sorted(p["sock_ids"], key=lambda s: int(s[4:]))) for p in pairs)
-    assert got == [(f"sock{a}", f"sock{a + 1}") for a in range(1, 10, 2)], (got, strays)
+    named = sorted(tuple(sorted(groups[int(s[4:])] for s in p["sock_ids"])) for p in pairs)
+    assert named == sorted((g, g) for g in set(groups)), (named, strays)
