@@ -618,8 +618,8 @@ WHITE_PILE_VARIANTS = ("as_cut", "spoiled", "scale_x0.6", "scale_x1.6")
 
 def labelled_pile(name: str, scale: float) -> tuple[list[tuple[int, int]], list[str]]:
     """A labelled photograph's sock points (x, y) in px of the photo resized by ``scale`` (as
-    ``load_real_photo`` returns it) and each sock's mate group (``bench/real_labels.json``)."""
-    from bench.real_data import load_labels
+    ``load_real_photo`` returns it) and each sock's mate group (``daemon/training/real_labels.json``)."""
+    from daemon.training.real_data import load_labels
 
     socks = load_labels()[f"dev/{name}"]["socks"]
     return ([(int(round(s["point_px"][0] * scale)), int(round(s["point_px"][1] * scale)))
@@ -674,7 +674,7 @@ def real_white_piles(model: dict, layout) -> dict:
         per[f.name] = entry
     return {"per_photo": per, "totals": totals, "pairs_total": 5 * len(files),
             "stray_cost": options["stray_cost"],
-            "masks": "point_seeded_masks from the labelled points (bench/real_labels.json; GrabCut "
+            "masks": "point_seeded_masks from the labelled points (daemon/training/real_labels.json; GrabCut "
                      "from one point per sock): a development stand-in for the daemon's "
                      "segmentation",
             "pairing": "daemon: the pair request's matching (learned model, its stray "
@@ -759,7 +759,7 @@ def timing(sizes, weights, *, networkx_max: int, confidence_intercept: float | N
             row["same_total_cost"] = bool(abs(ref - m.total_cost) <= 1e-9 * max(1.0, ref))
         else:
             row["networkx_full_graph_s"] = None
-            row["networkx_note"] = f"not run: O(n^3) blossom, ~3.6 s at n=200 already"
+            row["networkx_note"] = "not run: O(n^3) blossom, ~3.6 s at n=200 already"
         out[str(n)] = row
         log.info("timing n=%d: %.2f s", n, t_ours)
     return out

@@ -3,7 +3,7 @@
 ``dev/piles-straight_line-20260101_091152.jpg`` and ``..._091201.jpg`` each show ten white socks
 in a column that differ only in small details (a logo, a grey heel, a cuff band). The daemon's segmentation still merges them (issue 15, another branch's
 work), so this test cuts the socks out itself from one labelled point per sock
-(``bench/real_labels.json``, which also names each sock's mate group) by the documented,
+(``daemon/training/real_labels.json``, which also names each sock's mate group) by the documented,
 deterministic procedure of ``bench.pairing.point_seeded_masks`` (GrabCut in a window between
 the neighbours' points): masks imperfect the way a segmentation's are (a dark logo or grey heel
 on the outline lost, a shadow taken in). The scale is estimated from the socks' own lengths
@@ -20,9 +20,9 @@ import pytest
 
 from bench.common import load_real_photo
 from bench.pairing import REAL_WHITE_PILES, labelled_pile, own_length_scale, point_seeded_masks
-from bench.real_data import real_socks_dir, where_looked
 from daemon.node.handlers import pair_socks
 from daemon.perception.pairing.signature import sock_signature
+from daemon.training.real_data import real_socks_dir, where_looked
 
 
 def test_point_seeded_masks_golden():
