@@ -248,25 +248,36 @@ def mode_report(pairs: list[tuple[str, str | None]]) -> dict:
             "per_true_mode": per_mode, "confusion": confusion}
 
 
-def repeated_fit_cpu_ms(fitter, root: Path, *, keep, n_images: int, repeats: int) -> list[float]:
+def repeated_fit_cpu_ms(fitter, root: Path, *, keep, n_images: int,
+                        repeats: int) -> tuple[list[float], list[float]]:
     """Least process CPU time (ms) of ``repeats`` model-unknown fits of each of the first
-    ``n_images`` non-bunched socks ``keep`` accepts."""
-    from daemon.perception.sockmodel.model import region_from_mask
+    ``n_images`` non-bunched socks ``keep`` accepts, and the least of as many runs of the part
+    before the descent (``SockModelFitter.observe``: distance grid, patch features, detector
+    responses, their grids) on the same socks, so the descent's share is the difference."""
+    from daemon.perception.sockmodel.model import UNKNOWN_MODE_CONFIGURATIONS, region_from_mask
 
-    out = []
+    fit_ms, observe_ms = [], []
     for rgb, sample, _ in iter_socks(root, keep=keep):
         if sample.mode == "bunched":
             continue
+        limit = fitter.settings.max_work_px_per_mm
+        if limit is not None and sample.px_per_mm > limit:
+            continue                   # fitted on a resampled copy: observe would not match
         region = region_from_mask(sample.mask)
-        best = np.inf
+        best, best_observe = np.inf, np.inf
         for _ in range(repeats):
             c0 = time.process_time()
             fitter.fit(rgb, region, px_per_mm=sample.px_per_mm, mode=None)
             best = min(best, (time.process_time() - c0) * 1e3)
-        out.append(best)
-        if len(out) >= n_images:
+            c0 = time.process_time()
+            fitter.observe(rgb, region, px_per_mm=sample.px_per_mm,
+                           configurations=UNKNOWN_MODE_CONFIGURATIONS)
+            best_observe = min(best_observe, (time.process_time() - c0) * 1e3)
+        fit_ms.append(best)
+        observe_ms.append(best_observe)
+        if len(fit_ms) >= n_images:
             break
-    return out
+    return fit_ms, observe_ms
 
 
 def iter_socks(root: Path, *, keep):
@@ -361,7 +372,7 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
         log.info("split %d done", split)
     # the load of the shared machine swings the per-fit times: the best of a few repeats of the
     # same fits (last split's detectors, its first test socks) is the steadier speed figure
-    repeat_ms = repeated_fit_cpu_ms(fitter, root, keep=lambda i: i in test_ids,
+    repeat_ms, observe_ms = repeated_fit_cpu_ms(fitter, root, keep=lambda i: i in test_ids,
                                     n_images=6 if quick else 12, repeats=3)
     table = {}
     for config, names in TABLE_LANDMARKS.items():
@@ -413,12 +424,16 @@ def main(out_dir: Path, *, quick: bool, data: Path | None = None,
                    "min_of_3_cpu_p50": round(float(np.percentile(repeat_ms, 50)), 1),
                    "min_of_3_cpu_p95": round(float(np.percentile(repeat_ms, 95)), 1),
                    "min_of_3_n": len(repeat_ms),
+                   "min_of_3_observe_cpu_p50": round(float(np.percentile(observe_ms, 50)), 1),
+                   "min_of_3_observe_cpu_p95": round(float(np.percentile(observe_ms, 95)), 1),
                    "what": "per non-bunched sock, model unknown (side 4 + heel up/down 2 "
                            "initialisations), detector responses included; p50/p95 wall clock "
                            "and cpu_* process CPU time, on this shared 2-core machine (see "
                            "'machine' for its load: under load the CPU time is the fairer figure); "
                            "min_of_3_cpu_*: the least CPU time of 3 repeats of each of "
-                           "min_of_3_n fits of the last split's test socks"},
+                           "min_of_3_n fits of the last split's test socks; min_of_3_observe_cpu_*: "
+                           "the same for the part before the descent (detector responses and "
+                           "grids; model unknown observes the sideways and heel detectors)"},
         "mode_unknown_accuracy": (round(float(np.mean([t == p for t, p in mode_pairs])), 4)
                                   if mode_pairs else None),
         "fit_ms_bunched": {

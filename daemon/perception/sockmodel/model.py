@@ -31,6 +31,8 @@ from daemon.perception.types import MODES, Landmark, SockFit, SockRegion
 #: the world's and the daemon's landmarks sit this far inside the outline (grasp on cloth)
 LANDMARK_INSET_MM = 6.0
 FIT_MODES = (None, *MODES)
+#: the detector configurations a model-unknown fit observes (side and heel up / down models)
+UNKNOWN_MODE_CONFIGURATIONS = ("sideways", "heel")
 
 
 @dataclass(frozen=True)
@@ -331,7 +333,7 @@ class SockModelFitter:
         elif mode in ("heel_up", "heel_down"):
             signs, configs = (0.0,), ("heel",)
         else:
-            signs, configs = (1.0, -1.0, 0.0), ("sideways", "heel")
+            signs, configs = (1.0, -1.0, 0.0), UNKNOWN_MODE_CONFIGURATIONS
         obs = self.observe(rgb, region, px_per_mm=px_per_mm, configurations=configs)
         return self._fit_tube(obs, frame, signs, weights), obs
 
