@@ -43,3 +43,36 @@ def test_toe_end_right_compares_the_two_labelled_ends():
     assert toe_end_right([20, 40], label) is False
     assert toe_end_right([90, 60], {**label, "truncated": True}) is None
     assert toe_end_right([90, 60], {**label, "opening_px": None}) is None
+
+
+def test_repeated_fit_cpu_ms_times_fit_and_observe_on_the_same_socks(monkeypatch):
+    from types import SimpleNamespace
+
+    import bench.landmarks as bl
+    from daemon.perception.sockmodel.model import FitSettings, UNKNOWN_MODE_CONFIGURATIONS
+
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 12:28] = True
+    samples = [SimpleNamespace(mode=m, mask=mask, px_per_mm=ppm)
+               for m, ppm in (("bunched", 3.0), ("sideways", 3.0), ("heel_up", 6.0),
+                              ("heel_down", 3.0), ("sideways", 2.0))]
+    monkeypatch.setattr(bl, "iter_socks",
+                        lambda root, keep: ((np.zeros((40, 40, 3), np.uint8), s, {}) for s in samples))
+
+    class Fitter:
+        settings = FitSettings(max_work_px_per_mm=3.0)
+        calls: list = []
+
+        def fit(self, rgb, region, *, px_per_mm, mode):
+            self.calls.append(("fit", px_per_mm, mode))
+
+        def observe(self, rgb, region, *, px_per_mm, configurations):
+            self.calls.append(("observe", px_per_mm, configurations))
+
+    fitter = Fitter()
+    fit_ms, observe_ms = bl.repeated_fit_cpu_ms(fitter, None, keep=lambda i: True,
+                                                n_images=2, repeats=2)
+    assert len(fit_ms) == len(observe_ms) == 2
+    assert all(v >= 0 for v in fit_ms + observe_ms)
+    # bunched and finer than the working scale are skipped; it stops after n_images socks
+    assert fitter.calls == [("fit", 3.0, None), ("observe", 3.0, UNKNOWN_MODE_CONFIGURATIONS)] * 4
