@@ -79,9 +79,8 @@ _DENSE_ASSIGNMENT_MAX = 2000
 #: the matching cost of a pair is its weighted chi2 raised to this power. chi2 is a *squared*
 #: distance (its square root, the triangular discrimination's root, is a metric), and a sum of
 #: squared distances trades one true pair of mates that differ a little more than most for two
-#: wrong pairs of medium distance (world 1.5 test pool: two pairs of look-alike designs,
-#: 2.33 + 3.55 = 5.88 against 3.36 + 2.49 = 5.85, swapped at n = 20..100 while greedy kept
-#: them; their square roots sum to 3.4105 against 3.4110). The learned model is calibrated in
+#: wrong pairs of medium distance (two pairs of look-alike designs costing 2.33 + 3.55 against
+#: 3.36 + 2.49 get swapped; their square roots keep them). The learned model is calibrated in
 #: these units (``pairing.learn``), so ``stray_cost``, ``Pair.cost`` and the confidence are too.
 #: ``bench/pairing.py`` (``tuning``) checks the choice on its tuning pool, never the test pool.
 COST_POWER = 0.5
@@ -368,9 +367,8 @@ def _assignment_with_duals(n: int, rows, cols, costs):
     r, c, w = r[order], c[order], w[order]
     uk = r * n + c
     if n <= _DENSE_ASSIGNMENT_MAX:
-        # dense LAPJV: scipy's sparse LAPJVsp was seen to loop forever on some candidate graphs
-        # of 130 socks (design-cue signatures, world 1.5); a missing edge costs more than any
-        # assignment made of real edges
+        # dense LAPJV: scipy's sparse LAPJVsp can loop forever on some sparse candidate graphs;
+        # a missing edge costs more than any assignment made of real edges
         from scipy.optimize import linear_sum_assignment
 
         big = (float(np.max(w)) + 1.0) * (n + 1) if len(w) else 1.0

@@ -256,10 +256,7 @@ class CostWeights:
     alpha: float = 0.5
     shape_scale_mm: float = 4.0
     #: the bunched model's beta: its outline says little (a lumpy straight tube), the inside /
-    #: outside split and the rim detector say where the opening is (0.5 was best of 0.5 / 0.8 /
-    #: 0.9 on the same development socks in world 1.3; world 1.4 rolls each sock by its own
-    #: share, and 0.3 beat 0.5 / 0.7 there: bunched opening 89 vs 85 of 100 images of socks
-    #: 50-99 with detectors trained on socks 0-49)
+    #: outside split and the rim detector say where the opening is, so appearance leads
     bunched_beta: float = 0.3
 
 

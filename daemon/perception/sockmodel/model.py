@@ -61,20 +61,14 @@ class FitSettings:
     border_margin_px : a mask within this many pixels of the image border is refused (cut off)
     distance_cell_mm : cell of the distance-to-contour grid (at least one pixel)
     min_improvement : a trial move must lower the cost by more than this to count (1e-3: about
-        4e-3 mm of mean contour distance). 3e-3 (sweeps 30 -> 25 per fit, session 3) halved the
-        steps on slow but real gains: on a side-view sock with a short leg and a wide heel
-        pocket (the model's outline misses the pocket by ~4 mm either way round, so the two
-        ends' fits cost nearly the same) the right way round stalled ~0.1 above where it
-        descends with finer gains and lost to the end-for-end flip. 1e-3 on the 59 development
-        socks (3 folds): side 118 / 118, heel up / down 236 / 236 as with 3e-3 (1e-12 there:
-        side 116 / 118, the ends of such socks are a close call); contour only 765 -> 800
-        cost evaluations per model family, CPU p50 68.0 -> 69.4 ms per model-unknown fit
+        4e-3 mm of mean contour distance). Coarser steps stall on slow but real gains: on a
+        side-view sock with a short leg and a wide heel pocket the two ends' fits cost nearly
+        the same, and the right way round, stopped early, loses to the end-for-end flip
     bunched_opening_fractions : where the bunched starts put the opening (fractions of the
         length from end A; world socks are rolled by 0.2-0.8 of their length: the paper's
         one start per end at the middle found 72 of 100 bunched openings, five per end 85)
     bunched_max_sweeps_per_phase / bunched_min_improvement : the same for the bunched model, whose
-        flatter, appearance-led cost needs the finer descent (world 1.4, socks 50-79: 49 vs 53 of
-        60 bunched openings)
+        flatter, appearance-led cost needs the finer descent
     max_work_px_per_mm : a sock seen at a finer scale is fitted on a copy of its box resampled
         to this scale, and the results are mapped back (None: always at the image's scale).
         3.0 is the scale of the data set the detectors learn from (their LBP codes read
@@ -84,10 +78,9 @@ class FitSettings:
     check_ends : report a heel up / down fit only with its ends the right way round when one
         such start exists: the opening's corners (cut square) fuller of sock than the toe's
         (rounded; ``sockmodel_fit.tube_end_corner_fills``). The mean contour distance barely
-        tells the ends of a long, deformed straight tube apart: all 4 toe misses of 236 heel up
-        / down images of the development socks (world 1.5, 59 socks never in a benchmark test
-        split) were end-for-end flips, 0.02-0.03 cheaper than the right way round; their fills
-        said opening < toe, those of every correct fit opening > toe (by 0.17 or more). Side
+        tells the ends of a long, deformed straight tube apart: the toe misses of heel up / down
+        fits on the development socks were end-for-end flips a hair cheaper than the right way
+        round, and the corner fills tell those apart by a wide margin. Side
         fits are left alone: their bend and heel corner already fix the ends (118 of 118 there)
         and the fills misread one whose toe tip was fitted past the sock's
     """
