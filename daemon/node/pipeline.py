@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from daemon.node.geometry import TableProjector
+from daemon.perception.segment.scale import ScaleEstimate
 from daemon.perception.types import LANDMARK_NAMES, SockFit, SockRegion
 
 log = logging.getLogger("sockd.pipeline")
@@ -37,6 +38,7 @@ BunchedFn = Callable[..., float]  # (rgb, region, *, px_per_mm) -> p_bunched
 # responses, drawn as a heat map in the live view)
 FitFn = Callable[..., object]
 SignatureFn = Callable[..., np.ndarray]  # (rgb, mask, *, px_per_mm) -> (D,) float64
+ScaleFn = Callable[..., ScaleEstimate]  # (rgb, *, fallback_px_per_mm) -> ScaleEstimate
 
 
 class FrameCancelled(Exception):
@@ -52,6 +54,8 @@ class Stages:
     bunched: BunchedFn | None = None
     fit: FitFn | None = None
     signature: SignatureFn | None = None
+    #: the scale of a frame whose camera has no calibration (None: the configured fallback)
+    scale: ScaleFn | None = None
 
 
 @dataclass(frozen=True)
@@ -59,7 +63,8 @@ class CameraContext:
     """What the pipeline needs to know about the camera a frame came from.
 
     ``projector`` is None until that camera's CameraInfo has arrived; then ``table_m`` fields are
-    null and ``px_per_mm`` is the configured fallback.
+    null and ``px_per_mm`` is the configured fallback, which the pipeline's ``scale`` stage
+    replaces by an estimate from the frame itself where it finds socks.
     """
 
     name: str
@@ -93,6 +98,8 @@ class FrameResult:
     #: sum over the stages): with ``timings_ms`` it shows waiting for a core or the GIL
     cpu_ms: dict[str, float] = field(default_factory=dict)
     px_per_mm: float = float("nan")
+    #: where ``px_per_mm`` came from, with its uncertainty
+    scale: ScaleEstimate | None = None
     #: the frame, kept while signatures are computed on demand (``Perceiver.lazy_signatures``)
     rgb: np.ndarray | None = None
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
@@ -160,8 +167,12 @@ def _contour_on_wire(contour_px: np.ndarray) -> list[list[float]]:
     return np.round(pts, 1).tolist()
 
 
-def sock_to_wire(a: SockAnalysis, *, camera: CameraContext, bunched_threshold: float) -> dict:
-    """The perception-message entry of one analysed sock (schema ``sock`` in perception.schema.json)."""
+def sock_to_wire(a: SockAnalysis, *, camera: CameraContext, bunched_threshold: float,
+                 px_per_mm: float | None = None) -> dict:
+    """The perception-message entry of one analysed sock (schema ``sock`` in perception.schema.json).
+
+    ``px_per_mm`` is the frame's scale where it was estimated (default: the camera's).
+    """
     region = a.region
     fit = a.fit if (a.fit is not None and a.fit.ok) else None
     if a.bunched_p is not None and a.bunched_p >= bunched_threshold:
@@ -182,7 +193,7 @@ def sock_to_wire(a: SockAnalysis, *, camera: CameraContext, bunched_threshold: f
                 "yaw_table_rad": _table_yaw(camera.projector, lm.px, float(lm.theta_rad)),
             }
     centroid = mask_centroid_px(region)
-    px_per_mm = camera.px_per_mm
+    px_per_mm = camera.px_per_mm if px_per_mm is None else px_per_mm
     if camera.projector is not None:
         try:
             px_per_mm = camera.projector.px_per_mm_at(centroid)
@@ -197,6 +208,7 @@ def sock_to_wire(a: SockAnalysis, *, camera: CameraContext, bunched_threshold: f
         "centroid_px": centroid,
         "centroid_table_m": _table_point(camera.projector, centroid),
         "touching_others": bool(region.touching_others),
+        "at_image_border": bool(region.at_image_border),
         "mode": mode,
         "inside_out": a.inside_out,
         "inside_out_p": _finite_or_none(a.inside_out_p),
@@ -205,6 +217,7 @@ def sock_to_wire(a: SockAnalysis, *, camera: CameraContext, bunched_threshold: f
         "fit_cost": _finite_or_none(fit.cost) if fit is not None else None,
         "size_mm": None if size is None else size[0],
         "width_mm": None if size is None else size[1],
+        "size_calibrated": camera.projector is not None,
     }
 
 
@@ -322,6 +335,13 @@ class Perceiver:
             a.fit, a.responses = out if isinstance(out, tuple) else (out, {})
 
         t_start = time.perf_counter()
+        if camera.projector is not None:
+            scale = ScaleEstimate.from_camera(px_per_mm)
+        elif st.scale is not None:
+            scale = timed("scale", st.scale, rgb, fallback_px_per_mm=px_per_mm)
+        else:
+            scale = ScaleEstimate(px_per_mm=px_per_mm, sd_px_per_mm=0.0, calibrated=False, source="fallback")
+        px_per_mm = scale.px_per_mm
         regions = timed("segment", st.segment, rgb, px_per_mm=px_per_mm)
         regions = sorted(regions, key=lambda r: -int(r.area_px))[: self.max_socks]
         analyses = [SockAnalysis(id=f"{camera.name}-{seq}-{i}", region=region)
@@ -344,12 +364,12 @@ class Perceiver:
             if st.signature is not None and not self.lazy_signatures:
                 a.signature = np.asarray(timed("signature", st.signature, rgb, a.region.mask,
                                                px_per_mm=px_per_mm), dtype=np.float64)
-        socks = timed("wire", lambda: [sock_to_wire(a, camera=camera, bunched_threshold=self.bunched_threshold)
-                                       for a in analyses])
+        socks = timed("wire", lambda: [sock_to_wire(a, camera=camera, bunched_threshold=self.bunched_threshold,
+                                                    px_per_mm=px_per_mm) for a in analyses])
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         cpu["total"] = sum(cpu.values())
         return FrameResult(socks=socks, timings_ms={k: round(v, 3) for k, v in timings.items()},
-                           analyses=analyses, px_per_mm=px_per_mm, rgb=rgb if self.lazy_signatures else None,
+                           analyses=analyses, px_per_mm=px_per_mm, scale=scale, rgb=rgb if self.lazy_signatures else None,
                            cpu_ms={k: round(v, 3) for k, v in cpu.items()})
 
     def _process_overlapped(self, analyses, bunched, inside_out, fit) -> None:
@@ -409,6 +429,8 @@ def build_real_stages(perception, *, models_dir: str | None = None) -> tuple[Sta
     def segment(rgb, *, px_per_mm):
         return segment_socks(rgb, px_per_mm=px_per_mm, background=background)
 
+    from daemon.perception.segment.scale import estimate_scale
+
     inside_out = bunched = fit = signature = None
     classifiers = None
     # the bunched classifier lives in the same object as the inside-out one: always load it
@@ -453,4 +475,4 @@ def build_real_stages(perception, *, models_dir: str | None = None) -> tuple[Sta
     else:
         degraded["signature"] = "switched off in config (perception.signatures = false)"
     return Stages(segment=segment, inside_out=inside_out, bunched=bunched, fit=fit,
-                  signature=signature), degraded
+                  signature=signature, scale=estimate_scale), degraded

@@ -19,7 +19,10 @@ class SockRegion:
     contour_px : (N, 2) float64, outer contour (x, y), counter-clockwise in image coordinates
     bbox_px : (x0, y0, x1, y1) ints, x1/y1 exclusive
     area_px : int
-    touching_others : True when the region was split from socks that touched
+    touching_others : True when the region was split from socks that touched, or may still be
+        several socks: it is never to be taken for one sock
+    at_image_border : True when the region reaches the image border: the sock may be partly out
+        of view (its size and landmarks are then not the whole sock's)
     """
 
     mask: np.ndarray
@@ -27,6 +30,7 @@ class SockRegion:
     bbox_px: tuple[int, int, int, int]
     area_px: int
     touching_others: bool = False
+    at_image_border: bool = False
 
 
 @dataclass(frozen=True)

@@ -1,1 +1,3 @@
-"""Segmentation of socks from the background into one region per sock."""
+"""Segmentation of socks from the background into one region per sock: stages as functions
+(scene and background model, foreground, split, refine, flags) and the image scale of
+uncalibrated frames (:mod:`.scale`)."""

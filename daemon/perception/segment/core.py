@@ -318,8 +318,10 @@ def _region_in_box(mask: np.ndarray, x: int, y: int, w: int, h: int, *,
     if np.sum(cx * np.roll(cy, -1) - np.roll(cx, -1) * cy) < 0:
         contour = contour[::-1].copy()
     bx, by, bw, bh = cv2.boundingRect(crop)
-    return SockRegion(mask=mask, contour_px=contour, bbox_px=(x + bx, y + by, x + bx + bw, y + by + bh),
-                      area_px=int(np.count_nonzero(crop)), touching_others=touching_others)
+    bbox = (x + bx, y + by, x + bx + bw, y + by + bh)
+    at_border = bbox[0] == 0 or bbox[1] == 0 or bbox[2] == mask.shape[1] or bbox[3] == mask.shape[0]
+    return SockRegion(mask=mask, contour_px=contour, bbox_px=bbox, area_px=int(np.count_nonzero(crop)),
+                      touching_others=touching_others, at_image_border=bool(at_border))
 
 
 # --------------------------------------------------------------------------------------------

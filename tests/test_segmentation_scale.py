@@ -1,0 +1,81 @@
+"""The scale of uncalibrated frames from the socks' widths, and the region flags it goes with."""
+
+import numpy as np
+import pytest
+
+from daemon.perception.segment.scale import ScaleEstimate, estimate_scale
+from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, segment_socks
+from tests.test_segmentation_splits import _scene, _sock_mask
+
+
+def _flat_socks(px_per_mm, *, shape_mm=(400, 560), n=2):
+    """Frame of ``n`` grey-sheet socks, 90 mm wide and 240 mm long, at ``px_per_mm``."""
+    shape = (round(shape_mm[0] * px_per_mm), round(shape_mm[1] * px_per_mm))
+    colours = [(40, 40, 45), (200, 60, 50), (60, 70, 190)]
+    items = []
+    for i in range(n):
+        centre = (round((150 + 260 * i) * px_per_mm), round(200 * px_per_mm))
+        mask = _sock_mask(shape, centre, length_px=240 * px_per_mm,
+                          width_px=NOMINAL_SOCK_WIDTH_MM * px_per_mm, angle_deg=80 + 20 * i)
+        items.append((mask, colours[i % 3]))
+    return _scene(items, shape=shape)
+
+
+@pytest.mark.parametrize("px_per_mm", [1.2, 3.0, 8.0])
+def test_estimate_scale_finds_the_scale_from_overhead_to_close_up(px_per_mm):
+    est = estimate_scale(_flat_socks(px_per_mm), fallback_px_per_mm=2.0)
+    assert est.source == "sock_width" and not est.calibrated
+    assert est.px_per_mm == pytest.approx(px_per_mm, rel=0.1)
+    # the prior alone (sock widths vary) makes it at least ~18% uncertain
+    assert 0.15 * est.px_per_mm <= est.sd_px_per_mm <= 0.5 * est.px_per_mm
+
+
+def test_estimate_scale_without_socks_falls_back():
+    empty = _scene([], shape=(240, 320))
+    est = estimate_scale(empty, fallback_px_per_mm=2.5)
+    assert est == ScaleEstimate(px_per_mm=2.5, sd_px_per_mm=0.0, calibrated=False, source="fallback")
+
+
+def test_estimate_scale_bad_input():
+    with pytest.raises(ValueError, match="fallback_px_per_mm"):
+        estimate_scale(_scene([], shape=(20, 20)), fallback_px_per_mm=0.0)
+    with pytest.raises(ValueError, match="source"):
+        ScaleEstimate(px_per_mm=1.0, sd_px_per_mm=0.0, calibrated=False, source="guess")
+    with pytest.raises(ValueError, match="sd_px_per_mm"):
+        ScaleEstimate(px_per_mm=1.0, sd_px_per_mm=-1.0, calibrated=False, source="fallback")
+    assert ScaleEstimate.from_camera(2.0).calibrated
+
+
+def test_regions_cut_by_the_image_border_are_flagged():
+    shape = (480, 640)
+    inside = _sock_mask(shape, (200, 240), length_px=240, width_px=90, angle_deg=90)
+    cut = _sock_mask(shape, (560, 240), length_px=240, width_px=90, angle_deg=0)  # runs off the right
+    regions = segment_socks(_scene([(inside, (40, 40, 45)), (cut, (200, 60, 50))], shape=shape), px_per_mm=1.0)
+    assert len(regions) == 2
+    flags = {bool(r.mask[240, 200]): r.at_image_border for r in regions}
+    assert flags == {True: False, False: True}
+
+
+def test_the_pipeline_uses_the_estimated_scale_when_uncalibrated():
+    from daemon.node.pipeline import CameraContext, Perceiver, Stages
+
+    shape = (300, 400)
+    mask = _sock_mask(shape, (200, 150), length_px=240, width_px=60)
+    seen = {}
+
+    def segment(rgb, *, px_per_mm):
+        seen["px_per_mm"] = px_per_mm
+        from daemon.perception.segment.core import region_from_mask
+        return [region_from_mask(mask)]
+
+    def scale(rgb, *, fallback_px_per_mm):
+        seen["fallback"] = fallback_px_per_mm
+        return ScaleEstimate(px_per_mm=4.0, sd_px_per_mm=0.7, calibrated=False, source="sock_width")
+
+    perceiver = Perceiver(Stages(segment=segment, scale=scale))
+    result = perceiver.process(np.zeros((*shape, 3), np.uint8), camera=CameraContext(name="top", px_per_mm=2.0))
+    assert seen == {"px_per_mm": 4.0, "fallback": 2.0}
+    assert result.px_per_mm == 4.0 and result.scale.source == "sock_width"
+    sock = result.socks[0]
+    assert sock["size_mm"] == pytest.approx(240 / 4.0, abs=1.0)
+    assert sock["size_calibrated"] is False and sock["at_image_border"] is False
