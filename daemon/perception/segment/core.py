@@ -290,6 +290,55 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
     return keep[comp], bright_sigma
 
 
+def glare_components(lab: np.ndarray, comp: np.ndarray, stats: np.ndarray, candidates: np.ndarray, *,
+                     px_per_mm: float, max_sharpness: float, max_chroma: float = 3.3,
+                     ring_mm: float = 3.0, core_mm: float = 12.0) -> np.ndarray:
+    """Which foreground components are glare: (n,) bool, for the components of ``comp``.
+
+    Glare on a polished floor is a bright, colourless blob that fades out; a sock, even a white
+    one on a white sheet, ends at an outline. A component is glare when it is lighter inside
+    (its core, ``core_mm`` in from its outline) than in a ring of ``ring_mm`` around it, its
+    chroma is under ``max_chroma`` (CIE a*, b* distance from grey) and its outline is soft: the
+    median, over its outline, of the steepest lightness gradient (per pixel) within
+    ``ring_mm``, over half the core-to-ring step, is below ``max_sharpness`` (a sharp outline
+    takes the whole step within a pixel or two: about 1).
+
+    Parameters
+    ----------
+    lab : (H, W, 3) float32 CIE Lab (OpenCV's 8-bit scaling), smoothed
+    comp : (H, W) int32 component labels 0..n-1 (0 background), ``stats`` their OpenCV stats
+    candidates : (n,) bool, the components to test
+    """
+    n = stats.shape[0]
+    out = np.zeros(n, bool)
+    light = np.ascontiguousarray(lab[..., 0])
+    grad = cv2.magnitude(cv2.Sobel(light, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                         cv2.Sobel(light, cv2.CV_32F, 0, 1, ksize=3, scale=0.125))
+    chroma = cv2.magnitude(lab[..., 1] - 128.0, lab[..., 2] - 128.0)
+    h, w = comp.shape
+    m = int(np.ceil((ring_mm + 1) * px_per_mm)) + 1
+    for c in np.nonzero(candidates)[0]:
+        x, y, bw, bh = stats[c, :4]
+        sl = (slice(max(y - m, 0), min(y + bh + m, h)), slice(max(x - m, 0), min(x + bw + m, w)))
+        piece = (comp[sl] == c).view(np.uint8)
+        core = cv2.erode(piece, _disk(2 * core_mm * px_per_mm)).view(bool)
+        if not core.any() or np.median(chroma[sl][piece.view(bool)]) >= max_chroma:
+            continue
+        grown = cv2.dilate(piece, _disk(2 * ring_mm * px_per_mm)).view(bool)
+        ring = grown & (comp[sl] == 0)
+        if not ring.any():
+            continue
+        step = float(np.median(light[sl][core]) - np.median(light[sl][ring]))
+        if step <= 0:
+            continue
+        outline = cv2.morphologyEx(piece, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)).view(bool)
+        # the steepest gradient within ``ring_mm`` of each outline pixel: the mask's outline
+        # may lie a few mm off the object's edge
+        steepest = cv2.dilate(grad[sl], _disk(2 * ring_mm * px_per_mm))
+        out[c] = float(np.median(steepest[outline])) < max_sharpness * step / 2.0
+    return out
+
+
 def _auto_background(rgb: np.ndarray) -> str:
     # the cloth test is per pixel: run it on the border strips only (the same values)
     green = green_cloth_mask(np.ascontiguousarray(_border_values(rgb))[:, None, :])
@@ -834,7 +883,8 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
                   work_max_px: int = 640,
                   work_max_pixels: int | None = None,
                   split_socks: bool = True, max_cleanup_mm: float = 1e9,
-                  ridge_width_share: float | None = None) -> list[SockRegion]:
+                  ridge_width_share: float | None = None,
+                  glare_sharpness: float | None = 0.5) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
 
     Parameters
@@ -943,6 +993,8 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     along_border = (on_border > max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
     keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
+    if glare_sharpness is not None and keep.any():
+        keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=glare_sharpness)
     fg = keep[comp]
     if split_socks:
         labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,

@@ -31,7 +31,7 @@ SCALE_SOURCES = ("camera_info", "sock_width", "fallback")
 WIDTH_SD_SHARE = 0.18
 #: the scales tried first, px/mm: a phone photo of a pile, an overhead camera, a close-up
 START_PX_PER_MM = (3.0, 1.0, 9.0)
-#: the estimate is kept inside this range (px/mm)
+#: widths implying a scale outside this range (px/mm) are not taken for socks
 SCALE_RANGE_PX_PER_MM = (0.5, 20.0)
 #: the scale is measured on a copy at most this long (px): widths of 20 px or more suffice
 SCALE_WORK_MAX_PX = 640
@@ -111,12 +111,15 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
     best = None
     for start in START_PX_PER_MM:
         first = _width_scale(small, start * k, width_mm=width_mm)
-        if first is None:
+        # outside the range: not a sock's width (a speck, the whole floor)
+        if first is None or not lo <= first / k <= hi:
             continue
-        first = float(np.clip(first / k, lo, hi))
+        first = first / k
         second = _width_scale(small, first * k, width_mm=width_mm)
-        scale = first if second is None else float(np.clip(second / k, lo, hi))
-        disagreement = abs(math.log(scale / first)) if second is not None else math.inf
+        if second is None or not lo <= second / k <= hi:
+            continue
+        scale = second / k
+        disagreement = abs(math.log(scale / first))
         if best is None or disagreement < best[0]:
             best = (disagreement, scale)
     if best is None:
