@@ -10,3 +10,6 @@ MODES = ("sideways", "heel_up", "heel_down", "bunched")
 FLAT_MODES = MODES[:3]
 #: the landmarks of a flat sock, as the perception message names them
 LANDMARK_NAMES = ("opening", "heel", "toe")
+#: where a frame's image scale came from, as the perception message's ``scale_source`` names it:
+#: the camera's intrinsics and pose, the socks' widths in the frame, or the configured fallback
+SCALE_SOURCES = ("camera_info", "sock_width", "fallback")

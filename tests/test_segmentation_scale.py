@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from daemon.perception.segment.scale import ScaleEstimate, estimate_scale
+from daemon.perception.segment.scale import estimate_scale
 from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, segment_socks
+from daemon.perception.types import ScaleEstimate
 from tests.test_segmentation_splits import _scene, _sock_mask
 
 
@@ -79,3 +80,13 @@ def test_the_pipeline_uses_the_estimated_scale_when_uncalibrated():
     sock = result.socks[0]
     assert sock["size_mm"] == pytest.approx(240 / 4.0, abs=1.0)
     assert sock["size_calibrated"] is False and sock["at_image_border"] is False
+
+
+def test_the_wire_names_the_same_scale_sources():
+    import json
+    from pathlib import Path
+
+    from schemas.vocab import SCALE_SOURCES
+
+    schema = json.loads((Path(__file__).parents[1] / "schemas" / "perception.schema.json").read_text())
+    assert tuple(schema["properties"]["scale_source"]["enum"]) == SCALE_SOURCES

@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from daemon.node.geometry import TableProjector
-from daemon.perception.segment.scale import ScaleEstimate
-from daemon.perception.types import LANDMARK_NAMES, SockFit, SockRegion
+from daemon.perception.types import LANDMARK_NAMES, ScaleEstimate, SockFit, SockRegion
 
 log = logging.getLogger("sockd.pipeline")
 

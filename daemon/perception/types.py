@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.vocab import LANDMARK_NAMES, MODES  # noqa: F401  (re-exported for the core)
+from daemon.perception.checks import check_positive
+from schemas.vocab import LANDMARK_NAMES, MODES, SCALE_SOURCES  # noqa: F401  (re-exported for the core)
 
 
 @dataclass(frozen=True)
@@ -55,3 +56,33 @@ class SockFit:
     polygon_px: np.ndarray | None = None
     cost: float = float("inf")
     reason: str = ""
+
+
+@dataclass(frozen=True)
+class ScaleEstimate:
+    """The scale of one frame.
+
+    Attributes
+    ----------
+    px_per_mm : float > 0
+    sd_px_per_mm : float >= 0, one-sigma uncertainty (0 for a calibrated camera)
+    calibrated : bool, True when it comes from the camera's intrinsics and pose
+    source : one of :data:`SCALE_SOURCES`
+    """
+
+    px_per_mm: float
+    sd_px_per_mm: float
+    calibrated: bool
+    source: str
+
+    def __post_init__(self):
+        check_positive(self.px_per_mm, "px_per_mm")
+        if not (self.sd_px_per_mm >= 0):
+            raise ValueError(f"sd_px_per_mm must be >= 0, got {self.sd_px_per_mm}")
+        if self.source not in SCALE_SOURCES:
+            raise ValueError(f"source must be one of {SCALE_SOURCES}, got {self.source!r}")
+
+    @classmethod
+    def from_camera(cls, px_per_mm: float) -> "ScaleEstimate":
+        """The scale of a calibrated camera (intrinsics and pose)."""
+        return cls(px_per_mm=float(px_per_mm), sd_px_per_mm=0.0, calibrated=True, source="camera_info")

@@ -16,16 +16,13 @@ disagree.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 
 from daemon.perception.checks import check_positive, check_rgb
 from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, _hull_area, segment_socks, sock_width_px
+from daemon.perception.types import ScaleEstimate
 
-#: where the scale of a frame came from (the wire's ``scale_source``)
-SCALE_SOURCES = ("camera_info", "sock_width", "fallback")
 #: one-sigma spread of flat sock widths around :data:`NOMINAL_SOCK_WIDTH_MM`, as a share of it
 #: (children's socks are 60-80 mm wide, adults' 85-100 mm)
 WIDTH_SD_SHARE = 0.18
@@ -35,36 +32,6 @@ START_PX_PER_MM = (3.0, 1.0, 9.0)
 SCALE_RANGE_PX_PER_MM = (0.5, 20.0)
 #: the scale is measured on a copy at most this long (px): widths of 20 px or more suffice
 SCALE_WORK_MAX_PX = 640
-
-
-@dataclass(frozen=True)
-class ScaleEstimate:
-    """The scale of one frame.
-
-    Attributes
-    ----------
-    px_per_mm : float > 0
-    sd_px_per_mm : float >= 0, one-sigma uncertainty (0 for a calibrated camera)
-    calibrated : bool, True when it comes from the camera's intrinsics and pose
-    source : one of :data:`SCALE_SOURCES`
-    """
-
-    px_per_mm: float
-    sd_px_per_mm: float
-    calibrated: bool
-    source: str
-
-    def __post_init__(self):
-        check_positive(self.px_per_mm, "px_per_mm")
-        if not (self.sd_px_per_mm >= 0):
-            raise ValueError(f"sd_px_per_mm must be >= 0, got {self.sd_px_per_mm}")
-        if self.source not in SCALE_SOURCES:
-            raise ValueError(f"source must be one of {SCALE_SOURCES}, got {self.source!r}")
-
-    @classmethod
-    def from_camera(cls, px_per_mm: float) -> "ScaleEstimate":
-        """The scale of a calibrated camera (intrinsics and pose)."""
-        return cls(px_per_mm=float(px_per_mm), sd_px_per_mm=0.0, calibrated=True, source="camera_info")
 
 
 def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) -> float | None:
