@@ -101,6 +101,7 @@ def _timing(params, clf, sample_rgb, sample_gt) -> dict:
     from skimage.feature import local_binary_pattern as skimage_lbp
 
     from daemon.perception.segment.core import segment_socks
+    from daemon.perception.segment.options import SegmentOptions
     from daemon.perception.texture.lbp import local_binary_pattern
 
     rgb = sample_rgb
@@ -117,7 +118,7 @@ def _timing(params, clf, sample_rgb, sample_gt) -> dict:
     seg, feat = [], []
     for _ in range(5):
         t0 = time.perf_counter()
-        regions = segment_socks(rgb, px_per_mm=ppm, background="green")
+        regions = segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions(background="green"))
         t1 = time.perf_counter()
         for r in regions:
             clf.inside_out(rgb, r, px_per_mm=ppm)

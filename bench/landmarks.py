@@ -174,6 +174,7 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> dict:
     """Fit the side-view real photographs; write small overlay PNGs; say where the toe is and,
     against ``daemon/training/real_labels.json``, whether it is the right end (per half of the split)."""
     from daemon.perception.segment.core import segment_socks
+    from daemon.perception.segment.options import SegmentOptions
     from daemon.training.real_data import SPLIT_NAME, load_labels
 
     labels = load_labels()
@@ -185,7 +186,7 @@ def _overlay_real(fitter, out_dir: Path, real_dir: Path) -> dict:
         # assumed scale: these children's socks are ~19 cm long and span ~3300 px of the
         # 4000 px side, ~16 px/mm there (the photographs carry no calibration)
         px_per_mm = 16.0 * scale
-        regions = segment_socks(rgb, px_per_mm=px_per_mm, background="auto")
+        regions = segment_socks(rgb, px_per_mm=px_per_mm, options=SegmentOptions(background="auto"))
         entry = {"image": path.name, "px_per_mm_assumed": round(px_per_mm, 3),
                  "n_regions": len(regions)}
         canvas = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)

@@ -346,12 +346,13 @@ def _recall_at_precision(points, target) -> float:
 
 def _real_regions(rgb, segment_socks):
     """Regions and scale of a real photograph, segmented as ``bench/segmentation.py`` does it:
-    ``segment_socks(..., **PHOTO_OPTIONS)`` at the scale ``estimate_px_per_mm`` reads from the
+    ``segment_socks(..., options=SegmentOptions.preset("photo"))`` at the scale ``estimate_px_per_mm`` reads from the
     socks' widths (no ruler in the photographs)."""
-    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm
+    from daemon.perception.segment.core import estimate_px_per_mm
+    from daemon.perception.segment.options import SegmentOptions
 
-    ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
-    return segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm
+    ppm = estimate_px_per_mm(rgb, segment_options=SegmentOptions.preset("photo"))
+    return segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions.preset("photo")), ppm
 
 
 def real_single_signatures(files, segment_socks) -> tuple[list[str], list[np.ndarray]]:
@@ -518,7 +519,7 @@ def real_piles(model: dict, layout) -> dict:
                        "with each other; a pair is wrong unless both regions hold only the same "
                        "one true pair's socks",
             "scale": "px_per_mm from estimate_px_per_mm (the socks' widths), segmented with "
-                     f"PHOTO_OPTIONS as bench/segmentation.py; photos resized to "
+                     f"the photo preset as bench/segmentation.py; photos resized to "
                      f"{REAL_LONG_SIDE_PX} px on the long side"}
 
 

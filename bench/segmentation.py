@@ -10,7 +10,7 @@ Data
   sheet and a light floor, socks placed without overlap. Regions are matched to true socks one
   to one (Hungarian on IoU); count, mean matched IoU, socks found (IoU > 0.5).
 - real piles: ``../shared/real-socks/dev/piles-*.jpg`` (10 socks each, a grey bed sheet), scaled
-  to 1600 px on the long side, segmented with ``PHOTO_OPTIONS``; the scale is estimated from the
+  to 1600 px on the long side, segmented with ``SegmentOptions.preset("photo")``; the scale is estimated from the
   socks' own widths (:func:`daemon.perception.segment.core.estimate_px_per_mm`, also from other
   rough guesses). Count of regions, a one-region-per-sock check (for scoring only: the socks lie
   in one column), the count across scales and with the daemon's default options, and an overlay
@@ -22,6 +22,7 @@ Data
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -162,22 +163,25 @@ def one_per_band(regions, px_per_mm: float) -> bool:
 
 
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
-    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm
+    from daemon.perception.segment.core import estimate_px_per_mm
+    from daemon.perception.segment.options import SegmentOptions
+
+    photo = SegmentOptions.preset("photo")
 
     files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
         return {"skipped": f"real photographs not found at {REAL_PHOTOS_DIR}"}
-    result = {"options": dict(PHOTO_OPTIONS),
-              "note": "segment_socks(rgb, px_per_mm=estimate, **PHOTO_OPTIONS) with the scale from "
+    result = {"options": dataclasses.asdict(photo),
+              "note": "segment_socks(rgb, px_per_mm=estimate, options=SegmentOptions.preset('photo')) with the scale from "
                       "estimate_px_per_mm (socks' medial width = 90 mm); 'ten_one_per_band': 10 regions "
                       "and, for scoring only (the socks lie in one column), no two region centroids "
                       "closer than 45 mm in rows"}
     for path in files:
         rgb, _ = load_real_photo(path)
         t0, c0 = time.perf_counter(), time.process_time()
-        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        ppm = estimate_px_per_mm(rgb, segment_options=photo)
         t1, c1 = time.perf_counter(), time.process_time()
-        regions = segment(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)
+        regions = segment(rgb, px_per_mm=ppm, options=photo)
         t2, c2 = time.perf_counter(), time.process_time()
         stem = path.stem.replace("piles-straight_line-", "pile_")
         png = out_dir / f"segmentation_{stem}.png"
@@ -190,7 +194,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             "ten_one_per_band": len(regions) == REAL_PILE_SOCKS and one_per_band(regions, ppm),
             "px_per_mm_estimated": round(ppm, 3),
             # the estimate from other rough guesses of the scale (no ruler in the photos)
-            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS,
+            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_px_per_mm(rgb, segment_options=photo,
                                                                          rough_px_per_mm=r), 3)
                                      for r in (0.8, 1.3)},
             "image_wh": [rgb.shape[1], rgb.shape[0]],
@@ -200,7 +204,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             "segment_wall_s": round(t2 - t1, 3), "segment_cpu_s": round(c2 - c1, 3),
             "overlay": png.name,
             # how much the count depends on the scale given
-            "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s, **PHOTO_OPTIONS))
+            "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s, options=photo))
                                  for s in SCALE_SWEEP_PX_PER_MM},
         }
         # the daemon's defaults (640 px working copy, global sheet model) at the same scale
@@ -266,7 +270,7 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
         "data": {"synthetic": f"sock world {GENERATOR_VERSION}, data set {root.name} "
                               "(paper subset: 1 sock / image, 3 px/mm, green cloth; piles: 10 socks, "
                               "1 px/mm, green cloth / grey sheet / light floor)",
-                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side (PHOTO_OPTIONS)",
+                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side (preset photo)",
                  "generator_version": GENERATOR_VERSION},
         "quick": quick,
         "timing": timing(segment, root, repeats=10 if quick else 50),

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from daemon.perception.segment.core import region_from_mask, segment_socks, split_touching
+from daemon.perception.segment.options import SegmentOptions
 from daemon.training.real_data import real_socks_path
 
 REAL = real_socks_path("dev")
@@ -59,7 +60,7 @@ def test_specks_are_dropped():
     rgb = np.full((300, 400, 3), (40, 120, 60), np.uint8)
     cv2.rectangle(rgb, (50, 50), (250, 130), (230, 230, 230), -1)   # 200 x 80 px = 8000 mm^2
     cv2.rectangle(rgb, (320, 200), (330, 210), (230, 230, 230), -1)  # 100 mm^2: a speck
-    regions = segment_socks(rgb, px_per_mm=1.0, background="green")
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="green"))
     assert len(regions) == 1
     # the colour model (smoothed 1.5 px) grows masks by about a pixel all round
     assert abs(regions[0].area_px - 201 * 81) < 0.15 * 201 * 81
@@ -90,7 +91,7 @@ def test_bad_options():
     with pytest.raises(ValueError, match="px_per_mm"):
         segment_socks(rgb, px_per_mm=0)
     with pytest.raises(ValueError, match="background"):
-        segment_socks(rgb, px_per_mm=1.0, background="wood")
+        segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="wood"))
 
 
 def _real(name):
@@ -106,6 +107,6 @@ def _real(name):
                                   "socks-colorful-sock14-20260102_201351.jpg"])
 def test_real_single_sock_on_marble(name):
     rgb, s = _real(name)
-    regions = segment_socks(rgb, px_per_mm=6.5 * s, background="uniform", threshold=3.0)
+    regions = segment_socks(rgb, px_per_mm=6.5 * s, options=SegmentOptions(background="uniform", threshold=3.0))
     # the sock is the largest region and covers a sensible share of the photo
     assert regions and 0.1 < regions[0].area_px / rgb[..., 0].size < 0.5

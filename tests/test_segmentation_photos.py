@@ -1,16 +1,16 @@
 """Segmentation of photographs: the local sheet model, white socks seen by their outlines, the
-width-based scale estimate and the photo options (PHOTO_OPTIONS) on synthetic scenes."""
+width-based scale estimate and the photo preset on synthetic scenes."""
 
 import cv2
 import numpy as np
 import pytest
 
 from daemon.perception.segment.core import (
-    PHOTO_OPTIONS,
     estimate_px_per_mm,
     segment_socks,
     sock_width_px,
 )
+from daemon.perception.segment.options import SegmentOptions
 from daemon.perception.segment.sheet import complete_outlines, grow_into_light, local_sheet_score
 from tests.test_segmentation_splits import _scene, _sock_mask
 
@@ -116,7 +116,7 @@ def test_estimate_px_per_mm_methods():
     with pytest.raises(ValueError, match="method"):
         estimate_px_per_mm(rgb, method="area")
     with pytest.raises(ValueError, match="segment_options"):
-        estimate_px_per_mm(rgb, segment=segment_socks, segment_options={"local_sheet": True})
+        estimate_px_per_mm(rgb, segment=segment_socks, segment_options=SegmentOptions(local_sheet=True))
 
 
 def test_photo_options_cut_side_by_side_mates_but_not_one_long_sock():
@@ -124,14 +124,14 @@ def test_photo_options_cut_side_by_side_mates_but_not_one_long_sock():
     a = _sock_mask(shape, (260, 165), length_px=300, width_px=90)
     b = _sock_mask(shape, (260, 255), length_px=300, width_px=90)
     rgb = _scene([(a, (200, 60, 50)), (b, (200, 60, 50))], shape=shape)  # same colour: shape only
-    regions = segment_socks(rgb, px_per_mm=1.0, **PHOTO_OPTIONS)
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions.preset("photo"))
     assert len(regions) == 2, [r.area_px for r in regions]
     assert min(max(_iou(r.mask, t) for r in regions) for t in (a, b)) > 0.85
     # one long striped sock, 340 x 110 mm (bigger than the default 40,000 mm² limit): one region
     long_sock = _sock_mask(shape, (260, 210), length_px=340, width_px=110)
     stripes = long_sock & ((np.arange(shape[1])[None, :] // 30) % 2 == 0)
     rgb = _scene([(long_sock, (230, 220, 200)), (stripes, (170, 60, 50))], shape=shape)
-    regions = segment_socks(rgb, px_per_mm=1.0, **PHOTO_OPTIONS)
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions.preset("photo"))
     assert len(regions) == 1 and _iou(regions[0].mask, long_sock) > 0.8
 
 
@@ -145,6 +145,6 @@ def test_photo_options_find_white_socks_on_a_light_sheet():
         lab[outline, 0] -= 30  # a soft shadow on one side is typical; all round is the easy case
         lab[m, 0] += 22
     rgb = cv2.cvtColor(np.clip(lab, 0, 255).astype(np.uint8), cv2.COLOR_LAB2RGB)
-    regions = segment_socks(rgb, px_per_mm=1.0, background="uniform", **PHOTO_OPTIONS)
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions.preset("photo").replace(background="uniform"))
     ious = [max((_iou(r.mask, t) for r in regions), default=0) for t in socks]
     assert min(ious) > 0.75, (ious, len(regions))

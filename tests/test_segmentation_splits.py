@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from daemon.perception.segment.core import (
-    PHOTO_OPTIONS,
     bright_sock_cores,
     estimate_px_per_mm,
     fill_holes,
@@ -17,6 +16,7 @@ from daemon.perception.segment.core import (
     segment_socks,
     split_side_by_side,
 )
+from daemon.perception.segment.options import SegmentOptions
 from daemon.training.real_data import real_socks_path
 
 REAL = real_socks_path("dev")
@@ -69,7 +69,7 @@ def test_socks_side_by_side_are_split_and_flagged():
     a = _sock_mask(shape, (250, 155), length_px=240, width_px=90)
     b = _sock_mask(shape, (250, 245), length_px=240, width_px=90)
     rgb = _scene([(a, (200, 60, 50)), (b, (60, 70, 190))], shape=shape)
-    regions = segment_socks(rgb, px_per_mm=1.0, background="uniform")
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="uniform"))
     assert len(regions) == 2, [r.area_px for r in regions]
     ious = sorted(max(_iou(r.mask, t) for r in regions) for t in (a, b))
     assert ious[0] > 0.85, ious
@@ -123,11 +123,11 @@ def test_white_socks_on_a_light_sheet():
     # each sock body has a core, the sheet none
     assert (cores & a).sum() > 0.3 * a.sum() and (cores & b).sum() > 0.3 * b.sum()
     assert (cores & ~cv2.dilate((a | b).view(np.uint8), np.ones((15, 15), np.uint8)).view(bool)).sum() == 0
-    regions = segment_socks(rgb, px_per_mm=1.0, background="uniform")
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="uniform"))
     ious = [max((_iou(r.mask, t) for r in regions), default=0) for t in (a, b)]
     assert min(ious) > 0.7, (ious, len(regions))
     # the plain colour model alone sees the same image no better
-    plain = segment_socks(rgb, px_per_mm=1.0, background="uniform", bright_socks=False)
+    plain = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="uniform", bright_socks=False))
     plain_ious = [max((_iou(r.mask, t) for r in plain), default=0) for t in (a, b)]
     assert min(ious) >= min(plain_ious) - 0.02
 
@@ -138,7 +138,7 @@ def test_objects_along_the_border_are_dropped():
     strip = np.zeros(shape, bool)
     strip[370:, :] = True  # a floor strip along the bottom edge, 600 mm long
     rgb = _scene([(sock, (200, 60, 50)), (strip, (90, 60, 30))], shape=shape)
-    regions = segment_socks(rgb, px_per_mm=1.0, background="uniform")
+    regions = segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(background="uniform"))
     assert len(regions) == 1 and _iou(regions[0].mask, sock) > 0.9
 
 
@@ -148,7 +148,7 @@ def test_outline_accuracy_at_full_resolution():
     sock = _sock_mask(shape, (640, 480), length_px=720, width_px=270, angle_deg=17)
     rgb = _scene([(sock, (190, 70, 60))], shape=shape, sheet=(40, 120, 60), noise=2.0)
     rgb = cv2.GaussianBlur(rgb, (0, 0), 0.6)
-    (region,) = segment_socks(rgb, px_per_mm=3.0, background="green")
+    (region,) = segment_socks(rgb, px_per_mm=3.0, options=SegmentOptions(background="green"))
     area_error_px = abs(region.area_px - int(sock.sum()))
     perimeter_px = cv2.arcLength(region.contour_px.astype(np.float32).reshape(-1, 1, 2), True)
     assert area_error_px / perimeter_px < 1.0  # mean outline offset under a pixel (1/3 mm)
@@ -191,7 +191,7 @@ def test_speed_on_a_1280x960_frame():
 def test_bad_options(kwargs, message):
     rgb = np.zeros((20, 20, 3), np.uint8)
     with pytest.raises(ValueError, match=message):
-        segment_socks(rgb, px_per_mm=1.0, **kwargs)
+        segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(**kwargs))
 
 
 def test_region_from_mask_bad_masks():
@@ -214,8 +214,8 @@ def _real_piles():
     out = {}
     for path in files:
         rgb, _ = load_real_photo(path)
-        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
-        out[path.name] = (rgb, segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS), ppm)
+        ppm = estimate_px_per_mm(rgb, segment_options=SegmentOptions.preset("photo"))
+        out[path.name] = (rgb, segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions.preset("photo")), ppm)
     return out
 
 
@@ -251,7 +251,7 @@ def test_real_piles_scale_does_not_depend_on_the_rough_guess(real_piles):
         if name not in real_piles:
             pytest.skip(f"{name} not found at {REAL}")
         rgb, _, ppm = real_piles[name]  # from the default rough guess, 1.0 px/mm at 1600 px
-        estimates = [ppm, estimate_px_per_mm(rgb, rough_px_per_mm=1.3, segment_options=PHOTO_OPTIONS)]
+        estimates = [ppm, estimate_px_per_mm(rgb, rough_px_per_mm=1.3, segment_options=SegmentOptions.preset("photo"))]
         # (the length-based estimate moved 0.97-1.57 px/mm with the split; the width stays within 10%)
         assert max(estimates) / min(estimates) < 1.10, (name, estimates)
 

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from daemon.perception.segment.core import segment_socks
+from daemon.perception.segment.options import SegmentOptions
 from schemas.vocab import FLAT_MODES
 
 #: the executive's states: each render shows every sock in one of these (mode class, inside-out)
@@ -112,7 +113,7 @@ def sim_render_items(*, n_renders: int, seed: int, socks_per_render: int = 13,
             scene.sync(table)
             rgb = scene.render(full=True)
             truth = _truth_masks(scene, table, rgb.shape[:2])
-        regions = segment_socks(rgb, px_per_mm=ppm, background=background)
+        regions = segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions(background=background))
         matched = match_regions(regions, truth)
         instances = np.zeros(rgb.shape[:2], np.int32)
         socks = []

@@ -57,10 +57,10 @@ sheet around them (a morphological opening wider than a sock estimates the sheet
 edges into bodies that must be compact and outlined (:func:`bright_sock_cores`). This finds many
 but not all of them on the real photographs (see ``bench/out/segmentation.json``).
 
-Photographs (``PHOTO_OPTIONS``)
--------------------------------
+Photographs (preset ``photo``)
+------------------------------
 A phone photograph of a pile has no latency budget but close-lying socks: the gaps between mates
-are a few mm, lost on a 640 px working copy. With :data:`PHOTO_OPTIONS` the photo is worked at
+are a few mm, lost on a 640 px working copy. With ``SegmentOptions.preset("photo")`` the photo is worked at
 its own resolution (1600 px), the sheet is modelled locally
 (:func:`daemon.perception.segment.sheet.local_sheet_score`: its folds and light fall-off are
 followed, white socks stand out by being lighter than the sheet around them, on a copy smoothed
@@ -88,18 +88,11 @@ from daemon.perception.segment.sheet import (  # noqa: F401  (fill_holes: public
     grow_into_light,
     local_sheet_score,
 )
+from daemon.perception.segment.options import BACKGROUNDS, PRESETS, SegmentOptions  # noqa: F401
 from daemon.perception.types import SockRegion
 
-BACKGROUNDS = ("auto", "green", "uniform")
 #: nominal length of a sock lying flat (opening to toe), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_LENGTH_MM = 240.0
-#: options of :func:`segment_socks` for photographs of socks on a sheet or floor (no latency
-#: budget, ~1600 px on the long side): worked at the input's resolution (the gaps between socks
-#: lying close are a few mm), the sheet modelled locally (white socks on a light-grey sheet,
-#: :mod:`daemon.perception.segment.sheet`), and a region cut side by side only when its medial
-#: ridge is wider than one sock (the older :func:`bright_sock_cores` is not needed then)
-PHOTO_OPTIONS = {"work_max_px": 1600, "local_sheet": True, "ridge_width_share": 1.0,
-                 "bright_socks": False}
 #: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_WIDTH_MM = 90.0
 
@@ -871,45 +864,15 @@ def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int
     return scale
 
 
-def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold: float = 4.0,
-                  min_area_mm2: float = 5000.0, min_sock_width_mm: float = 40.0,
-                  max_sock_width_mm: float = 130.0, split_h: float = 0.35,
-                  max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
-                  bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
-                  edge_splits: bool = False, local_sheet: bool = False,
-                  bright_sigma: float = 3.0, bright_body_mm: float = 10.0,
-                  bright_smooth_mm: float = 5.0, grow_sigma: float | None = 2.0,
-                  work_px_per_mm: float = 1.0,
-                  work_max_px: int = 640,
-                  work_max_pixels: int | None = None,
-                  split_socks: bool = True, max_cleanup_mm: float = 1e9,
-                  ridge_width_share: float | None = None,
-                  glare_sharpness: float | None = 0.5) -> list[SockRegion]:
+def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = None) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
 
     Parameters
     ----------
     rgb : (H, W, 3) uint8
     px_per_mm : float > 0, image scale (decides the speck and width limits)
-    background : {"auto", "green", "uniform"}
-    threshold : float, background-distance score above which a pixel is sock
-    min_area_mm2 : float, drop components smaller than this (a sock in full view, even bunched,
-        covers 14,000 mm² or more in the sock world; real heels and shadows cut off are smaller)
-    min_sock_width_mm : float, a split piece must be at least this wide
-    max_sock_width_mm : float, pieces are not merged into something wider than this
-    split_h : float in (0, 1), relative depth of a distance-transform saddle that splits socks
-    max_border_contact_mm : float, drop objects lying along the image border for longer than this
-    edge_level : float in (0, 1), where between background and sock the refined outline sits
-    max_sock_area_mm2 : float, on a uniform background, a region larger than this (or wider
-        than ``max_sock_width_mm``) is several socks lying side by side: it is cut along its
-        strong edges (:func:`split_at_edges`)
-    edge_splits : bool, on a uniform background also cut regions along strong edges
-        (:func:`split_at_edges`); off by default: on the real piles it adds little to the
-        notch cuts, and at a wrong ``px_per_mm`` it cuts single socks at their coloured parts
-    bright_socks : bool, on a uniform background also look for socks lighter than the sheet
-        around them (:func:`bright_sock_cores`; white socks on a light sheet)
-    work_px_per_mm : float, scale of the working copy (never above the input's)
-    work_max_px : int, most pixels on the long side of the working copy
+    options : SegmentOptions, None: ``SegmentOptions()`` (the daemon's; see
+        :data:`~daemon.perception.segment.options.PRESETS` for the others)
 
     Returns
     -------
@@ -917,17 +880,12 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     """
     rgb = check_rgb(rgb)
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
-    if background not in BACKGROUNDS:
-        raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
-    check_positive(threshold, "threshold")
-    check_positive(work_px_per_mm, "work_px_per_mm")
-    if not 0.0 < split_h < 1.0:
-        raise ValueError(f"split_h must be in (0, 1), got {split_h}")
-    if int(work_max_px) < 16:
-        raise ValueError(f"work_max_px must be at least 16, got {work_max_px}")
+    o = SegmentOptions() if options is None else options
+    if not isinstance(o, SegmentOptions):
+        raise TypeError(f"options must be a SegmentOptions (e.g. SegmentOptions.preset('photo')), got {type(o).__name__}")
     h, w = rgb.shape[:2]
-    scale = _work_scale(rgb.shape, px_per_mm, work_px_per_mm, int(work_max_px),
-                        None if work_max_pixels is None else int(work_max_pixels))
+    scale = _work_scale(rgb.shape, px_per_mm, o.work_px_per_mm, int(o.work_max_px),
+                        None if o.work_max_pixels is None else int(o.work_max_pixels))
     if scale < 1.0:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -935,53 +893,53 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
         small = rgb
     sh, sw = small.shape[:2]
     ppm = px_per_mm * sw / w  # the working copy's scale
-    kind = _auto_background(small) if background == "auto" else background
+    kind = _auto_background(small) if o.background == "auto" else o.background
     lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
     score, spread = _background_score(lab, iterations=4, texture_weight=1.0,
                                       use_lightness=kind != "green", return_spread=True)
-    if kind == "uniform" and local_sheet:
+    if kind == "uniform" and o.local_sheet:
         score, _ = local_sheet_score(lab, score < 2.0, px_per_mm=ppm, min_spread=spread)
-        fg = score > threshold
+        fg = score > o.threshold
         # white socks on a light sheet: lighter than the sheet around them (in the sheet's own
         # local spread, smaller than the whole photo's) over a body wider than the sheet's
         # bright speckle and thin veins
         # on a copy smoothed over a few mm, where the sheet's mottle averages out and a sock's
         # body does not
-        blurred = cv2.GaussianBlur(lab, (0, 0), bright_smooth_mm * ppm)
+        blurred = cv2.GaussianBlur(lab, (0, 0), o.bright_smooth_mm * ppm)
         _, lighter = local_sheet_score(blurred, ~fg, px_per_mm=ppm, texture_weight=0.0)
-        body = cv2.morphologyEx((lighter > bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
-                                _disk(bright_body_mm * ppm)).view(bool)
-        if grow_sigma is not None:
+        body = cv2.morphologyEx((lighter > o.bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
+                                _disk(o.bright_body_mm * ppm)).view(bool)
+        if o.grow_sigma is not None:
             # the rest of a white sock's body: lighter areas that touch what was found, no bigger
             # than a sock
-            body |= grow_into_light(fg | body, lighter > grow_sigma, open_px=bright_body_mm * ppm,
-                                    max_area_px=max_sock_area_mm2 * ppm ** 2)
+            body |= grow_into_light(fg | body, lighter > o.grow_sigma, open_px=o.bright_body_mm * ppm,
+                                    max_area_px=o.max_sock_area_mm2 * ppm ** 2)
         fg = (fg | body).view(np.uint8)
-        score = np.maximum(score, np.where(body, np.maximum(lighter, bright_sigma) * (threshold / bright_sigma),
+        score = np.maximum(score, np.where(body, np.maximum(lighter, o.bright_sigma) * (o.threshold / o.bright_sigma),
                                            0)).astype(np.float32)
     else:
-        fg = (score > threshold).view(np.uint8)
-    if kind == "uniform" and bright_socks:
+        fg = (score > o.threshold).view(np.uint8)
+    if kind == "uniform" and o.bright_socks:
         # white socks on a light sheet: their colour is the sheet's, their lightness above the
         # sheet around them and their outlines are not; their bodies join the colour model's
         # socks, grown back over the edge band the cores were cut at
         found = cv2.dilate(fg, _disk(6.0 * ppm)).view(bool)
-        cores, bright_sigma = bright_sock_cores(lab, px_per_mm=ppm, exclude=found)
+        cores, bright = bright_sock_cores(lab, px_per_mm=ppm, exclude=found)
         if cores.any():
             grown = cv2.dilate(cores.view(np.uint8), _disk(7.0 * ppm)).view(bool)
-            fg = (fg.view(bool) | (grown & (bright_sigma > 0.5 * 2.5))).view(np.uint8)
+            fg = (fg.view(bool) | (grown & (bright > 0.5 * 2.5))).view(np.uint8)
             # the outline refinement sees these socks through their lightness
-            score = np.maximum(score, np.where(grown, bright_sigma * (threshold / 2.5), 0)).astype(np.float32)
+            score = np.maximum(score, np.where(grown, bright * (o.threshold / 2.5), 0)).astype(np.float32)
     # clean-up: close small gaps in the knit, remove thin background texture (veins, wrinkles)
     k = max(3, int(round(2.0 * ppm)) | 1)
-    if k <= max_cleanup_mm * ppm:
+    if k <= o.max_cleanup_mm * ppm:
         # below ~1.5 px/mm a 3 px disk would be wider than the gaps between socks lying close
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
         fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
     fg = fill_holes(fg.view(bool))
-    if kind == "uniform" and local_sheet:
-        fg = complete_outlines(fg, lighter, min_area_px=0.2 * min_area_mm2 * ppm ** 2)
+    if kind == "uniform" and o.local_sheet:
+        fg = complete_outlines(fg, lighter, min_area_px=0.2 * o.min_area_mm2 * ppm ** 2)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.view(np.uint8), connectivity=8)
     if n <= 1:
         return []
@@ -990,35 +948,35 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     # an object along the border (the sheet's edge, a floor strip): long contact that is a good
     # share of its outline; a sock cut by the border touches it for about its width only
     outline = 2 * (stats[:, cv2.CC_STAT_WIDTH] + stats[:, cv2.CC_STAT_HEIGHT])
-    along_border = (on_border > max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
-    keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_mm2 * ppm ** 2) & ~along_border
+    along_border = (on_border > o.max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
+    keep = (stats[:, cv2.CC_STAT_AREA] >= o.min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
-    if glare_sharpness is not None and keep.any():
-        keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=glare_sharpness)
+    if o.glare_sharpness is not None and keep.any():
+        keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=o.glare_sharpness)
     fg = keep[comp]
-    if split_socks:
-        labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
-                                          max_radius_px=max_sock_width_mm * ppm / 2)
+    if o.split_socks:
+        labels, n, split = split_touching(fg, min_width_px=o.min_sock_width_mm * ppm, split_h=o.split_h,
+                                          max_radius_px=o.max_sock_width_mm * ppm / 2)
         if n:
             labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
-                                                  max_area_mm2=max_sock_area_mm2,
-                                                  max_radius_px=max_sock_width_mm * ppm / 2,
-                                                  max_ridge_width_px=(ridge_width_share * max_sock_width_mm * ppm
-                                                                      if ridge_width_share else None))
-        if kind == "uniform" and edge_splits and n:
+                                                  max_area_mm2=o.max_sock_area_mm2,
+                                                  max_radius_px=o.max_sock_width_mm * ppm / 2,
+                                                  max_ridge_width_px=(o.ridge_width_share * o.max_sock_width_mm * ppm
+                                                                      if o.ridge_width_share else None))
+        if kind == "uniform" and o.edge_splits and n:
             labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
-                                              max_area_mm2=max_sock_area_mm2,
-                                              max_radius_px=max_sock_width_mm * ppm / 2)
+                                              max_area_mm2=o.max_sock_area_mm2,
+                                              max_radius_px=o.max_sock_width_mm * ppm / 2)
         if len(split) > 1:
-            labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=max_sock_width_mm * ppm / 2,
-                                             max_area_px=max_sock_area_mm2 * ppm ** 2)
+            labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=o.max_sock_width_mm * ppm / 2,
+                                             max_area_px=o.max_sock_area_mm2 * ppm ** 2)
         if kind == "green" and n:
             # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
             # on a sheet, fragments are more often parts of different white socks, left apart
             # merging renumbers; split flags follow the pixels of the regions they were set on
             flagged = np.isin(labels, list(split)) if split else np.zeros(labels.shape, bool)
-            labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=max_sock_area_mm2,
-                                        max_radius_px=max_sock_width_mm * ppm / 2)
+            labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=o.max_sock_area_mm2,
+                                        max_radius_px=o.max_sock_width_mm * ppm / 2)
             split = set(np.unique(labels[flagged & (labels > 0)]).tolist()) if split else set()
     else:
         n, labels = cv2.connectedComponents(fg.view(np.uint8), connectivity=8)
@@ -1035,12 +993,12 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     fy = slice(round(y0 * h / sh), round(y1 * h / sh))
     fx = slice(round(x0 * w / sw), round(x1 * w / sw))
     if scale < 1.0:
-        full = _refine_labels(labels, score, threshold, crop_work=(slice(y0, y1), slice(x0, x1)),
-                              crop_full=(fy, fx), edge_level=edge_level)
+        full = _refine_labels(labels, score, o.threshold, crop_work=(slice(y0, y1), slice(x0, x1)),
+                              crop_full=(fy, fx), edge_level=o.edge_level)
     else:
         full = np.where(labels[y0:y1, x0:x1] > 0, labels[y0:y1, x0:x1], 0)
     regions = []
-    min_area_px = min_area_mm2 * px_per_mm ** 2
+    min_area_px = o.min_area_mm2 * px_per_mm ** 2
     # each label's box inside the input-resolution crop, from its working-resolution box
     boxes = ndi.find_objects(labels[y0:y1, x0:x1])
     ry, rx = full.shape[0] / (y1 - y0), full.shape[1] / (x1 - x0)
@@ -1090,7 +1048,7 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
                        min_sock_area_mm2: float = 9000.0, rounds: int = 2,
                        length_percentile: float = 75.0, method: str = "width",
                        sock_width_mm: float = NOMINAL_SOCK_WIDTH_MM,
-                       segment_options: dict | None = None, min_solidity: float = 0.6) -> float:
+                       segment_options: SegmentOptions | None = None, min_solidity: float = 0.6) -> float:
     """Estimate the scale of a photograph of flat socks from the socks' own widths (or lengths).
 
     The image is segmented at a rough scale (``rough_px_per_mm``; default: the long side is taken
@@ -1104,7 +1062,7 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
     of merged or split regions moves it: the width is the steadier cue). This is repeated
     ``rounds`` times, each segmenting at the previous estimate (the segmentation's size limits
     depend on the scale). ``segment_options`` go to :func:`segment_socks` (e.g.
-    :data:`PHOTO_OPTIONS`). For photographs without a ruler (the real piles); a camera with
+    ``SegmentOptions.preset("photo")``). For photographs without a ruler (the real piles); a camera with
     calibration knows its scale instead.
 
     Returns
@@ -1120,12 +1078,14 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
         raise ValueError(f"rounds must be at least 1, got {rounds}")
     rough = (max(rgb.shape[:2]) / 1600.0 if rough_px_per_mm is None
              else check_positive(rough_px_per_mm, "rough_px_per_mm"))
-    options = dict(segment_options or {})
     if segment is None:
         # the width needs the foreground only, not how it is cut into socks
+        options = (SegmentOptions() if segment_options is None else segment_options).replace(
+            split_socks=method != "width")
+
         def segment(image, *, px_per_mm):
-            return segment_socks(image, px_per_mm=px_per_mm, split_socks=method != "width", **options)
-    elif options:
+            return segment_socks(image, px_per_mm=px_per_mm, options=options)
+    elif segment_options is not None:
         raise ValueError("segment_options go to segment_socks; pass them inside a custom segment")
     scale = rough
     for _ in range(int(rounds)):

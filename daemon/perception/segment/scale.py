@@ -21,6 +21,7 @@ import numpy as np
 
 from daemon.perception.checks import check_positive, check_rgb
 from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, _hull_area, segment_socks, sock_width_px
+from daemon.perception.segment.options import PRESETS
 from daemon.perception.types import ScaleEstimate
 
 #: one-sigma spread of flat sock widths around :data:`NOMINAL_SOCK_WIDTH_MM`, as a share of it
@@ -36,7 +37,7 @@ SCALE_WORK_MAX_PX = 640
 
 def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) -> float | None:
     """The scale (of ``small``) that its foreground's medial width implies, or None."""
-    regions = segment_socks(small, px_per_mm=px_per_mm_small, split_socks=False)
+    regions = segment_socks(small, px_per_mm=px_per_mm_small, options=PRESETS["foreground"])
     # solid regions only: a white sock seen as its outline only is a thin ring
     solid = [r for r in regions if r.area_px >= 0.6 * _hull_area(r.contour_px)] or regions
     if not solid:
