@@ -251,10 +251,18 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
     # them (a bright halo): they take the sheet's upper level, then the estimate is capped there
     free = light[~exclude] if np.count_nonzero(~exclude) > 16 else light.ravel()
     upper = float(np.percentile(free, 90))
-    sheet = cv2.morphologyEx(np.where(exclude, np.float32(upper), light).astype(np.float32),
-                             cv2.MORPH_OPEN, _disk(background_disk_mm * px_per_mm))
-    sheet = np.minimum(sheet, np.float32(upper))
-    sheet = cv2.GaussianBlur(sheet, (0, 0), background_disk_mm * px_per_mm / 4)
+    # the opening and the blur run on a copy where the disk is about 31 px wide: the sheet's
+    # estimate is smoothed over a quarter of the disk anyway, and a 120 px disk is slow
+    disk_px = background_disk_mm * px_per_mm
+    f = min(1.0, 31.0 / disk_px)
+    h, w = light.shape
+    size = (max(1, round(w * f)), max(1, round(h * f)))
+    seed = np.where(exclude, np.float32(upper), light).astype(np.float32)
+    coarse = cv2.resize(seed, size, interpolation=cv2.INTER_AREA) if f < 1.0 else seed
+    coarse = cv2.morphologyEx(coarse, cv2.MORPH_OPEN, _disk(disk_px * f))
+    coarse = np.minimum(coarse, np.float32(upper))
+    coarse = cv2.GaussianBlur(coarse, (0, 0), disk_px * f / 4)
+    sheet = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR) if f < 1.0 else coarse
     above = light - sheet
     # at least ``min_spread`` Lab units: on a very smooth sheet, a few units of light fall-off
     # are not a sock
