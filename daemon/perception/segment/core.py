@@ -312,30 +312,32 @@ def glare_components(lab: np.ndarray, comp: np.ndarray, stats: np.ndarray, candi
     """
     n = stats.shape[0]
     out = np.zeros(n, bool)
-    light = np.ascontiguousarray(lab[..., 0])
-    grad = cv2.magnitude(cv2.Sobel(light, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
-                         cv2.Sobel(light, cv2.CV_32F, 0, 1, ksize=3, scale=0.125))
-    chroma = cv2.magnitude(lab[..., 1] - 128.0, lab[..., 2] - 128.0)
     h, w = comp.shape
-    m = int(np.ceil((ring_mm + 1) * px_per_mm)) + 1
+    m = int(np.ceil((ring_mm + 1) * px_per_mm)) + 2
     for c in np.nonzero(candidates)[0]:
         x, y, bw, bh = stats[c, :4]
         sl = (slice(max(y - m, 0), min(y + bh + m, h)), slice(max(x - m, 0), min(x + bw + m, w)))
         piece = (comp[sl] == c).view(np.uint8)
-        core = cv2.erode(piece, _disk(2 * core_mm * px_per_mm)).view(bool)
-        if not core.any() or np.median(chroma[sl][piece.view(bool)]) >= max_chroma:
+        crop = lab[sl]
+        # a colourful object is no glare: the cheap test first
+        chroma = cv2.magnitude(crop[..., 1] - 128.0, crop[..., 2] - 128.0)
+        if np.median(chroma[piece.view(bool)]) >= max_chroma:
             continue
+        core = cv2.erode(piece, _disk(2 * core_mm * px_per_mm)).view(bool)
         grown = cv2.dilate(piece, _disk(2 * ring_mm * px_per_mm)).view(bool)
         ring = grown & (comp[sl] == 0)
-        if not ring.any():
+        if not core.any() or not ring.any():
             continue
-        step = float(np.median(light[sl][core]) - np.median(light[sl][ring]))
+        light = np.ascontiguousarray(crop[..., 0])
+        step = float(np.median(light[core]) - np.median(light[ring]))
         if step <= 0:
             continue
+        grad = cv2.magnitude(cv2.Sobel(light, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                             cv2.Sobel(light, cv2.CV_32F, 0, 1, ksize=3, scale=0.125))
         outline = cv2.morphologyEx(piece, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)).view(bool)
         # the steepest gradient within ``ring_mm`` of each outline pixel: the mask's outline
         # may lie a few mm off the object's edge
-        steepest = cv2.dilate(grad[sl], _disk(2 * ring_mm * px_per_mm))
+        steepest = cv2.dilate(grad, _disk(2 * ring_mm * px_per_mm))
         out[c] = float(np.median(steepest[outline])) < max_sharpness * step / 2.0
     return out
 
