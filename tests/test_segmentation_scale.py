@@ -90,3 +90,17 @@ def test_the_wire_names_the_same_scale_sources():
 
     schema = json.loads((Path(__file__).parents[1] / "schemas" / "perception.schema.json").read_text())
     assert tuple(schema["properties"]["scale_source"]["enum"]) == SCALE_SOURCES
+
+
+def test_a_sock_filling_the_frame_is_kept_a_strip_along_the_border_is_not():
+    shape = (240, 240)  # a close-up 240 mm across at 1 px/mm: the sock runs off two sides
+    sock = _sock_mask(shape, (150, 120), length_px=330, width_px=95, angle_deg=70)
+    strip = np.zeros(shape, bool)
+    strip[226:, :] = True  # the sheet's edge along the bottom, 14 mm wide
+    rgb = _scene([(sock, (40, 40, 45)), (strip, (90, 60, 50))], shape=shape)
+    regions = segment_socks(rgb, px_per_mm=1.0)
+    assert len(regions) == 1 and regions[0].at_image_border
+    assert (regions[0].mask & sock).sum() > 0.9 * sock[:226].sum()
+    from daemon.perception.segment.options import SegmentOptions
+
+    assert segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(keep_sock_sized_at_border=False)) == []

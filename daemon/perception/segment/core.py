@@ -342,6 +342,21 @@ def glare_components(lab: np.ndarray, comp: np.ndarray, stats: np.ndarray, candi
     return out
 
 
+def _sock_sized(comp: np.ndarray, stats: np.ndarray, candidates: np.ndarray, *, min_width_px: float,
+                max_width_px: float, max_area_px: float) -> np.ndarray:
+    """Which candidate components are no bigger than one sock and as wide as one (medial width
+    in ``min_width_px``..``max_width_px``, the image border not counted as an edge): (n,) bool."""
+    out = np.zeros(stats.shape[0], bool)
+    for c in np.nonzero(candidates & (stats[:, cv2.CC_STAT_AREA] <= max_area_px))[0]:
+        x, y, w, h = stats[c, :4]
+        piece = comp[y:y + h, x:x + w] == c
+        # the ridge of the piece as it lies in the frame: the border cuts the sock, it is no edge
+        dist = cv2.distanceTransform(np.pad(piece, 1, mode="edge").view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+        ridge = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & piece
+        out[c] = ridge.any() and min_width_px <= 2.0 * float(np.median(dist[ridge])) <= max_width_px
+    return out
+
+
 def _auto_background(rgb: np.ndarray) -> str:
     # the cloth test is per pixel: run it on the border strips only (the same values)
     green = green_cloth_mask(np.ascontiguousarray(_border_values(rgb))[:, None, :])
@@ -959,6 +974,14 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
     # share of its outline; a sock cut by the border touches it for about its width only
     outline = 2 * (stats[:, cv2.CC_STAT_WIDTH] + stats[:, cv2.CC_STAT_HEIGHT])
     along_border = (on_border > o.max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
+    if o.keep_sock_sized_at_border:
+        # a sock filling a close-up's frame touches it along its length; it stays sock-sized
+        # (no wider than a sock, no bigger than one), a sheet's edge or a floor strip does not
+        # (and it crosses the border at most twice, each time for at most its length)
+        sock_like = along_border & (on_border <= 2 * NOMINAL_SOCK_LENGTH_MM * ppm)
+        along_border &= ~_sock_sized(comp, stats, sock_like, min_width_px=o.min_sock_width_mm * ppm,
+                                     max_width_px=o.max_sock_width_mm * ppm,
+                                     max_area_px=o.max_sock_area_mm2 * ppm ** 2)
     keep = (stats[:, cv2.CC_STAT_AREA] >= o.min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
     if o.glare_sharpness is not None and keep.any():

@@ -57,6 +57,8 @@ class SegmentOptions:
     glare_sharpness : float or None, components that are bright, colourless and whose outline
         is softer than this are glare and dropped
         (:func:`~daemon.perception.segment.core.glare_components`; None: kept)
+    keep_sock_sized_at_border : bool, an object along the image border is kept when it is no
+        bigger and no wider than one sock (a sock filling a close-up's frame); False: dropped
     """
 
     background: str = "auto"
@@ -82,6 +84,7 @@ class SegmentOptions:
     max_cleanup_mm: float = 1e9
     ridge_width_share: float | None = None
     glare_sharpness: float | None = 0.5
+    keep_sock_sized_at_border: bool = True
 
     def __post_init__(self):
         if self.background not in BACKGROUNDS:

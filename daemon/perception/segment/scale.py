@@ -38,8 +38,10 @@ SCALE_WORK_MAX_PX = 640
 def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) -> float | None:
     """The scale (of ``small``) that its foreground's medial width implies, or None."""
     regions = segment_socks(small, px_per_mm=px_per_mm_small, options=PRESETS["foreground"])
-    # solid regions only: a white sock seen as its outline only is a thin ring
+    # solid regions only: a white sock seen as its outline only is a thin ring; and whole ones
+    # where there are any (along the border lie the sheet's edge and a floor strip too)
     solid = [r for r in regions if r.area_px >= 0.6 * _hull_area(r.contour_px)] or regions
+    solid = [r for r in solid if not r.at_image_border] or solid
     if not solid:
         return None
     union = np.zeros(small.shape[:2], bool)
