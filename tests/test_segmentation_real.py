@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from bench.segmentation import REAL_PHOTOS, daemon_path_regions, real_socks_dir
+from bench.segmentation import REAL_PHOTOS, daemon_path_regions, one_per_band, real_socks_dir
 
 pytestmark = pytest.mark.slow
 
@@ -42,6 +42,10 @@ def test_real_photo_gives_one_region_per_sock(name, split, n_socks):
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     regions, scale, _ = daemon_path_regions(rgb, fallback_px_per_mm=FALLBACK_PX_PER_MM)
     assert len(regions) == n_socks, (len(regions), scale)
+    if n_socks > 1:
+        # scoring only: the piles' socks lie in one column, one region per sock keeps their
+        # centroids half a sock's width apart (a merge plus a split keeps the count)
+        assert one_per_band(regions, scale.px_per_mm)
     if name.startswith("dev/socks-") or "graveyard" in name and "original" in name:
         # the phone close-ups (roughly 6-12 px/mm, README of the photos): the scale comes
         # from the sock itself, and the sock is one region not flagged as several
