@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from daemon.node.geometry import TableProjector
@@ -153,10 +154,12 @@ def sock_size_mm(contour_px: np.ndarray, *, px_per_mm: float) -> tuple[float, fl
 def mask_centroid_px(region: SockRegion) -> list[float]:
     """Centroid (x, y) of the region's mask, computed inside its bbox (the full-image mask is big)."""
     x0, y0, x1, y1 = (int(v) for v in region.bbox_px)
-    ys, xs = np.nonzero(region.mask[max(0, y0):y1, max(0, x0):x1])
-    if len(xs) == 0:
+    x0, y0 = max(0, x0), max(0, y0)
+    # image moments of the crop: no index arrays (a phone photo's sock covers millions of pixels)
+    m = cv2.moments(np.ascontiguousarray(region.mask[y0:y1, x0:x1]).view(np.uint8), binaryImage=True)
+    if m["m00"] == 0:
         return [float(v) for v in np.asarray(region.contour_px, dtype=np.float64).mean(axis=0)]
-    return [float(xs.mean()) + max(0, x0), float(ys.mean()) + max(0, y0)]
+    return [m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0]
 
 
 def _contour_on_wire(contour_px: np.ndarray) -> list[list[float]]:

@@ -5,8 +5,9 @@ nearly the same for every sock (adults' 85-100 mm, children's 60-80 mm). The for
 width in pixels (:func:`daemon.perception.segment.core.sock_width_px`) over the nominal width
 gives the scale. The segmentation's size limits are in mm, so the foreground is found at a
 guessed scale first; the guesses cover an overhead camera (1 px/mm) to a phone close-up
-(15 px/mm), the first that finds a sock is kept, and a second round at the scale it gave
-settles it (the width does not depend on how touching socks are cut).
+(15 px/mm); from each, a second round at the scale it gave, and the scale that reproduces
+itself best is kept (the first within 5% ends the search; the width does not depend on how
+touching socks are cut).
 
 The uncertainty is honest about the prior: one sigma of ``width_sd_share`` of the scale (the
 spread of real sock widths around the nominal one), combined with how much the two rounds
@@ -33,6 +34,9 @@ START_PX_PER_MM = (3.0, 1.0, 9.0)
 SCALE_RANGE_PX_PER_MM = (0.5, 20.0)
 #: the scale is measured on a copy at most this long (px): widths of 20 px or more suffice
 SCALE_WORK_MAX_PX = 640
+#: a start whose two rounds agree within this log ratio (5%, well inside the prior's 18%)
+#: settles the estimate
+SETTLED_LOG_RATIO = 0.05
 
 
 def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) -> float | None:
@@ -92,6 +96,8 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
         disagreement = abs(math.log(scale / first))
         if best is None or disagreement < best[0]:
             best = (disagreement, scale)
+        if disagreement <= SETTLED_LOG_RATIO:
+            break  # settled: the later starts would only cost time
     if best is None:
         return ScaleEstimate(px_per_mm=fallback_px_per_mm, sd_px_per_mm=0.0, calibrated=False,
                              source="fallback")
