@@ -22,7 +22,7 @@ FALLBACK_PX_PER_MM = 2.0
 
 #: not yet right on the default path (see bench/out/segmentation.json, real_daemon_path)
 KNOWN_WRONG = {
-    "dev/piles-straight_line-20260101_091152.jpg": "white socks on the light sheet: found in part, scale 0.55",
+    "dev/piles-straight_line-20260101_091152.jpg": "white socks on the light sheet: found in part, scale 1.9 (about 3.5)",
     "dev/piles-straight_line-20260101_091201.jpg": "white socks on the light sheet: found in part",
     "dev/piles-straight_line-20260101_090737.jpg": "mates lying close are merged, others cut",
     "dev/piles-straight_line-20260101_090807.jpg": "mates lying close are merged, others cut",

@@ -104,3 +104,15 @@ def test_a_sock_filling_the_frame_is_kept_a_strip_along_the_border_is_not():
     from daemon.perception.segment.options import SegmentOptions
 
     assert segment_socks(rgb, px_per_mm=1.0, options=SegmentOptions(keep_sock_sized_at_border=False)) == []
+
+
+def test_estimate_scale_keeps_to_what_a_camera_over_socks_sees():
+    # socks 90 px wide in a frame 6000 px long would make it 6 m long at 1 px/mm: no camera
+    # over a table sees that, so the widths are not taken (the fallback is)
+    shape = (300, 6000)
+    items = [(_sock_mask(shape, (1500 + 2500 * i, 150), length_px=240, width_px=90), (40, 40, 45))
+             for i in range(2)]
+    est = estimate_scale(_scene(items, shape=shape), fallback_px_per_mm=2.5)
+    assert est.source == "fallback" and est.px_per_mm == 2.5
+    # socks of that width in a frame 560 mm long at 1 px/mm are measured
+    assert estimate_scale(_flat_socks(1.0), fallback_px_per_mm=2.5).px_per_mm == pytest.approx(1.0, rel=0.1)

@@ -32,6 +32,8 @@ WIDTH_SD_SHARE = 0.18
 START_PX_PER_MM = (3.0, 1.0, 9.0)
 #: widths implying a scale outside this range (px/mm) are not taken for socks
 SCALE_RANGE_PX_PER_MM = (0.5, 20.0)
+#: the long side of a frame spans this much of the table at least and at most (mm)
+VIEW_SPAN_MM = (100.0, 3000.0)
 #: the scale is measured on a copy at most this long (px): widths of 20 px or more suffice
 SCALE_WORK_MAX_PX = 640
 #: a start whose two rounds agree within this log ratio (5%, well inside the prior's 18%)
@@ -79,7 +81,11 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
     small = (cv2.resize(rgb, (max(1, round(rgb.shape[1] * k)), max(1, round(rgb.shape[0] * k))),
                         interpolation=cv2.INTER_AREA) if k < 1.0 else rgb)
     k = small.shape[1] / rgb.shape[1]
-    lo, hi = SCALE_RANGE_PX_PER_MM
+    # and the frame must span what a camera over socks sees: from a close-up of part of one
+    # sock to a bed or a table
+    long_px = max(rgb.shape[:2])
+    lo = max(SCALE_RANGE_PX_PER_MM[0], long_px / VIEW_SPAN_MM[1])
+    hi = min(SCALE_RANGE_PX_PER_MM[1], long_px / VIEW_SPAN_MM[0])
     # every start, then a second round from what it gave: the scale that reproduces itself
     # (the segmentation at a wrong scale smooths away or keeps the wrong things)
     best = None
