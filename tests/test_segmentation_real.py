@@ -26,8 +26,6 @@ KNOWN_WRONG = {
     "dev/piles-straight_line-20260101_091201.jpg": "white socks on the light sheet: found in part",
     "dev/piles-straight_line-20260101_090737.jpg": "mates lying close are merged, others cut",
     "dev/piles-straight_line-20260101_090807.jpg": "mates lying close are merged, others cut",
-    "extra/socksort/class-github-file_103.jpg": "the sock fills most of the border",
-    "extra/socksort/class-github-file_90.jpg": "the sock fills most of the border",
 }
 
 

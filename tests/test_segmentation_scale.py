@@ -116,3 +116,17 @@ def test_estimate_scale_keeps_to_what_a_camera_over_socks_sees():
     assert est.source == "fallback" and est.px_per_mm == 2.5
     # socks of that width in a frame 560 mm long at 1 px/mm are measured
     assert estimate_scale(_flat_socks(1.0), fallback_px_per_mm=2.5).px_per_mm == pytest.approx(1.0, rel=0.1)
+
+
+def test_a_sock_covering_much_of_a_close_up_is_not_taken_for_the_floor():
+    # a dark sock across a 200 mm frame, corner to corner: two thirds of the frame and nearly
+    # half its border are sock, the floor is the border's larger group of colours, and the sock
+    # runs off the frame on both sides (its box fills the frame)
+    shape = (200, 200)
+    sock = _sock_mask(shape, (100, 100), length_px=400, width_px=120, angle_deg=45)
+    rgb = _scene([(sock, (30, 30, 35))], shape=shape, sheet=(200, 180, 150))
+    border = np.concatenate([sock[0], sock[-1], sock[:, 0], sock[:, -1]])
+    assert 0.4 < border.mean() < 0.5 and 0.6 < sock.mean() < 0.7
+    regions = segment_socks(rgb, px_per_mm=1.0)
+    assert len(regions) == 1 and regions[0].at_image_border
+    assert (regions[0].mask & sock).sum() > 0.9 * sock.sum()

@@ -139,6 +139,15 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
     # the sheet
     border = samples[weights > 0.5]
     if border.shape[0] >= 12:
+        # a sock filling much of a close-up's frame covers a good share of the border too: the
+        # border's colours are then two groups, and the larger is the floor's
+        _, groups, _ = cv2.kmeans(border.astype(np.float32), 2, None,
+                                  (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1.0), 1,
+                                  cv2.KMEANS_PP_CENTERS)
+        groups = groups.ravel()
+        larger = border[groups == np.argmax(np.bincount(groups, minlength=2))]
+        if larger.shape[0] >= 12:
+            border = larger
         centre = np.median(border, axis=0)
         mad = 1.4826 * np.median(np.abs(border - centre), axis=0) + 0.5
         weights *= np.sqrt(np.sum(((samples - centre) / mad) ** 2, axis=1)) < 6.0
@@ -350,8 +359,19 @@ def _sock_sized(comp: np.ndarray, stats: np.ndarray, candidates: np.ndarray, *, 
     for c in np.nonzero(candidates & (stats[:, cv2.CC_STAT_AREA] <= max_area_px))[0]:
         x, y, w, h = stats[c, :4]
         piece = comp[y:y + h, x:x + w] == c
-        # the ridge of the piece as it lies in the frame: the border cuts the sock, it is no edge
-        dist = cv2.distanceTransform(np.pad(piece, 1, mode="edge").view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+        # the ridge of the piece as it lies in the frame: the image border cuts the sock, it is
+        # no edge of it (the piece runs on there), the other sides of its box are background
+        padded = np.pad(piece, 1, mode="edge")
+        rows, cols = comp.shape
+        if y > 0:
+            padded[0] = False
+        if y + h < rows:
+            padded[-1] = False
+        if x > 0:
+            padded[:, 0] = False
+        if x + w < cols:
+            padded[:, -1] = False
+        dist = cv2.distanceTransform(padded.view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
         ridge = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & piece
         out[c] = ridge.any() and min_width_px <= 2.0 * float(np.median(dist[ridge])) <= max_width_px
     return out
