@@ -215,42 +215,6 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
     return result
 
 
-def real_socks_dir() -> Path | None:
-    """The real photographs' folder: ``SOCKD_REAL_SOCKS``, else ``<repo>/../shared/real-socks``,
-    else ``/work/shared/real-socks``; None when none has ``dev/`` (bench/real_data.py is to be
-    this lookup's one home)."""
-    candidates = [os.environ.get("SOCKD_REAL_SOCKS"), Path(__file__).resolve().parents[1].parent / "shared" / "real-socks",
-                  "/work/shared/real-socks"]
-    for c in candidates:
-        if c and Path(c, "dev").is_dir():
-            return Path(c)
-    return None
-
-
-#: the lead's split of the real photographs by scene: (photo, split, socks in it)
-REAL_PHOTOS = [
-    ("dev/piles-straight_line-20260101_091152.jpg", "tune", 10),
-    ("dev/piles-straight_line-20260101_091201.jpg", "tune", 10),
-    ("dev/socks-colorful-sock12-20260102_201237.jpg", "tune", 1),
-    ("dev/socks-colorful-sock12-20260102_201242.jpg", "tune", 1),
-    ("dev/socks-colorful-sock14-20260102_201351.jpg", "tune", 1),
-    ("dev/socks-colorful-sock14-20260102_201355.jpg", "tune", 1),
-    ("extra/sock-graveyard/e249e133-d099-4567-b5c0-9aaa00f61f3f_original.jpg", "tune", 1),
-    *[(f"extra/socksort/class-{d}-file_{k}.jpg", "tune", 1)
-      for d, ks in (("confluent", (5, 12, 16)), ("databricks", (86, 87, 99)), ("github", (90, 96, 103)))
-      for k in ks],
-    ("dev/piles-straight_line-20260101_090737.jpg", "check", 10),
-    ("dev/piles-straight_line-20260101_090807.jpg", "check", 10),
-    ("dev/socks-colorful-sock15-20260102_201335.jpg", "check", 1),
-    ("dev/socks-colorful-sock15-20260102_201342.jpg", "check", 1),
-    ("extra/sock-graveyard/test_proc_1.jpg", "check", 1),
-    ("extra/sock-graveyard/test_proc_2.jpg", "check", 1),
-    *[(f"extra/socksort/class-{d}-file_{k}.jpg", "check", 1)
-      for d, ks in (("google", (118, 127, 128)), ("mongo", (95, 107, 108)), ("streamset", (92, 98, 109)))
-      for k in ks],
-]
-
-
 def daemon_path_regions(rgb: np.ndarray, *, fallback_px_per_mm: float = 2.0):
     """The daemon's segmentation of an uncalibrated frame: the scale from the frame
     (:func:`~daemon.perception.segment.scale.estimate_scale`), then ``segment_socks`` with the
@@ -268,40 +232,62 @@ def daemon_path_regions(rgb: np.ndarray, *, fallback_px_per_mm: float = 2.0):
     return regions, scale, {"scale": round((c1 - c0) * 1e3, 1), "segment": round((c2 - c1) * 1e3, 1)}
 
 
+def sock_owners(regions, points_px) -> list[int]:
+    """For each labelled point (x, y), the index of the region holding it, or -1."""
+    return [next((i for i, r in enumerate(regions) if r.mask[int(y), int(x)]), -1) for x, y in points_px]
+
+
 def real_daemon_path(out_dir: Path, *, write_png: bool = True) -> dict:
-    """Every photograph of :data:`REAL_PHOTOS`, full frame, through :func:`daemon_path_regions`:
-    region count against the socks in it, the scale with its uncertainty, CPU times."""
+    """Every labelled photograph (``bench/real_labels.json``), full frame, through
+    :func:`daemon_path_regions`: regions against socks, each labelled sock's point alone in
+    its own region, the border flag against ``truncated``, the scale with its uncertainty."""
+    from bench.real_data import SPLIT_NAME, load_labels, real_socks_dir, where_looked
+
     root = real_socks_dir()
     if root is None:
-        return {"skipped": "real photographs not found (SOCKD_REAL_SOCKS, ../shared/real-socks)"}
-    result = {"data": "real photographs, full frames as a phone sends them (no CameraInfo); "
-                      "tune/check: the lead's split by scene; counts only (one sock per region "
-                      "is judged on the overlays and by sockd bench --only real)",
+        return {"skipped": f"real photographs not found ({where_looked()})"}
+    labels = load_labels()
+    result = {"data": "real photographs, full frames as a phone sends them (no CameraInfo), "
+                      "labels bench/real_labels.json (points inside each sock, by eye)",
+              "split": SPLIT_NAME,
               "path": "estimate_scale (sock widths, nominal 90 mm) + segment_socks(SegmentOptions.preset('auto'))",
+              "one_per_sock": "as many regions as socks and each sock's labelled point in a region of its own",
               "photos": {}}
     for split in ("tune", "check"):
-        result[split] = {"photos": 0, "right_count": 0}
-    for name, split, n_socks in REAL_PHOTOS:
+        result[split] = {"photos": 0, "right_count": 0, "one_per_sock": 0, "socks": 0, "socks_alone": 0}
+    for name, label in sorted(labels.items()):
+        if label.get("same_image_as") or label["background"] == "white_cutout" and "processed" in name:
+            continue  # a copy of another photo, or the graveyard's mask
         bgr = cv2.imread(str(root / name), cv2.IMREAD_COLOR)
         if bgr is None:
             result["photos"][name] = {"skipped": "cannot read"}
             continue
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         regions, scale, cpu_ms = daemon_path_regions(rgb)
-        entry = {"split": split, "socks": n_socks, "regions": len(regions),
+        owners = sock_owners(regions, [s["point_px"] for s in label["socks"]])
+        alone = sum(1 for o in owners if o >= 0 and owners.count(o) == 1)
+        n_socks = label["n_socks"]
+        border_right = sum(1 for o, sock in zip(owners, label["socks"])
+                           if o >= 0 and sock["truncated"] <= regions[o].at_image_border)
+        entry = {"split": label["split"], "background": label["background"], "socks": n_socks,
+                 "regions": len(regions), "socks_alone": alone,
+                 "one_per_sock": len(regions) == n_socks and alone == n_socks,
                  "touching_flagged": int(sum(r.touching_others for r in regions)),
-                 "at_image_border": int(sum(r.at_image_border for r in regions)),
+                 "truncated_socks_flagged_at_border": border_right,
                  "px_per_mm": round(scale.px_per_mm, 3), "px_per_mm_sd": round(scale.sd_px_per_mm, 3),
-                 "scale_source": scale.source, "image_wh": [rgb.shape[1], rgb.shape[0]],
-                 "cpu_ms": cpu_ms}
+                 "scale_source": scale.source, "image_wh": [rgb.shape[1], rgb.shape[0]], "cpu_ms": cpu_ms}
         if write_png and name.startswith("dev/piles"):
             png = out_dir / f"segmentation_daemon_{Path(name).stem.replace('piles-straight_line-', 'pile_')}.png"
             picture = overlay(rgb, regions, long_side_px=800) & np.uint8(0xF8)
             cv2.imwrite(str(png), picture, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             entry["overlay"] = png.name
         result["photos"][name] = entry
-        result[split]["photos"] += 1
-        result[split]["right_count"] += int(len(regions) == n_socks)
+        agg = result[label["split"]]
+        agg["photos"] += 1
+        agg["right_count"] += int(len(regions) == n_socks)
+        agg["one_per_sock"] += int(entry["one_per_sock"])
+        agg["socks"] += n_socks
+        agg["socks_alone"] += alone
     return result
 
 
