@@ -121,11 +121,14 @@ class SegmentOptions:
 #: background model; ``photo`` is the older photo path (a phone photograph of a pile worked at
 #: its own resolution, up to 1600 px: the gaps between socks lying close are a few mm; the
 #: sheet modelled locally; a region cut side by side only when its medial ridge is wider than
-#: one sock); ``foreground`` returns the foreground's components unsplit (the scale estimate)
+#: one sock; kept as it was measured, without the later glare and frame-filling-sock rules, for
+#: the benches that compare with it); ``foreground`` returns the foreground's components
+#: unsplit (the scale estimate)
 PRESETS: dict[str, SegmentOptions] = {
     "auto": SegmentOptions(),
     "green_cloth": SegmentOptions(background="green"),
     "uniform": SegmentOptions(background="uniform"),
-    "photo": SegmentOptions(work_max_px=1600, local_sheet=True, ridge_width_share=1.0, bright_socks=False),
+    "photo": SegmentOptions(work_max_px=1600, local_sheet=True, ridge_width_share=1.0, bright_socks=False,
+                            glare_sharpness=None, keep_sock_sized_at_border=False),
     "foreground": SegmentOptions(split_socks=False),
 }
