@@ -5,7 +5,7 @@ away and the next one comes. The single-sock photographs (``dev/socks-colorful-s
 NN = one pair) play those frames, a minute apart, through ``Daemon.feed`` (no Zenoh): the
 inventory must keep six socks (never merge a sock with the one before it at the same spot), know
 an unmoved sock in the next frame as itself, and a pair request must pair the mates seen minutes
-apart. The segmentation is the library's photo path (``PHOTO_OPTIONS`` at the scale
+apart. The segmentation is the library's photo path (the ``photo`` preset at the scale
 ``estimate_px_per_mm`` reads); the classifiers are left out (unknown state: pairable), so what
 is tested is the inventory, the handler and the signatures on real photographs.
 """
@@ -24,7 +24,8 @@ from daemon.node.inventory import Inventory
 from daemon.node.pipeline import Perceiver, Stages
 from daemon.node.service import Daemon
 from daemon.perception.pairing.signature import sock_signature
-from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+from daemon.perception.segment.core import estimate_px_per_mm, segment_socks
+from daemon.perception.segment.options import SegmentOptions
 from daemon.training.real_data import real_socks_dir, where_looked
 from schemas import net, rosmsg
 from tests.daemon_fakes import FakeTransport
@@ -55,8 +56,9 @@ def _photo(folder: Path, name: str) -> np.ndarray:
 
 def _segment(rgb, *, px_per_mm):
     # no CameraInfo: the photo path reads the scale from the socks themselves
-    ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
-    return segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)
+    photo = SegmentOptions.preset("photo")
+    ppm = estimate_px_per_mm(rgb, segment_options=photo)
+    return segment_socks(rgb, px_per_mm=ppm, options=photo)
 
 
 def _frame(rgb, t_s):
