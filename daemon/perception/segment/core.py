@@ -93,6 +93,8 @@ from daemon.perception.types import SockRegion
 
 #: nominal length of a sock lying flat (opening to toe), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_LENGTH_MM = 240.0
+#: a border whose larger colour group is under this share is mixed (a sock across a close-up)
+MIXED_BORDER_SHARE = 0.7
 #: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_WIDTH_MM = 90.0
 
@@ -113,6 +115,22 @@ def _border_values(image: np.ndarray, frac: float = 0.04) -> np.ndarray:
     rest = image.shape[2:]
     return np.concatenate([image[:b].reshape(-1, *rest), image[-b:].reshape(-1, *rest),
                            image[:, :b].reshape(-1, *rest), image[:, -b:].reshape(-1, *rest)])
+
+
+def _two_groups(samples: np.ndarray, *, iterations: int = 10) -> np.ndarray:
+    """Two-means of (N, 3) colours, started from the darkest and lightest tenth (deterministic:
+    the same frame gives the same groups): (N,) int labels 0/1."""
+    light = samples[:, 0]
+    lo, hi = np.percentile(light, (10, 90))
+    centres = np.stack([samples[light <= lo].mean(axis=0), samples[light >= hi].mean(axis=0)])
+    groups = np.zeros(samples.shape[0], np.int64)
+    for _ in range(iterations):
+        d = ((samples[:, None, :] - centres[None]) ** 2).sum(axis=2)
+        groups = np.argmin(d, axis=1)
+        for g in (0, 1):
+            if np.any(groups == g):
+                centres[g] = samples[groups == g].mean(axis=0)
+    return groups
 
 
 def _quadratic_design(h: int, w: int, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -141,12 +159,10 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
     if border.shape[0] >= 12:
         # a sock filling much of a close-up's frame covers a good share of the border too: the
         # border's colours are then two groups, and the larger is the floor's
-        _, groups, _ = cv2.kmeans(border.astype(np.float32), 2, None,
-                                  (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 10, 1.0), 1,
-                                  cv2.KMEANS_PP_CENTERS)
-        groups = groups.ravel()
+        groups = _two_groups(border)
         larger = border[groups == np.argmax(np.bincount(groups, minlength=2))]
-        if larger.shape[0] >= 12:
+        # only where the border is that mixed: a border mostly of one colour keeps its median
+        if 12 <= larger.shape[0] < MIXED_BORDER_SHARE * border.shape[0]:
             border = larger
         centre = np.median(border, axis=0)
         mad = 1.4826 * np.median(np.abs(border - centre), axis=0) + 0.5
@@ -1004,7 +1020,9 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
                                      max_area_px=o.max_sock_area_mm2 * ppm ** 2)
     keep = (stats[:, cv2.CC_STAT_AREA] >= o.min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
-    if o.glare_sharpness is not None and keep.any():
+    # glare is a polished floor's: on the green cloth a white sock is as colourless as glare and,
+    # rendered, about as soft-edged (0.45-0.55 where the floor's glare measured 0.25-0.3)
+    if kind == "uniform" and o.glare_sharpness is not None and keep.any():
         keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=o.glare_sharpness)
     fg = keep[comp]
     if o.split_socks:

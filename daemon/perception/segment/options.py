@@ -54,8 +54,8 @@ class SegmentOptions:
         wider than this (at coarse scales, wider than the gaps between socks lying close)
     ridge_width_share : float or None, a region is cut side by side only when its medial ridge
         is wider than this share of ``max_sock_width_mm`` (None: whenever it is too big)
-    glare_sharpness : float or None, components that are bright, colourless and whose outline
-        is softer than this are glare and dropped
+    glare_sharpness : float or None, on a uniform background, components that are bright,
+        colourless and whose outline is softer than this are glare and dropped
         (:func:`~daemon.perception.segment.core.glare_components`; None: kept)
     keep_sock_sized_at_border : bool, an object along the image border is kept when it is no
         bigger and no wider than one sock (a sock filling a close-up's frame); False: dropped
@@ -83,7 +83,7 @@ class SegmentOptions:
     split_socks: bool = True
     max_cleanup_mm: float = 1e9
     ridge_width_share: float | None = None
-    glare_sharpness: float | None = 0.5
+    glare_sharpness: float | None = 0.4
     keep_sock_sized_at_border: bool = True
 
     def __post_init__(self):
