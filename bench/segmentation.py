@@ -238,17 +238,17 @@ def sock_owners(regions, points_px) -> list[int]:
 
 
 def real_daemon_path(out_dir: Path, *, write_png: bool = True) -> dict:
-    """Every labelled photograph (``bench/real_labels.json``), full frame, through
+    """Every labelled photograph (``daemon/training/real_labels.json``), full frame, through
     :func:`daemon_path_regions`: regions against socks, each labelled sock's point alone in
     its own region, the border flag against ``truncated``, the scale with its uncertainty."""
-    from bench.real_data import SPLIT_NAME, load_labels, real_socks_dir, where_looked
+    from daemon.training.real_data import SPLIT_NAME, load_labels, real_socks_dir, where_looked
 
     root = real_socks_dir()
     if root is None:
         return {"skipped": f"real photographs not found ({where_looked()})"}
     labels = load_labels()
     result = {"data": "real photographs, full frames as a phone sends them (no CameraInfo), "
-                      "labels bench/real_labels.json (points inside each sock, by eye)",
+                      "labels daemon/training/real_labels.json (points inside each sock, by eye)",
               "split": SPLIT_NAME,
               "path": "estimate_scale (sock widths, nominal 90 mm) + segment_socks(SegmentOptions.preset('auto'))",
               "one_per_sock": "as many regions as socks and each sock's labelled point in a region of its own",

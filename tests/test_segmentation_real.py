@@ -1,6 +1,6 @@
 """Real photographs through the daemon's own segmentation path: the scale estimated from the
 frame (no CameraInfo), then ``segment_socks`` with the daemon's preset, on the full frame as a
-robot would send it. Every labelled photograph (``bench/real_labels.json``), tuning and check
+robot would send it. Every labelled photograph (``daemon/training/real_labels.json``), tuning and check
 halves alike: as many regions as socks, each labelled sock's point in a region of its own.
 
 Skipped, with a message, only where the photographs' folder is absent. The photos the path does
@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from bench.real_data import load_labels, real_socks_dir, where_looked
+from daemon.training.real_data import load_labels, real_socks_dir, where_looked
 from bench.segmentation import daemon_path_regions, sock_owners
 
 pytestmark = pytest.mark.slow
