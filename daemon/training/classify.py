@@ -351,15 +351,17 @@ def real_outside_samples(root: Path, *, params: FeatureParams, min_px_per_mm: fl
     """Outside-face examples from real photographs: the labelled socks of the photographs in the
     tuning half of the real split (:mod:`daemon.training.real_data`; the check half is never read
     here; a region counts when a labelled sock's point lies in it), segmented by the daemon with
-    ``PHOTO_OPTIONS`` at the scale it estimates, at full
+    ``SegmentOptions.preset("photo")`` at the scale it estimates, at full
     resolution; socks seen coarser than ``min_px_per_mm`` or with fewer
     than ``min_patches`` patches are left out, as the gate would leave them) and the knit
     close-ups (``knit/``, whole image, at :data:`KNIT_PX_PER_MM`; no ``bunched_x``), each photo
     sock read at its estimate times each of ``scale_errors``. Each sock or close-up is its own
     group."""
-    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+    from daemon.perception.segment.core import estimate_px_per_mm, segment_socks
+    from daemon.perception.segment.options import SegmentOptions
     from daemon.training.real_data import load_labels, photos_of
 
+    photo = SegmentOptions.preset("photo")
     labels = load_labels()
     root = Path(root)
     out: list[SockSample] = []
@@ -382,10 +384,10 @@ def real_outside_samples(root: Path, *, params: FeatureParams, min_px_per_mm: fl
         if bgr is None:
             raise ValueError(f"cannot read {path}")
         rgb = np.ascontiguousarray(bgr[:, :, ::-1])
-        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        ppm = estimate_px_per_mm(rgb, segment_options=photo)
         if ppm < min_px_per_mm:
             continue
-        for region in segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS):
+        for region in segment_socks(rgb, px_per_mm=ppm, options=photo):
             if not any(region.mask[int(y), int(x)] for x, y in points):
                 continue  # glare, a fold of the sheet: no labelled sock
             group = len(out)
