@@ -7,7 +7,7 @@ only) into train / tune / test (``SPLIT_SHARES``); C and gamma by 3-fold cross-v
 by pair inside the training part; the evidence gate's distance and the sock calibration on the
 tuning part; every figure on the test part. Textons (MR8) are learned without labels from a
 sample of the images. The real photographs (``real_photos``) go through the shipped models on
-the daemon's photo path (its segmentation with ``PHOTO_OPTIONS``, its scale estimate), tuning and
+the daemon's photo path (its segmentation with the ``photo`` preset, its scale estimate), tuning and
 check halves apart.
 
 Writes ``bench/out/classify.json`` and ``classify_resolution.png``.
@@ -188,7 +188,7 @@ DAEMON_FALLBACK_PX_PER_MM = 2.0
 
 def real_photos(clf, *, out_image: Path | None = None) -> dict:
     """The classifiers on every real photograph (``dev/``, ``extra/``): every sock region the
-    daemon's photo segmentation finds (``PHOTO_OPTIONS``, at the scale it estimates, on the full
+    daemon's photo segmentation finds (``SegmentOptions.preset("photo")``, at the scale it estimates, on the full
     photograph) classified at that scale and at :data:`DAEMON_FALLBACK_PX_PER_MM`. All real
     socks are right side out and (by eye) flat. Tuning and check halves (by scene) apart; the
     shipped models saw the tuning half's socks as outside-face examples, so only the check half
@@ -197,7 +197,8 @@ def real_photos(clf, *, out_image: Path | None = None) -> dict:
     out, yellow unsure) with its probability."""
     import cv2
 
-    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm, segment_socks
+    from daemon.perception.segment.core import estimate_px_per_mm, segment_socks
+    from daemon.perception.segment.options import SegmentOptions
     from daemon.training.real_data import SPLIT_NAME, load_labels, photos_of, real_socks_dir
 
     root = real_socks_dir()
@@ -209,9 +210,9 @@ def real_photos(clf, *, out_image: Path | None = None) -> dict:
         if path.name.endswith("_processed.jpg"):   # the graveyard's own cut-out of *_original
             continue
         rgb = np.ascontiguousarray(cv2.imread(str(path), cv2.IMREAD_COLOR)[:, :, ::-1])
-        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        ppm = estimate_px_per_mm(rgb, segment_options=SegmentOptions.preset("photo"))
         shown = rgb.copy() if path.parent.name == "dev" else None
-        for k, region in enumerate(segment_socks(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)):
+        for k, region in enumerate(segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions.preset("photo"))):
             row = {"photo": str(path.relative_to(root)), "half": "tune" if path in tune else "check",
                    "region": k, "area_px": int(region.area_px), "px_per_mm": round(float(ppm), 3)}
             for name, scale in (("estimated", ppm), ("fallback", DAEMON_FALLBACK_PX_PER_MM)):
@@ -249,7 +250,7 @@ def real_photos(clf, *, out_image: Path | None = None) -> dict:
 
     return {"data": {"kind": "real photographs", "root": str(root),
                      "truth": "every sock right side out; flat (by eye)",
-                     "masks": "the daemon's segmentation (PHOTO_OPTIONS, estimated scale): "
+                     "masks": "the daemon's segmentation (photo preset, estimated scale): "
                               "regions may be part of a sock or several socks",
                      "split": SPLIT_NAME, "tune_half": sorted(str(p.relative_to(root)) for p in tune)},
             "summary": {f"{half}_{scale}": summary(half, scale) for half in ("tune", "check")
