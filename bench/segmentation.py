@@ -10,7 +10,7 @@ Data
   sheet and a light floor, socks placed without overlap. Regions are matched to true socks one
   to one (Hungarian on IoU); count, mean matched IoU, socks found (IoU > 0.5).
 - real piles: ``../shared/real-socks/dev/piles-*.jpg`` (10 socks each, a grey bed sheet), scaled
-  to 1600 px on the long side, segmented with ``PHOTO_OPTIONS``; the scale is estimated from the
+  to 1600 px on the long side, segmented with ``SegmentOptions.preset("photo")``; the scale is estimated from the
   socks' own widths (:func:`daemon.perception.segment.core.estimate_px_per_mm`, also from other
   rough guesses). Count of regions, a one-region-per-sock check (for scoring only: the socks lie
   in one column), the count across scales and with the daemon's default options, and an overlay
@@ -22,6 +22,7 @@ Data
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -162,22 +163,25 @@ def one_per_band(regions, px_per_mm: float) -> bool:
 
 
 def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
-    from daemon.perception.segment.core import PHOTO_OPTIONS, estimate_px_per_mm
+    from daemon.perception.segment.core import estimate_px_per_mm
+    from daemon.perception.segment.options import SegmentOptions
+
+    photo = SegmentOptions.preset("photo")
 
     files = sorted(REAL_PHOTOS_DIR.glob("piles-*.jpg"))
     if not files:
         return {"skipped": f"real photographs not found at {REAL_PHOTOS_DIR}"}
-    result = {"options": dict(PHOTO_OPTIONS),
-              "note": "segment_socks(rgb, px_per_mm=estimate, **PHOTO_OPTIONS) with the scale from "
+    result = {"options": dataclasses.asdict(photo),
+              "note": "segment_socks(rgb, px_per_mm=estimate, options=SegmentOptions.preset('photo')) with the scale from "
                       "estimate_px_per_mm (socks' medial width = 90 mm); 'ten_one_per_band': 10 regions "
                       "and, for scoring only (the socks lie in one column), no two region centroids "
                       "closer than 45 mm in rows"}
     for path in files:
         rgb, _ = load_real_photo(path)
         t0, c0 = time.perf_counter(), time.process_time()
-        ppm = estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS)
+        ppm = estimate_px_per_mm(rgb, segment_options=photo)
         t1, c1 = time.perf_counter(), time.process_time()
-        regions = segment(rgb, px_per_mm=ppm, **PHOTO_OPTIONS)
+        regions = segment(rgb, px_per_mm=ppm, options=photo)
         t2, c2 = time.perf_counter(), time.process_time()
         stem = path.stem.replace("piles-straight_line-", "pile_")
         png = out_dir / f"segmentation_{stem}.png"
@@ -190,7 +194,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             "ten_one_per_band": len(regions) == REAL_PILE_SOCKS and one_per_band(regions, ppm),
             "px_per_mm_estimated": round(ppm, 3),
             # the estimate from other rough guesses of the scale (no ruler in the photos)
-            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_px_per_mm(rgb, segment_options=PHOTO_OPTIONS,
+            "px_per_mm_from_rough": {f"{r:.1f}": round(estimate_px_per_mm(rgb, segment_options=photo,
                                                                          rough_px_per_mm=r), 3)
                                      for r in (0.8, 1.3)},
             "image_wh": [rgb.shape[1], rgb.shape[0]],
@@ -200,7 +204,7 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
             "segment_wall_s": round(t2 - t1, 3), "segment_cpu_s": round(c2 - c1, 3),
             "overlay": png.name,
             # how much the count depends on the scale given
-            "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s, **PHOTO_OPTIONS))
+            "regions_at_scale": {f"{s:.1f}": len(segment(rgb, px_per_mm=s, options=photo))
                                  for s in SCALE_SWEEP_PX_PER_MM},
         }
         # the daemon's defaults (640 px working copy, global sheet model) at the same scale
@@ -208,6 +212,82 @@ def real_piles(segment, out_dir: Path, *, write_png: bool = True) -> dict:
         result[path.name]["default_options"] = {
             "regions": len(default),
             "ten_one_per_band": len(default) == REAL_PILE_SOCKS and one_per_band(default, ppm)}
+    return result
+
+
+def daemon_path_regions(rgb: np.ndarray, *, fallback_px_per_mm: float = 2.0):
+    """The daemon's segmentation of an uncalibrated frame: the scale from the frame
+    (:func:`~daemon.perception.segment.scale.estimate_scale`), then ``segment_socks`` with the
+    daemon's preset (what its pipeline's scale and segment stages run). Returns (regions,
+    ScaleEstimate, {"scale": CPU ms, "segment": CPU ms})."""
+    from daemon.perception.segment.core import segment_socks
+    from daemon.perception.segment.options import SegmentOptions
+    from daemon.perception.segment.scale import estimate_scale
+
+    c0 = time.process_time()
+    scale = estimate_scale(rgb, fallback_px_per_mm=fallback_px_per_mm)
+    c1 = time.process_time()
+    regions = segment_socks(rgb, px_per_mm=scale.px_per_mm, options=SegmentOptions.preset("auto"))
+    c2 = time.process_time()
+    return regions, scale, {"scale": round((c1 - c0) * 1e3, 1), "segment": round((c2 - c1) * 1e3, 1)}
+
+
+def sock_owners(regions, points_px) -> list[int]:
+    """For each labelled point (x, y), the index of the region holding it, or -1."""
+    return [next((i for i, r in enumerate(regions) if r.mask[int(y), int(x)]), -1) for x, y in points_px]
+
+
+def real_daemon_path(out_dir: Path, *, write_png: bool = True) -> dict:
+    """Every labelled photograph (``daemon/training/real_labels.json``), full frame, through
+    :func:`daemon_path_regions`: regions against socks, each labelled sock's point alone in
+    its own region, the border flag against ``truncated``, the scale with its uncertainty."""
+    from daemon.training.real_data import SPLIT_NAME, load_labels, real_socks_dir, where_looked
+
+    root = real_socks_dir()
+    if root is None:
+        return {"skipped": f"real photographs not found ({where_looked()})"}
+    labels = load_labels()
+    result = {"data": "real photographs, full frames as a phone sends them (no CameraInfo), "
+                      "labels daemon/training/real_labels.json (points inside each sock, by eye)",
+              "split": SPLIT_NAME,
+              "path": "estimate_scale (sock widths, nominal 90 mm) + segment_socks(SegmentOptions.preset('auto'))",
+              "one_per_sock": "as many regions as socks and each sock's labelled point in a region of its own",
+              "photos": {}}
+    for split in ("tune", "check"):
+        result[split] = {"photos": 0, "right_count": 0, "one_per_sock": 0, "socks": 0, "socks_alone": 0}
+    for name, label in sorted(labels.items()):
+        if label.get("same_image_as") or label["background"] == "white_cutout" and "processed" in name:
+            continue  # a copy of another photo, or the graveyard's mask
+        bgr = cv2.imread(str(root / name), cv2.IMREAD_COLOR)
+        if bgr is None:
+            result["photos"][name] = {"skipped": "cannot read"}
+            continue
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        regions, scale, cpu_ms = daemon_path_regions(rgb)
+        owners = sock_owners(regions, [s["point_px"] for s in label["socks"]])
+        alone = sum(1 for o in owners if o >= 0 and owners.count(o) == 1)
+        n_socks = label["n_socks"]
+        border_right = sum(1 for o, sock in zip(owners, label["socks"])
+                           if o >= 0 and sock["truncated"] <= regions[o].at_image_border)
+        entry = {"split": label["split"], "background": label["background"], "socks": n_socks,
+                 "regions": len(regions), "socks_alone": alone,
+                 "one_per_sock": len(regions) == n_socks and alone == n_socks,
+                 "touching_flagged": int(sum(r.touching_others for r in regions)),
+                 "truncated_socks_flagged_at_border": border_right,
+                 "px_per_mm": round(scale.px_per_mm, 3), "px_per_mm_sd": round(scale.sd_px_per_mm, 3),
+                 "scale_source": scale.source, "image_wh": [rgb.shape[1], rgb.shape[0]], "cpu_ms": cpu_ms}
+        if write_png and name.startswith("dev/piles"):
+            png = out_dir / f"segmentation_daemon_{Path(name).stem.replace('piles-straight_line-', 'pile_')}.png"
+            picture = overlay(rgb, regions, long_side_px=800) & np.uint8(0xF8)
+            cv2.imwrite(str(png), picture, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            entry["overlay"] = png.name
+        result["photos"][name] = entry
+        agg = result[label["split"]]
+        agg["photos"] += 1
+        agg["right_count"] += int(len(regions) == n_socks)
+        agg["one_per_sock"] += int(entry["one_per_sock"])
+        agg["socks"] += n_socks
+        agg["socks_alone"] += alone
     return result
 
 
@@ -266,13 +346,14 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
         "data": {"synthetic": f"sock world {GENERATOR_VERSION}, data set {root.name} "
                               "(paper subset: 1 sock / image, 3 px/mm, green cloth; piles: 10 socks, "
                               "1 px/mm, green cloth / grey sheet / light floor)",
-                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side (PHOTO_OPTIONS)",
+                 "real": "../shared/real-socks/dev/piles-*.jpg at 1600 px long side (preset photo)",
                  "generator_version": GENERATOR_VERSION},
         "quick": quick,
         "timing": timing(segment, root, repeats=10 if quick else 50),
         "synthetic_paper": synthetic_paper(segment, root, limit=40 if quick else None),
         "synthetic_piles": synthetic_piles(segment, root),
         "real_piles": real_piles(segment, out_dir, write_png=write_png),
+        "real_daemon_path": real_daemon_path(out_dir, write_png=write_png),
     }
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     result["loadavg_1_5_15"] = {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}

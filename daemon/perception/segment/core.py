@@ -57,10 +57,10 @@ sheet around them (a morphological opening wider than a sock estimates the sheet
 edges into bodies that must be compact and outlined (:func:`bright_sock_cores`). This finds many
 but not all of them on the real photographs (see ``bench/out/segmentation.json``).
 
-Photographs (``PHOTO_OPTIONS``)
--------------------------------
+Photographs (preset ``photo``)
+------------------------------
 A phone photograph of a pile has no latency budget but close-lying socks: the gaps between mates
-are a few mm, lost on a 640 px working copy. With :data:`PHOTO_OPTIONS` the photo is worked at
+are a few mm, lost on a 640 px working copy. With ``SegmentOptions.preset("photo")`` the photo is worked at
 its own resolution (1600 px), the sheet is modelled locally
 (:func:`daemon.perception.segment.sheet.local_sheet_score`: its folds and light fall-off are
 followed, white socks stand out by being lighter than the sheet around them, on a copy smoothed
@@ -88,18 +88,13 @@ from daemon.perception.segment.sheet import (  # noqa: F401  (fill_holes: public
     grow_into_light,
     local_sheet_score,
 )
+from daemon.perception.segment.options import BACKGROUNDS, PRESETS, SegmentOptions  # noqa: F401
 from daemon.perception.types import SockRegion
 
-BACKGROUNDS = ("auto", "green", "uniform")
 #: nominal length of a sock lying flat (opening to toe), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_LENGTH_MM = 240.0
-#: options of :func:`segment_socks` for photographs of socks on a sheet or floor (no latency
-#: budget, ~1600 px on the long side): worked at the input's resolution (the gaps between socks
-#: lying close are a few mm), the sheet modelled locally (white socks on a light-grey sheet,
-#: :mod:`daemon.perception.segment.sheet`), and a region cut side by side only when its medial
-#: ridge is wider than one sock (the older :func:`bright_sock_cores` is not needed then)
-PHOTO_OPTIONS = {"work_max_px": 1600, "local_sheet": True, "ridge_width_share": 1.0,
-                 "bright_socks": False}
+#: a border whose larger colour group is under this share is mixed (a sock across a close-up)
+MIXED_BORDER_SHARE = 0.7
 #: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_WIDTH_MM = 90.0
 
@@ -120,6 +115,22 @@ def _border_values(image: np.ndarray, frac: float = 0.04) -> np.ndarray:
     rest = image.shape[2:]
     return np.concatenate([image[:b].reshape(-1, *rest), image[-b:].reshape(-1, *rest),
                            image[:, :b].reshape(-1, *rest), image[:, -b:].reshape(-1, *rest)])
+
+
+def _two_groups(samples: np.ndarray, *, iterations: int = 10) -> np.ndarray:
+    """Two-means of (N, 3) colours, started from the darkest and lightest tenth (deterministic:
+    the same frame gives the same groups): (N,) int labels 0/1."""
+    light = samples[:, 0]
+    lo, hi = np.percentile(light, (10, 90))
+    centres = np.stack([samples[light <= lo].mean(axis=0), samples[light >= hi].mean(axis=0)])
+    groups = np.zeros(samples.shape[0], np.int64)
+    for _ in range(iterations):
+        d = ((samples[:, None, :] - centres[None]) ** 2).sum(axis=2)
+        groups = np.argmin(d, axis=1)
+        for g in (0, 1):
+            if np.any(groups == g):
+                centres[g] = samples[groups == g].mean(axis=0)
+    return groups
 
 
 def _quadratic_design(h: int, w: int, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -146,6 +157,13 @@ def _background_score(lab: np.ndarray, *, iterations: int, texture_weight: float
     # the sheet
     border = samples[weights > 0.5]
     if border.shape[0] >= 12:
+        # a sock filling much of a close-up's frame covers a good share of the border too: the
+        # border's colours are then two groups, and the larger is the floor's
+        groups = _two_groups(border)
+        larger = border[groups == np.argmax(np.bincount(groups, minlength=2))]
+        # only where the border is that mixed: a border mostly of one colour keeps its median
+        if 12 <= larger.shape[0] < MIXED_BORDER_SHARE * border.shape[0]:
+            border = larger
         centre = np.median(border, axis=0)
         mad = 1.4826 * np.median(np.abs(border - centre), axis=0) + 0.5
         weights *= np.sqrt(np.sum(((samples - centre) / mad) ** 2, axis=1)) < 6.0
@@ -258,10 +276,18 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
     # them (a bright halo): they take the sheet's upper level, then the estimate is capped there
     free = light[~exclude] if np.count_nonzero(~exclude) > 16 else light.ravel()
     upper = float(np.percentile(free, 90))
-    sheet = cv2.morphologyEx(np.where(exclude, np.float32(upper), light).astype(np.float32),
-                             cv2.MORPH_OPEN, _disk(background_disk_mm * px_per_mm))
-    sheet = np.minimum(sheet, np.float32(upper))
-    sheet = cv2.GaussianBlur(sheet, (0, 0), background_disk_mm * px_per_mm / 4)
+    # the opening and the blur run on a copy where the disk is about 31 px wide: the sheet's
+    # estimate is smoothed over a quarter of the disk anyway, and a 120 px disk is slow
+    disk_px = background_disk_mm * px_per_mm
+    f = min(1.0, 31.0 / disk_px)
+    h, w = light.shape
+    size = (max(1, round(w * f)), max(1, round(h * f)))
+    seed = np.where(exclude, np.float32(upper), light).astype(np.float32)
+    coarse = cv2.resize(seed, size, interpolation=cv2.INTER_AREA) if f < 1.0 else seed
+    coarse = cv2.morphologyEx(coarse, cv2.MORPH_OPEN, _disk(disk_px * f))
+    coarse = np.minimum(coarse, np.float32(upper))
+    coarse = cv2.GaussianBlur(coarse, (0, 0), disk_px * f / 4)
+    sheet = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR) if f < 1.0 else coarse
     above = light - sheet
     # at least ``min_spread`` Lab units: on a very smooth sheet, a few units of light fall-off
     # are not a sock
@@ -288,6 +314,83 @@ def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
         hull_area = cv2.contourArea(cv2.convexHull(points))
         keep[c] = hull_area > 0 and area[c] / hull_area >= min_solidity
     return keep[comp], bright_sigma
+
+
+def glare_components(lab: np.ndarray, comp: np.ndarray, stats: np.ndarray, candidates: np.ndarray, *,
+                     px_per_mm: float, max_sharpness: float, max_chroma: float = 3.3,
+                     ring_mm: float = 3.0, core_mm: float = 12.0) -> np.ndarray:
+    """Which foreground components are glare: (n,) bool, for the components of ``comp``.
+
+    Glare on a polished floor is a bright, colourless blob that fades out; a sock, even a white
+    one on a white sheet, ends at an outline. A component is glare when it is lighter inside
+    (its core, ``core_mm`` in from its outline) than in a ring of ``ring_mm`` around it, its
+    chroma is under ``max_chroma`` (CIE a*, b* distance from grey) and its outline is soft: the
+    median, over its outline, of the steepest lightness gradient (per pixel) within
+    ``ring_mm``, over half the core-to-ring step, is below ``max_sharpness`` (a sharp outline
+    takes the whole step within a pixel or two: about 1).
+
+    Parameters
+    ----------
+    lab : (H, W, 3) float32 CIE Lab (OpenCV's 8-bit scaling), smoothed
+    comp : (H, W) int32 component labels 0..n-1 (0 background), ``stats`` their OpenCV stats
+    candidates : (n,) bool, the components to test
+    """
+    n = stats.shape[0]
+    out = np.zeros(n, bool)
+    h, w = comp.shape
+    m = int(np.ceil((ring_mm + 1) * px_per_mm)) + 2
+    for c in np.nonzero(candidates)[0]:
+        x, y, bw, bh = stats[c, :4]
+        sl = (slice(max(y - m, 0), min(y + bh + m, h)), slice(max(x - m, 0), min(x + bw + m, w)))
+        piece = (comp[sl] == c).view(np.uint8)
+        crop = lab[sl]
+        # a colourful object is no glare: the cheap test first
+        chroma = cv2.magnitude(crop[..., 1] - 128.0, crop[..., 2] - 128.0)
+        if np.median(chroma[piece.view(bool)]) >= max_chroma:
+            continue
+        core = cv2.erode(piece, _disk(2 * core_mm * px_per_mm)).view(bool)
+        grown = cv2.dilate(piece, _disk(2 * ring_mm * px_per_mm)).view(bool)
+        ring = grown & (comp[sl] == 0)
+        if not core.any() or not ring.any():
+            continue
+        light = np.ascontiguousarray(crop[..., 0])
+        step = float(np.median(light[core]) - np.median(light[ring]))
+        if step <= 0:
+            continue
+        grad = cv2.magnitude(cv2.Sobel(light, cv2.CV_32F, 1, 0, ksize=3, scale=0.125),
+                             cv2.Sobel(light, cv2.CV_32F, 0, 1, ksize=3, scale=0.125))
+        outline = cv2.morphologyEx(piece, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)).view(bool)
+        # the steepest gradient within ``ring_mm`` of each outline pixel: the mask's outline
+        # may lie a few mm off the object's edge
+        steepest = cv2.dilate(grad, _disk(2 * ring_mm * px_per_mm))
+        out[c] = float(np.median(steepest[outline])) < max_sharpness * step / 2.0
+    return out
+
+
+def _sock_sized(comp: np.ndarray, stats: np.ndarray, candidates: np.ndarray, *, min_width_px: float,
+                max_width_px: float, max_area_px: float) -> np.ndarray:
+    """Which candidate components are no bigger than one sock and as wide as one (medial width
+    in ``min_width_px``..``max_width_px``, the image border not counted as an edge): (n,) bool."""
+    out = np.zeros(stats.shape[0], bool)
+    for c in np.nonzero(candidates & (stats[:, cv2.CC_STAT_AREA] <= max_area_px))[0]:
+        x, y, w, h = stats[c, :4]
+        piece = comp[y:y + h, x:x + w] == c
+        # the ridge of the piece as it lies in the frame: the image border cuts the sock, it is
+        # no edge of it (the piece runs on there), the other sides of its box are background
+        padded = np.pad(piece, 1, mode="edge")
+        rows, cols = comp.shape
+        if y > 0:
+            padded[0] = False
+        if y + h < rows:
+            padded[-1] = False
+        if x > 0:
+            padded[:, 0] = False
+        if x + w < cols:
+            padded[:, -1] = False
+        dist = cv2.distanceTransform(padded.view(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+        ridge = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & piece
+        out[c] = ridge.any() and min_width_px <= 2.0 * float(np.median(dist[ridge])) <= max_width_px
+    return out
 
 
 def _auto_background(rgb: np.ndarray) -> str:
@@ -318,8 +421,10 @@ def _region_in_box(mask: np.ndarray, x: int, y: int, w: int, h: int, *,
     if np.sum(cx * np.roll(cy, -1) - np.roll(cx, -1) * cy) < 0:
         contour = contour[::-1].copy()
     bx, by, bw, bh = cv2.boundingRect(crop)
-    return SockRegion(mask=mask, contour_px=contour, bbox_px=(x + bx, y + by, x + bx + bw, y + by + bh),
-                      area_px=int(np.count_nonzero(crop)), touching_others=touching_others)
+    bbox = (x + bx, y + by, x + bx + bw, y + by + bh)
+    at_border = bbox[0] == 0 or bbox[1] == 0 or bbox[2] == mask.shape[1] or bbox[3] == mask.shape[0]
+    return SockRegion(mask=mask, contour_px=contour, bbox_px=bbox, area_px=int(np.count_nonzero(crop)),
+                      touching_others=touching_others, at_image_border=bool(at_border))
 
 
 # --------------------------------------------------------------------------------------------
@@ -820,44 +925,15 @@ def _work_scale(shape, px_per_mm: float, work_px_per_mm: float, work_max_px: int
     return scale
 
 
-def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold: float = 4.0,
-                  min_area_mm2: float = 5000.0, min_sock_width_mm: float = 40.0,
-                  max_sock_width_mm: float = 130.0, split_h: float = 0.35,
-                  max_border_contact_mm: float = 150.0, edge_level: float = 0.5,
-                  bright_socks: bool = True, max_sock_area_mm2: float = 40000.0,
-                  edge_splits: bool = False, local_sheet: bool = False,
-                  bright_sigma: float = 3.0, bright_body_mm: float = 10.0,
-                  bright_smooth_mm: float = 5.0, grow_sigma: float | None = 2.0,
-                  work_px_per_mm: float = 1.0,
-                  work_max_px: int = 640,
-                  work_max_pixels: int | None = None,
-                  split_socks: bool = True, max_cleanup_mm: float = 1e9,
-                  ridge_width_share: float | None = None) -> list[SockRegion]:
+def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = None) -> list[SockRegion]:
     """Segment the socks of an image, one :class:`SockRegion` per sock.
 
     Parameters
     ----------
     rgb : (H, W, 3) uint8
     px_per_mm : float > 0, image scale (decides the speck and width limits)
-    background : {"auto", "green", "uniform"}
-    threshold : float, background-distance score above which a pixel is sock
-    min_area_mm2 : float, drop components smaller than this (a sock in full view, even bunched,
-        covers 14,000 mm² or more in the sock world; real heels and shadows cut off are smaller)
-    min_sock_width_mm : float, a split piece must be at least this wide
-    max_sock_width_mm : float, pieces are not merged into something wider than this
-    split_h : float in (0, 1), relative depth of a distance-transform saddle that splits socks
-    max_border_contact_mm : float, drop objects lying along the image border for longer than this
-    edge_level : float in (0, 1), where between background and sock the refined outline sits
-    max_sock_area_mm2 : float, on a uniform background, a region larger than this (or wider
-        than ``max_sock_width_mm``) is several socks lying side by side: it is cut along its
-        strong edges (:func:`split_at_edges`)
-    edge_splits : bool, on a uniform background also cut regions along strong edges
-        (:func:`split_at_edges`); off by default: on the real piles it adds little to the
-        notch cuts, and at a wrong ``px_per_mm`` it cuts single socks at their coloured parts
-    bright_socks : bool, on a uniform background also look for socks lighter than the sheet
-        around them (:func:`bright_sock_cores`; white socks on a light sheet)
-    work_px_per_mm : float, scale of the working copy (never above the input's)
-    work_max_px : int, most pixels on the long side of the working copy
+    options : SegmentOptions, None: ``SegmentOptions()`` (the daemon's; see
+        :data:`~daemon.perception.segment.options.PRESETS` for the others)
 
     Returns
     -------
@@ -865,17 +941,12 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     """
     rgb = check_rgb(rgb)
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
-    if background not in BACKGROUNDS:
-        raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
-    check_positive(threshold, "threshold")
-    check_positive(work_px_per_mm, "work_px_per_mm")
-    if not 0.0 < split_h < 1.0:
-        raise ValueError(f"split_h must be in (0, 1), got {split_h}")
-    if int(work_max_px) < 16:
-        raise ValueError(f"work_max_px must be at least 16, got {work_max_px}")
+    o = SegmentOptions() if options is None else options
+    if not isinstance(o, SegmentOptions):
+        raise TypeError(f"options must be a SegmentOptions (e.g. SegmentOptions.preset('photo')), got {type(o).__name__}")
     h, w = rgb.shape[:2]
-    scale = _work_scale(rgb.shape, px_per_mm, work_px_per_mm, int(work_max_px),
-                        None if work_max_pixels is None else int(work_max_pixels))
+    scale = _work_scale(rgb.shape, px_per_mm, o.work_px_per_mm, int(o.work_max_px),
+                        None if o.work_max_pixels is None else int(o.work_max_pixels))
     if scale < 1.0:
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
         small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -883,53 +954,53 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
         small = rgb
     sh, sw = small.shape[:2]
     ppm = px_per_mm * sw / w  # the working copy's scale
-    kind = _auto_background(small) if background == "auto" else background
+    kind = _auto_background(small) if o.background == "auto" else o.background
     lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
     score, spread = _background_score(lab, iterations=4, texture_weight=1.0,
                                       use_lightness=kind != "green", return_spread=True)
-    if kind == "uniform" and local_sheet:
+    if kind == "uniform" and o.local_sheet:
         score, _ = local_sheet_score(lab, score < 2.0, px_per_mm=ppm, min_spread=spread)
-        fg = score > threshold
+        fg = score > o.threshold
         # white socks on a light sheet: lighter than the sheet around them (in the sheet's own
         # local spread, smaller than the whole photo's) over a body wider than the sheet's
         # bright speckle and thin veins
         # on a copy smoothed over a few mm, where the sheet's mottle averages out and a sock's
         # body does not
-        blurred = cv2.GaussianBlur(lab, (0, 0), bright_smooth_mm * ppm)
+        blurred = cv2.GaussianBlur(lab, (0, 0), o.bright_smooth_mm * ppm)
         _, lighter = local_sheet_score(blurred, ~fg, px_per_mm=ppm, texture_weight=0.0)
-        body = cv2.morphologyEx((lighter > bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
-                                _disk(bright_body_mm * ppm)).view(bool)
-        if grow_sigma is not None:
+        body = cv2.morphologyEx((lighter > o.bright_sigma).view(np.uint8), cv2.MORPH_OPEN,
+                                _disk(o.bright_body_mm * ppm)).view(bool)
+        if o.grow_sigma is not None:
             # the rest of a white sock's body: lighter areas that touch what was found, no bigger
             # than a sock
-            body |= grow_into_light(fg | body, lighter > grow_sigma, open_px=bright_body_mm * ppm,
-                                    max_area_px=max_sock_area_mm2 * ppm ** 2)
+            body |= grow_into_light(fg | body, lighter > o.grow_sigma, open_px=o.bright_body_mm * ppm,
+                                    max_area_px=o.max_sock_area_mm2 * ppm ** 2)
         fg = (fg | body).view(np.uint8)
-        score = np.maximum(score, np.where(body, np.maximum(lighter, bright_sigma) * (threshold / bright_sigma),
+        score = np.maximum(score, np.where(body, np.maximum(lighter, o.bright_sigma) * (o.threshold / o.bright_sigma),
                                            0)).astype(np.float32)
     else:
-        fg = (score > threshold).view(np.uint8)
-    if kind == "uniform" and bright_socks:
+        fg = (score > o.threshold).view(np.uint8)
+    if kind == "uniform" and o.bright_socks:
         # white socks on a light sheet: their colour is the sheet's, their lightness above the
         # sheet around them and their outlines are not; their bodies join the colour model's
         # socks, grown back over the edge band the cores were cut at
         found = cv2.dilate(fg, _disk(6.0 * ppm)).view(bool)
-        cores, bright_sigma = bright_sock_cores(lab, px_per_mm=ppm, exclude=found)
+        cores, bright = bright_sock_cores(lab, px_per_mm=ppm, exclude=found)
         if cores.any():
             grown = cv2.dilate(cores.view(np.uint8), _disk(7.0 * ppm)).view(bool)
-            fg = (fg.view(bool) | (grown & (bright_sigma > 0.5 * 2.5))).view(np.uint8)
+            fg = (fg.view(bool) | (grown & (bright > 0.5 * 2.5))).view(np.uint8)
             # the outline refinement sees these socks through their lightness
-            score = np.maximum(score, np.where(grown, bright_sigma * (threshold / 2.5), 0)).astype(np.float32)
+            score = np.maximum(score, np.where(grown, bright * (o.threshold / 2.5), 0)).astype(np.float32)
     # clean-up: close small gaps in the knit, remove thin background texture (veins, wrinkles)
     k = max(3, int(round(2.0 * ppm)) | 1)
-    if k <= max_cleanup_mm * ppm:
+    if k <= o.max_cleanup_mm * ppm:
         # below ~1.5 px/mm a 3 px disk would be wider than the gaps between socks lying close
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
         fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
     fg = fill_holes(fg.view(bool))
-    if kind == "uniform" and local_sheet:
-        fg = complete_outlines(fg, lighter, min_area_px=0.2 * min_area_mm2 * ppm ** 2)
+    if kind == "uniform" and o.local_sheet:
+        fg = complete_outlines(fg, lighter, min_area_px=0.2 * o.min_area_mm2 * ppm ** 2)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(fg.view(np.uint8), connectivity=8)
     if n <= 1:
         return []
@@ -938,33 +1009,45 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     # an object along the border (the sheet's edge, a floor strip): long contact that is a good
     # share of its outline; a sock cut by the border touches it for about its width only
     outline = 2 * (stats[:, cv2.CC_STAT_WIDTH] + stats[:, cv2.CC_STAT_HEIGHT])
-    along_border = (on_border > max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
-    keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_mm2 * ppm ** 2) & ~along_border
+    along_border = (on_border > o.max_border_contact_mm * ppm) & (on_border > 0.25 * outline)
+    if o.keep_sock_sized_at_border:
+        # a sock filling a close-up's frame touches it along its length; it stays sock-sized
+        # (no wider than a sock, no bigger than one), a sheet's edge or a floor strip does not
+        # (and it crosses the border at most twice, each time for at most its length)
+        sock_like = along_border & (on_border <= 2 * NOMINAL_SOCK_LENGTH_MM * ppm)
+        along_border &= ~_sock_sized(comp, stats, sock_like, min_width_px=o.min_sock_width_mm * ppm,
+                                     max_width_px=o.max_sock_width_mm * ppm,
+                                     max_area_px=o.max_sock_area_mm2 * ppm ** 2)
+    keep = (stats[:, cv2.CC_STAT_AREA] >= o.min_area_mm2 * ppm ** 2) & ~along_border
     keep[0] = False
+    # glare is a polished floor's: on the green cloth a white sock is as colourless as glare and,
+    # rendered, about as soft-edged (0.45-0.55 where the floor's glare measured 0.25-0.3)
+    if kind == "uniform" and o.glare_sharpness is not None and keep.any():
+        keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=o.glare_sharpness)
     fg = keep[comp]
-    if split_socks:
-        labels, n, split = split_touching(fg, min_width_px=min_sock_width_mm * ppm, split_h=split_h,
-                                          max_radius_px=max_sock_width_mm * ppm / 2)
+    if o.split_socks:
+        labels, n, split = split_touching(fg, min_width_px=o.min_sock_width_mm * ppm, split_h=o.split_h,
+                                          max_radius_px=o.max_sock_width_mm * ppm / 2)
         if n:
             labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
-                                                  max_area_mm2=max_sock_area_mm2,
-                                                  max_radius_px=max_sock_width_mm * ppm / 2,
-                                                  max_ridge_width_px=(ridge_width_share * max_sock_width_mm * ppm
-                                                                      if ridge_width_share else None))
-        if kind == "uniform" and edge_splits and n:
+                                                  max_area_mm2=o.max_sock_area_mm2,
+                                                  max_radius_px=o.max_sock_width_mm * ppm / 2,
+                                                  max_ridge_width_px=(o.ridge_width_share * o.max_sock_width_mm * ppm
+                                                                      if o.ridge_width_share else None))
+        if kind == "uniform" and o.edge_splits and n:
             labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
-                                              max_area_mm2=max_sock_area_mm2,
-                                              max_radius_px=max_sock_width_mm * ppm / 2)
+                                              max_area_mm2=o.max_sock_area_mm2,
+                                              max_radius_px=o.max_sock_width_mm * ppm / 2)
         if len(split) > 1:
-            labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=max_sock_width_mm * ppm / 2,
-                                             max_area_px=max_sock_area_mm2 * ppm ** 2)
+            labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=o.max_sock_width_mm * ppm / 2,
+                                             max_area_px=o.max_sock_area_mm2 * ppm ** 2)
         if kind == "green" and n:
             # on the cloth, a sock in the cloth's colour shows as fragments (its stripes, heel, toe);
             # on a sheet, fragments are more often parts of different white socks, left apart
             # merging renumbers; split flags follow the pixels of the regions they were set on
             flagged = np.isin(labels, list(split)) if split else np.zeros(labels.shape, bool)
-            labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=max_sock_area_mm2,
-                                        max_radius_px=max_sock_width_mm * ppm / 2)
+            labels, n = merge_fragments(labels, n, px_per_mm=ppm, max_area_mm2=o.max_sock_area_mm2,
+                                        max_radius_px=o.max_sock_width_mm * ppm / 2)
             split = set(np.unique(labels[flagged & (labels > 0)]).tolist()) if split else set()
     else:
         n, labels = cv2.connectedComponents(fg.view(np.uint8), connectivity=8)
@@ -981,12 +1064,12 @@ def segment_socks(rgb, *, px_per_mm: float, background: str = "auto", threshold:
     fy = slice(round(y0 * h / sh), round(y1 * h / sh))
     fx = slice(round(x0 * w / sw), round(x1 * w / sw))
     if scale < 1.0:
-        full = _refine_labels(labels, score, threshold, crop_work=(slice(y0, y1), slice(x0, x1)),
-                              crop_full=(fy, fx), edge_level=edge_level)
+        full = _refine_labels(labels, score, o.threshold, crop_work=(slice(y0, y1), slice(x0, x1)),
+                              crop_full=(fy, fx), edge_level=o.edge_level)
     else:
         full = np.where(labels[y0:y1, x0:x1] > 0, labels[y0:y1, x0:x1], 0)
     regions = []
-    min_area_px = min_area_mm2 * px_per_mm ** 2
+    min_area_px = o.min_area_mm2 * px_per_mm ** 2
     # each label's box inside the input-resolution crop, from its working-resolution box
     boxes = ndi.find_objects(labels[y0:y1, x0:x1])
     ry, rx = full.shape[0] / (y1 - y0), full.shape[1] / (x1 - x0)
@@ -1036,7 +1119,7 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
                        min_sock_area_mm2: float = 9000.0, rounds: int = 2,
                        length_percentile: float = 75.0, method: str = "width",
                        sock_width_mm: float = NOMINAL_SOCK_WIDTH_MM,
-                       segment_options: dict | None = None, min_solidity: float = 0.6) -> float:
+                       segment_options: SegmentOptions | None = None, min_solidity: float = 0.6) -> float:
     """Estimate the scale of a photograph of flat socks from the socks' own widths (or lengths).
 
     The image is segmented at a rough scale (``rough_px_per_mm``; default: the long side is taken
@@ -1050,7 +1133,7 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
     of merged or split regions moves it: the width is the steadier cue). This is repeated
     ``rounds`` times, each segmenting at the previous estimate (the segmentation's size limits
     depend on the scale). ``segment_options`` go to :func:`segment_socks` (e.g.
-    :data:`PHOTO_OPTIONS`). For photographs without a ruler (the real piles); a camera with
+    ``SegmentOptions.preset("photo")``). For photographs without a ruler (the real piles); a camera with
     calibration knows its scale instead.
 
     Returns
@@ -1066,12 +1149,14 @@ def estimate_px_per_mm(rgb, *, segment=None, sock_length_mm: float = NOMINAL_SOC
         raise ValueError(f"rounds must be at least 1, got {rounds}")
     rough = (max(rgb.shape[:2]) / 1600.0 if rough_px_per_mm is None
              else check_positive(rough_px_per_mm, "rough_px_per_mm"))
-    options = dict(segment_options or {})
     if segment is None:
         # the width needs the foreground only, not how it is cut into socks
+        options = (SegmentOptions() if segment_options is None else segment_options).replace(
+            split_socks=method != "width")
+
         def segment(image, *, px_per_mm):
-            return segment_socks(image, px_per_mm=px_per_mm, split_socks=method != "width", **options)
-    elif options:
+            return segment_socks(image, px_per_mm=px_per_mm, options=options)
+    elif segment_options is not None:
         raise ValueError("segment_options go to segment_socks; pass them inside a custom segment")
     scale = rough
     for _ in range(int(rounds)):
