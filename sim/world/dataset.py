@@ -58,8 +58,11 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
     """Render a sock at a rotation where it fits the image (deformation can grow it a little)."""
     layout = sock_layout(spec, mode, difficulty=difficulty)
     outline = frame_outline_mm(layout, grid_mm=1.0)
-    margin = 10.0 * px_per_mm
+    base_margin = margin = 10.0 * px_per_mm
     for attempt in range(6):
+        if attempt == 5:
+            # the last try is rigid: its extent is the outline's, so the base margin is enough
+            margin = base_margin
         theta = rotation_that_fits(outline, px_per_mm=px_per_mm, size_wh=size_wh, rng=rng,
                                    rotation_range_rad=rotation_range, margin_px=margin)
         reflect = bool(rng.random() < difficulty.reflect_share)
