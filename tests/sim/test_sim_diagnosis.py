@@ -6,7 +6,7 @@ import pytest
 
 from sim import diagnosis
 from sim.cell.rules import frame_to_table
-from tests.test_sim_rules import table_of
+from tests.sim.test_sim_rules import table_of
 
 K = np.array([[1000.0, 0.0, 639.5], [0.0, 1000.0, 479.5], [0.0, 0.0, 1.0]])
 

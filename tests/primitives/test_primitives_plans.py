@@ -11,7 +11,7 @@ import pytest
 
 from primitives import DEFAULT_WORKSPACE, Plan, PlanError, Waypoint, plan_flatten, plan_flip, plan_pair, validate_plan
 
-SCHEMA = json.loads((Path(__file__).parents[1] / "schemas" / "plan.schema.json").read_text())
+SCHEMA = json.loads((Path(__file__).parents[2] / "schemas" / "plan.schema.json").read_text())
 
 
 def _lm(x, y, theta=0.0):

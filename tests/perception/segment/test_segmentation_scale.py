@@ -6,7 +6,7 @@ import pytest
 from daemon.perception.segment.scale import estimate_scale
 from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, segment_socks
 from daemon.perception.types import ScaleEstimate
-from tests.test_segmentation_splits import _scene, _sock_mask
+from tests.perception.segment.test_segmentation_splits import _scene, _sock_mask
 
 
 def _flat_socks(px_per_mm, *, shape_mm=(400, 560), n=2):
@@ -88,7 +88,7 @@ def test_the_wire_names_the_same_scale_sources():
 
     from schemas.vocab import SCALE_SOURCES
 
-    schema = json.loads((Path(__file__).parents[1] / "schemas" / "perception.schema.json").read_text())
+    schema = json.loads((Path(__file__).parents[3] / "schemas" / "perception.schema.json").read_text())
     assert tuple(schema["properties"]["scale_source"]["enum"]) == SCALE_SOURCES
 
 

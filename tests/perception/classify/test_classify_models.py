@@ -9,7 +9,7 @@ import pytest
 from daemon.perception.classify.svm import KERNELS, load_svm, save_svm, train_svm
 from daemon.perception.modelio import FORMAT_VERSION, ModelFormatError, load_model, save_model
 
-MODELS = Path(__file__).resolve().parents[1] / "daemon" / "models"
+MODELS = Path(__file__).resolve().parents[3] / "daemon" / "models"
 
 
 def _toy(n=240, d=16, seed=0):

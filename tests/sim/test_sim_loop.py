@@ -172,7 +172,7 @@ class _ScriptedLink:
 
 
 def test_pair_reply_about_an_older_frame_is_asked_again():
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     socks = [make_sock("n-0", opening=(-0.3, 0.1), toe=(-0.1, 0.1)),
              make_sock("n-1", opening=(0.2, -0.1), toe=(0.4, -0.1))]
@@ -191,7 +191,7 @@ def test_pair_reply_about_an_older_frame_is_asked_again():
 
 def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
     """Unsure: turn the sock in place and look again; still unsure: the mean of the two looks."""
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     def look(p):
         sock = make_sock("u", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
@@ -222,7 +222,7 @@ def test_an_unsure_inside_out_decision_gets_a_second_look_from_another_pose():
 
 
 def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_names_the_socks():
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     def looks(b_flipped):
         a = make_sock("a", opening=(-0.3, 0.1), toe=(-0.1, 0.1))
@@ -252,14 +252,14 @@ def test_pair_retries_walk_through_the_end_choices_whatever_order_the_daemon_nam
 
 
 def _scene_k():
-    from tests.test_sim_diagnosis import K
+    from tests.sim.test_sim_diagnosis import K
 
     return type("Scene", (), {"camera": type("Cam", (), {"k": K, "height_m": 1.0})()})()
 
 
 def _bunch(sid="k", *, opening=(-0.2, 0.1), outline=((-0.3, 0.08), (-0.1, 0.08), (-0.1, 0.12), (-0.3, 0.12))):
-    from tests.test_primitives_plans import make_sock
-    from tests.test_sim_diagnosis import to_px
+    from tests.primitives.test_primitives_plans import make_sock
+    from tests.sim.test_sim_diagnosis import to_px
 
     sock = make_sock(sid, opening=opening, toe=None, mode="bunched")
     outline = np.asarray(outline, dtype=np.float64)
@@ -436,7 +436,7 @@ def test_a_try_is_counted_once_when_the_perceived_centroid_jitters():
 
 
 def test_pairs_the_daemon_rates_near_zero_are_not_binned():
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     socks = [make_sock(f"s{i}", opening=(x, y), toe=(x + 0.2, y)) for i, (x, y) in
              enumerate(((-0.4, 0.2), (-0.4, -0.2), (0.1, 0.2), (0.1, -0.2)))]
@@ -453,7 +453,7 @@ def test_pairs_the_daemon_rates_near_zero_are_not_binned():
 
 
 def test_refused_socks_are_smoothed_sideways_heel_up_first_then_sideways_ones_when_several_wait():
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     up = make_sock("u", opening=(-0.3, 0.1), toe=(-0.1, 0.1), mode="heel_up")
     side = make_sock("s", opening=(0.2, -0.1), toe=(0.4, -0.1), mode="sideways")
@@ -491,7 +491,7 @@ def test_a_region_without_a_model_fit_is_turned_once_when_nothing_else_is_left()
     """Socks lying against each other are seen as one region the daemon fits no model to (mode
     null): with nothing else to do, the executive turns it about its deepest point for another
     look, once per place; a lone stray is still left alone."""
-    from tests.test_primitives_plans import make_sock
+    from tests.primitives.test_primitives_plans import make_sock
 
     stray = make_sock("s", opening=(0.2, -0.1), toe=(0.4, -0.1), mode="sideways")
     stray["centroid_table_m"] = [0.3, -0.1, 0.0]

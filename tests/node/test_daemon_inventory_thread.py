@@ -11,7 +11,7 @@ from daemon.node.pipeline import CameraContext, Stages
 from daemon.node.service import Daemon
 from schemas import wire
 from tests.daemon_fakes import FakeTransport, fake_fit, fake_perceiver, scene
-from tests.test_daemon_loop import PERCEPTION, FakeInventory, frame, info
+from tests.node.test_daemon_loop import PERCEPTION, FakeInventory, frame, info
 
 
 class RecordingInventory(FakeInventory):

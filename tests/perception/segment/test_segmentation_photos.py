@@ -12,7 +12,7 @@ from daemon.perception.segment.core import (
 )
 from daemon.perception.segment.options import SegmentOptions
 from daemon.perception.segment.sheet import complete_outlines, grow_into_light, local_sheet_score
-from tests.test_segmentation_splits import _scene, _sock_mask
+from tests.perception.segment.test_segmentation_splits import _scene, _sock_mask
 
 
 def _iou(a, b):

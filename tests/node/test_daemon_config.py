@@ -9,7 +9,7 @@ import pytest
 
 from daemon.node.config import DEFAULTS, ConfigError, apply_overrides, load_config, parse_config
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_config_toml_documents_exactly_the_embedded_defaults():

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "tests" / "data" / "sim_one_pair.toml"
 
 pytestmark = [pytest.mark.network, pytest.mark.slow]

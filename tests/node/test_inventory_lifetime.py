@@ -15,7 +15,7 @@ from daemon.cli import daemon as daemon_cli
 from daemon.node.config import load_config, parse_config
 from daemon.node.inventory import SCHEMA_VERSION, Inventory
 from schemas import net, wire
-from tests.test_daemon_loop import PERCEPTION, frame, info, make, request
+from tests.node.test_daemon_loop import PERCEPTION, frame, info, make, request
 
 
 def _sig(i: int, d: int = 8) -> np.ndarray:

@@ -9,7 +9,7 @@ from primitives import Plan, Waypoint
 from schemas import rosmsg
 from sim.cell.bullet import BulletScene, CameraSpec
 from sim.cell.rules import Rules, SockState, Table
-from tests.test_sim_rules import Spec, rect_looks
+from tests.sim.test_sim_rules import Spec, rect_looks
 
 CAM = CameraSpec(width_px=640, height_px=480, focal_px=1000.0, height_m=1.0, noise_sigma=0.0)
 
