@@ -58,21 +58,25 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
     """Render a sock at a rotation where it fits the image (deformation can grow it a little)."""
     layout = sock_layout(spec, mode, difficulty=difficulty)
     outline = frame_outline_mm(layout, grid_mm=1.0)
-    base_margin = margin = 10.0 * px_per_mm
-    for attempt in range(6):
-        if attempt == 5:
-            # the last try is rigid: its extent is the outline's, so the base margin is enough
-            margin = base_margin
-        theta = rotation_that_fits(outline, px_per_mm=px_per_mm, size_wh=size_wh, rng=rng,
-                                   rotation_range_rad=rotation_range, margin_px=margin)
+    base_margin = 10.0 * px_per_mm
+    # deformed tries with growing margins (deformation can grow a sock a little), then a rigid
+    # one, whose extent is the outline's, at the base margin
+    tries = [*((True, base_margin * 1.5 ** k) for k in range(5)), (False, base_margin)]
+    for deform, margin in tries:
+        try:
+            theta = rotation_that_fits(outline, px_per_mm=px_per_mm, size_wh=size_wh, rng=rng,
+                                       rotation_range_rad=rotation_range, margin_px=margin)
+        except ValueError:
+            if not deform:
+                raise
+            continue  # no room for a deformed sock with this margin
         reflect = bool(rng.random() < difficulty.reflect_share)
         sock = render_sock(spec, mode=mode, inside_out=inside_out, px_per_mm=px_per_mm,
                            rotation_rad=theta, reflect=reflect,
-                           deform="random" if attempt < 5 else None, rng=rng, difficulty=difficulty)
+                           deform="random" if deform else None, rng=rng, difficulty=difficulty)
         ph, pw = sock.alpha.shape
         if pw + 8 <= size_wh[0] and ph + 8 <= size_wh[1]:
             return sock
-        margin *= 1.5
     raise ValueError(f"sock {spec.sock_id} in mode {mode} does not fit a {size_wh} image")
 
 

@@ -71,3 +71,33 @@ def test_paper_dataset_refuses_to_overwrite_a_newer_world(tmp_path, monkeypatch)
     monkeypatch.setattr(dataset, "GENERATOR_VERSION", "sockd-world-9.10")   # 9.10 > 9.1
     paper_dataset(**kw)
     assert json.loads((made / "manifest.json").read_text())["generator_version"] == "sockd-world-9.10"
+
+
+def test_a_sock_that_fits_only_rigid_is_rendered_rigid_at_the_base_margin(monkeypatch):
+    """Deformation can grow a large sock past the frame; the last, rigid try must not inherit the
+    margin grown for the deformed tries (it made make_dataset refuse large socks at 3 px/mm)."""
+    import numpy as np
+
+    from sim.world import dataset
+    from sim.world.specs import sample_sock_specs
+
+    spec = sample_sock_specs(2, rng=np.random.default_rng(0))[0]
+    margins = []
+
+    def fake_rotation(outline, *, px_per_mm, size_wh, rng, rotation_range_rad, margin_px):
+        margins.append(margin_px)
+        if margin_px > 40.0:
+            raise ValueError("does not fit")
+        return 0.0
+
+    class Rendered:
+        def __init__(self, rigid):
+            self.alpha = np.zeros((100, 100) if rigid else (2000, 2000), bool)
+
+    monkeypatch.setattr(dataset, "rotation_that_fits", fake_rotation)
+    monkeypatch.setattr(dataset, "render_sock", lambda spec, *, deform, **kw: Rendered(deform is None))
+    sock = dataset._render_fitting(spec, mode="sideways", inside_out=False, px_per_mm=3.0,
+                                   size_wh=(1280, 960), rng=np.random.default_rng(1),
+                                   difficulty=dataset.DEFAULT_DIFFICULTY, rotation_range=(0.0, 0.0))
+    assert sock.alpha.shape == (100, 100)
+    assert margins[-1] == 30.0 and max(margins) > 40.0
