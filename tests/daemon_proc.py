@@ -10,10 +10,11 @@ import logging
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(1, str(Path(__file__).resolve().parents[1]))  # this checkout's packages, not an installed one
+# this checkout's packages, not an installed one; and not the script's own folder, whose
+# tests/<package> folders would shadow the packages of the same name
+sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-from daemon_fakes import fake_perceiver  # noqa: E402
+from tests.daemon_fakes import fake_perceiver  # noqa: E402
 
 from daemon.cli import daemon as service_cli  # noqa: E402
 from daemon.node.config import load_config  # noqa: E402

@@ -9,15 +9,14 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# this checkout's packages; not the script's own folder (its tests/<package> folders would
+# shadow the packages of the same name)
+sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
-from schemas import (
-    net,  # noqa: E402
-    rosmsg,
-)
+from schemas import net, rosmsg  # noqa: E402
 from schemas.net import image_publisher  # noqa: E402
 from tests.daemon_fakes import scene  # noqa: E402
 from tests.proc_helpers import wait_matching  # noqa: E402
