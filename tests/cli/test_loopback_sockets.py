@@ -104,8 +104,9 @@ def test_run_record_sim_and_replay_listen_on_loopback_only(tmp_path):
     daemon = subprocess.Popen([sys.executable, "tests/daemon_proc.py", "--listen", endpoint, "--no-inventory"],
                               cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        replay = sockd("replay", str(tmp_path / "camera.mcap"), "--rate", "20", "--connect", endpoint)
-        watch = SocketWatch(replay.pid)
+        # a slow replay, watched often: a replay of a few frames is over in a moment
+        replay = sockd("replay", str(tmp_path / "camera.mcap"), "--rate", "4", "--connect", endpoint)
+        watch = SocketWatch(replay.pid, every_s=0.05)
         try:
             rc, err = finish(replay, timeout_s=120)
         finally:

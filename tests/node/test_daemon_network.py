@@ -244,14 +244,16 @@ def test_client_mode_reconnects_when_its_router_restarts():
             perception = []
             sub = router.declare_subscriber(net.perception_key("top"),
                                             lambda s: perception.append(json.loads(s.payload.to_bytes())))
-            publisher = _python("tests/daemon_publisher.py", router_ep, "1")
+            # three frames: camera images go with DROP congestion control, so one may be lost
+            # while the new routes settle
+            publisher = _python("tests/daemon_publisher.py", router_ep, "3")
             rc, err = finish(publisher, timeout_s=60)
             assert rc == 0, err
             deadline = time.monotonic() + 20
             while not perception and time.monotonic() < deadline:
                 time.sleep(0.05)
             sub.undeclare()
-            assert [m["stamp_ns"] for m in perception] == [1]
+            assert perception and {m["stamp_ns"] for m in perception} <= {1, 2, 3}
     finally:
         rc, err = stop(proc)
     assert rc == 0, err

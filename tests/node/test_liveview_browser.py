@@ -36,7 +36,7 @@ from tests.proc_helpers import REPO, sockd, stop
 
 # the whole default scenario up to its first pair, then the viewer catching up under a software
 # rasteriser: 3-6 minutes on the 2-core machine
-pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.network, pytest.mark.timeout(1000)]
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -59,7 +59,9 @@ EXPECTED_VIEWS = {(f"camera {CAMERA}", f"cameras/{CAMERA}/image"), (f"{CAMERA} s
 VIEWER_LOAD_TIMEOUT_S = 120  # the 43 MB wasm under the software rasteriser: 10-45 s here
 #: the default scenario's first pair is its 9th action (3 flattens and 5 flips before it)
 MAX_ACTIONS = 9
-ENTITY_TIMEOUT_S = 300  # the default scenario's first pair comes after ~1 minute here
+# the default scenario's first pair comes after ~1 minute on an idle machine; the software
+# rasteriser shares its 2 cores with the daemon and the simulator
+ENTITY_TIMEOUT_S = 480
 #: saving the page's recording stalls the viewer for seconds once it holds many frames: poll slowly
 ENTITY_POLL_S = 4
 DRAW_TIMEOUT_S = 180  # the viewer lags the stream by a minute or more on a loaded machine
