@@ -22,9 +22,10 @@ def paper_dataset(*, n_socks: int = 100, seed: int = 0, root: Path = Path("data"
     """
     from sim.world.dataset import GENERATOR_VERSION, dataset_params, make_dataset
     from sim.world.difficulty import DEFAULT_DIFFICULTY
+    from sim.world.shading import CLASSIC_LOOKS
 
     defaults = dict(px_per_mm=3.0, n_strays=0, size_wh=(1280, 960), difficulty=DEFAULT_DIFFICULTY,
-                    pairing_set=True, n_piles=10, piles_px_per_mm=1.0, pile_socks=10)
+                    pairing_set=True, n_piles=10, piles_px_per_mm=1.0, pile_socks=10, looks=CLASSIC_LOOKS)
     unknown = set(options) - set(defaults) - {"workers"}
     if unknown:
         raise ValueError(f"unknown make_dataset options {sorted(unknown)}; known: {sorted(defaults)}")
@@ -32,6 +33,8 @@ def paper_dataset(*, n_socks: int = 100, seed: int = 0, root: Path = Path("data"
     wanted = dataset_params(n_socks=n_socks, seed=seed, **settings)
     digest = settings["difficulty"].digest()
     suffix = "" if settings["difficulty"] == DEFAULT_DIFFICULTY else f"_d{digest[:10]}"
+    if settings["looks"] != CLASSIC_LOOKS:
+        suffix += f"_looks-{settings['looks'].name}"
     out = Path(root) / f"socks{n_socks}_seed{seed}{suffix}"
     manifest = out / "manifest.json"
     if manifest.exists():

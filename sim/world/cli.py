@@ -51,6 +51,10 @@ def configure_parser(parser) -> None:
     parser.add_argument("--piles", type=_non_negative_int, default=10,
                         help="images with several pairs each (default 10)")
     parser.add_argument("--workers", type=_positive_int, default=2, help="processes (default 2)")
+    parser.add_argument("--looks", default="classic", metavar="PRESET",
+                        help="how scenes look (a preset of sim.world.shading): classic (painted shading, scattered piles; the shipped "
+                             "models' world) or photo (cloth relief, soft shadows, glare, sheets, "
+                             "stone, wood, carpet, column piles); see docs/world.md")
 
 
 def run(args) -> int:
@@ -58,6 +62,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from sim.world.dataset import make_dataset
+    from sim.world.shading import looks_preset
 
     if (args.socks - args.strays) < 0 or (args.socks - args.strays) % 2:
         log.error("--socks minus --strays must be a non-negative even number (socks come in pairs), "
@@ -65,6 +70,11 @@ def run(args) -> int:
         return 2
     if args.out.exists() and not args.out.is_dir():
         log.error("--out %s exists and is not a folder", args.out)
+        return 2
+    try:
+        looks = looks_preset(args.looks)
+    except ValueError as exc:
+        log.error("--looks: %s", exc)
         return 2
     t0 = time.perf_counter()
     bar = tqdm(total=None, unit="img", desc="sockd dataset")
@@ -77,7 +87,7 @@ def run(args) -> int:
     try:
         index = make_dataset(args.out, n_socks=args.socks, seed=args.seed, px_per_mm=args.px_per_mm,
                              n_strays=args.strays, n_piles=args.piles, workers=args.workers,
-                             progress=progress)
+                             progress=progress, looks=looks)
     except ValueError as exc:
         log.error("%s", exc)
         return 2

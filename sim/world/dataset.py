@@ -25,7 +25,8 @@ import numpy as np
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.geometry import MODES
 from sim.world.render import frame_outline_mm, render_sock, sock_layout
-from sim.world.scene import BACKGROUNDS, Scene, compose_scene, rotation_that_fits
+from sim.world.scene import Scene, column_positions, compose_scene, rotation_that_fits
+from sim.world.shading import CLASSIC_LOOKS, WorldLooks
 from sim.world.specs import SockSpec, sample_sock_specs
 from schemas.vocab import FLAT_MODES
 
@@ -54,7 +55,8 @@ def write_scene(scene: Scene, out_dir: Path, stem: str) -> dict:
 
 def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float,
                     size_wh: tuple[int, int], rng: np.random.Generator,
-                    difficulty: WorldDifficulty, rotation_range: tuple[float, float]):
+                    difficulty: WorldDifficulty, rotation_range: tuple[float, float],
+                    looks: WorldLooks = CLASSIC_LOOKS):
     """Render a sock at a rotation where it fits the image (deformation can grow it a little)."""
     layout = sock_layout(spec, mode, difficulty=difficulty)
     outline = frame_outline_mm(layout, grid_mm=1.0)
@@ -73,7 +75,8 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
         reflect = bool(rng.random() < difficulty.reflect_share)
         sock = render_sock(spec, mode=mode, inside_out=inside_out, px_per_mm=px_per_mm,
                            rotation_rad=theta, reflect=reflect,
-                           deform="random" if deform else None, rng=rng, difficulty=difficulty)
+                           deform="random" if deform else None, rng=rng, difficulty=difficulty,
+                           looks=looks)
         ph, pw = sock.alpha.shape
         if pw + 8 <= size_wh[0] and ph + 8 <= size_wh[1]:
             return sock
@@ -83,18 +86,26 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
 def _make_image(task: dict) -> tuple[dict, np.ndarray]:
     """Worker: render, compose and write one image; return its index entry and a thumbnail."""
     difficulty = WorldDifficulty.from_json(task["difficulty"])
+    looks = WorldLooks.from_json(task["looks"]) if "looks" in task else CLASSIC_LOOKS
     specs = [SockSpec.from_json(s) for s in task["specs"]]
     rng = np.random.default_rng(task["seed"])
     size_wh = tuple(task["size_wh"])
     ppm = task["px_per_mm"]
+    column = len(specs) > 1 and looks.pile_layout == "column"
     rot_range = difficulty.rotation_range_rad if len(specs) == 1 else (-0.35, 0.35)
     for attempt in range(5):
+        if column:       # lying across the column, toe left or right
+            ranges = [(-0.12, 0.12) if rng.random() < 0.5 else (np.pi - 0.12, np.pi + 0.12) for _ in specs]
+        else:
+            ranges = [rot_range] * len(specs)
         socks = [_render_fitting(spec, mode=mode, inside_out=io, px_per_mm=ppm, size_wh=size_wh,
-                                 rng=rng, difficulty=difficulty, rotation_range=rot_range)
-                 for spec, mode, io in zip(specs, task["modes"], task["inside_out"])]
+                                 rng=rng, difficulty=difficulty, rotation_range=rr, looks=looks)
+                 for spec, mode, io, rr in zip(specs, task["modes"], task["inside_out"], ranges)]
         try:
+            positions = column_positions(socks, size_wh=size_wh, rng=rng,
+                                         overlap_mm=looks.overlap_mm) if column else None
             scene = compose_scene(socks, rng=rng, background=task["background"], size_wh=size_wh,
-                                  difficulty=difficulty)
+                                  positions=positions, difficulty=difficulty, looks=looks)
             break
         except ValueError:
             if attempt == 4:
@@ -112,10 +123,12 @@ def _make_image(task: dict) -> tuple[dict, np.ndarray]:
 def _tasks(specs: list[SockSpec], *, out_dir: Path, seed: int, px_per_mm: float,
            size_wh: tuple[int, int], difficulty: WorldDifficulty, pairing_set: bool,
            n_piles: int, piles_px_per_mm: float, pile_socks: int,
-           paper_modes: tuple[str, ...] = MODES) -> list[dict]:
+           paper_modes: tuple[str, ...] = MODES, looks: WorldLooks = CLASSIC_LOOKS) -> list[dict]:
     dj = difficulty.to_json()
     spec_json = [s.to_json() for s in specs]
     base = dict(out_dir=str(out_dir), size_wh=list(size_wh), difficulty=dj)
+    if looks != CLASSIC_LOOKS:
+        base["looks"] = looks.to_json()
     tasks = []
     idx = -1
     for spec in specs:
@@ -127,12 +140,13 @@ def _tasks(specs: list[SockSpec], *, out_dir: Path, seed: int, px_per_mm: float,
                 tasks.append(dict(base, set="paper", seed=[seed, 0, idx], px_per_mm=px_per_mm,
                                   stem=f"sock{spec.sock_id:03d}_{mode}_{'in' if io else 'out'}",
                                   specs=[spec_json[spec.sock_id]], modes=[mode], inside_out=[io],
-                                  background="green_cloth"))
+                                  background=_single_background(looks, idx)))
     if pairing_set:
         for spec in specs:
             tasks.append(dict(base, set="pairing", seed=[seed, 1, spec.sock_id], px_per_mm=px_per_mm,
                               stem=f"sock{spec.sock_id:03d}", specs=[spec_json[spec.sock_id]],
-                              modes=["sideways"], inside_out=[False], background="green_cloth"))
+                              modes=["sideways"], inside_out=[False],
+                              background=_single_background(looks, spec.sock_id + 1)))
     pairs = sorted({s.pair_id for s in specs if s.pair_id is not None})
     pile_rng = np.random.default_rng([seed, 2])
     n_pairs = min(len(pairs), pile_socks // 2)
@@ -140,11 +154,36 @@ def _tasks(specs: list[SockSpec], *, out_dir: Path, seed: int, px_per_mm: float,
         chosen = pile_rng.choice(pairs, size=n_pairs, replace=False)
         ids = [s.sock_id for s in specs if s.pair_id in set(int(c) for c in chosen)]
         ids = [int(i) for i in pile_rng.permutation(ids)]
+        if looks.pile_layout == "column":
+            ids = _mates_together(ids, specs)
         tasks.append(dict(base, set="piles", seed=[seed, 2, k], px_per_mm=piles_px_per_mm,
                           stem=f"pile{k:02d}", specs=[spec_json[i] for i in ids],
                           modes=[str(pile_rng.choice(FLAT_MODES)) for _ in ids],
-                          inside_out=[False] * len(ids), background=BACKGROUNDS[k % len(BACKGROUNDS)]))
+                          inside_out=[False] * len(ids),
+                          background=looks.backgrounds[k % len(looks.backgrounds)]))
     return tasks
+
+
+def _single_background(looks: WorldLooks, k: int) -> str:
+    """The ground of the k-th single-sock image: the paper's green cloth in the classic world,
+    one of the looks' grounds drawn from ``k`` otherwise (not in turn: the paper set's images come in
+    a fixed order of modes, and the ground must not tell the mode)."""
+    if looks == CLASSIC_LOOKS:
+        return "green_cloth"
+    return looks.backgrounds[int(np.random.default_rng([k, 7]).integers(len(looks.backgrounds)))]
+
+
+def _mates_together(ids: list[int], specs: list[SockSpec]) -> list[int]:
+    """The socks in the order of their pairs' first appearance, mates next to each other (as
+    people lay out a pile they have paired)."""
+    order: list[int] = []
+    for i in ids:
+        if i in order:
+            continue
+        order.append(i)
+        order += [j for j in ids if j != i and j not in order and specs[j].pair_id is not None
+                  and specs[j].pair_id == specs[i].pair_id]
+    return order
 
 
 def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_per_mm: float = 3.0,
@@ -152,7 +191,7 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
                  difficulty: WorldDifficulty = DEFAULT_DIFFICULTY, pairing_set: bool = True,
                  n_piles: int = 10, piles_px_per_mm: float = 1.0, pile_socks: int = 10,
                  workers: int = 2, progress: Callable[[int, int], None] | None = None,
-                 paper_modes: tuple[str, ...] = MODES) -> dict:
+                 paper_modes: tuple[str, ...] = MODES, looks: WorldLooks = CLASSIC_LOOKS) -> dict:
     """Generate the data set into ``out_dir`` (see the module docstring for the files).
 
     Parameters
@@ -170,6 +209,8 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     progress : called as ``progress(done, total)`` after each image.
     paper_modes : the modes of the paper set to write (default all four); the images written are
         the same as in the full set (calibration probes on the flat socks only).
+    looks : how the scenes look (``sim.world.shading``: ``CLASSIC_LOOKS``, ``PHOTO_LOOKS``); the
+        piles cycle over ``looks.backgrounds`` and are laid out by ``looks.pile_layout``.
 
     Returns
     -------
@@ -199,7 +240,7 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     tasks = _tasks(specs, out_dir=out_dir, seed=int(seed), px_per_mm=float(px_per_mm),
                    size_wh=tuple(size_wh), difficulty=difficulty, pairing_set=pairing_set,
                    n_piles=int(n_piles), piles_px_per_mm=float(piles_px_per_mm),
-                   pile_socks=int(pile_socks), paper_modes=tuple(paper_modes))
+                   pile_socks=int(pile_socks), paper_modes=tuple(paper_modes), looks=looks)
     results: list[tuple[dict, np.ndarray]] = []
     if workers == 1:
         for k, task in enumerate(tasks):
@@ -223,7 +264,8 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
     entries = [r[0] for r in results]
     params = dataset_params(n_socks=n_socks, seed=seed, px_per_mm=px_per_mm, n_strays=n_strays,
                             size_wh=size_wh, difficulty=difficulty, pairing_set=pairing_set,
-                            n_piles=n_piles, piles_px_per_mm=piles_px_per_mm, pile_socks=pile_socks)
+                            n_piles=n_piles, piles_px_per_mm=piles_px_per_mm, pile_socks=pile_socks,
+                            looks=looks)
     if tuple(paper_modes) != MODES:
         params["paper_modes"] = list(paper_modes)
     index = {"generator_version": GENERATOR_VERSION, "params": params,
@@ -238,13 +280,17 @@ def make_dataset(out_dir: Path | str, *, n_socks: int = 100, seed: int = 0, px_p
 
 
 def dataset_params(*, n_socks, seed, px_per_mm, n_strays, size_wh, difficulty, pairing_set,
-                   n_piles, piles_px_per_mm, pile_socks) -> dict:
-    """The parameters that define a data set (compared by ``daemon.training.datasets.paper_dataset``)."""
-    return {"n_socks": int(n_socks), "seed": int(seed), "px_per_mm": float(px_per_mm),
+                   n_piles, piles_px_per_mm, pile_socks, looks: WorldLooks = CLASSIC_LOOKS) -> dict:
+    """The parameters that define a data set (compared by ``daemon.training.datasets.paper_dataset``);
+    ``looks`` is recorded where it is not the classic world's."""
+    params = {"n_socks": int(n_socks), "seed": int(seed), "px_per_mm": float(px_per_mm),
             "n_strays": int(n_strays), "size_wh": [int(v) for v in size_wh],
             "difficulty": difficulty.to_json(), "pairing_set": bool(pairing_set),
             "n_piles": int(n_piles), "piles_px_per_mm": float(piles_px_per_mm),
             "pile_socks": int(pile_socks)}
+    if looks != CLASSIC_LOOKS:
+        params["looks"] = looks.to_json()
+    return params
 
 
 def contact_sheet(results: list[tuple[dict, np.ndarray]], *, max_socks: int = 6) -> np.ndarray:

@@ -13,6 +13,7 @@ from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.geometry import (LANDMARK_NAMES, ModeLayout, SmoothDeformation, SockPose,
                                 check_mode, frame_extent_mm, landmarks_mm, layout_mode,
                                 plane_to_material)
+from sim.world.shading import CLASSIC_LOOKS, WorldLooks, sock_relief_mm
 from sim.world.specs import SockSpec, as_generator
 
 _OUTLINE_GRID_MM = 1.0
@@ -35,6 +36,8 @@ class RenderedSock:
     outline_px : (M, 2) float64, the outline of ``alpha`` in the patch.
     pose : SockPose mapping the sock frame to patch pixels.
     spec, mode, inside_out, px_per_mm : what was rendered.
+    height_mm : (H, W) float32 mm, the cloth's height above the ground (``WorldLooks.cloth_relief``;
+        ``rgb`` is then the unlit colour), or None (classic: ``rgb`` carries painted shading).
     """
 
     rgb: np.ndarray
@@ -52,6 +55,7 @@ class RenderedSock:
     inside_out: bool
     px_per_mm: float
     layout: ModeLayout
+    height_mm: np.ndarray | None = None
 
 
 def frame_outline_mm(layout: ModeLayout, *, grid_mm: float = _OUTLINE_GRID_MM) -> np.ndarray:
@@ -108,7 +112,8 @@ def sock_layout(spec: SockSpec, mode: str, *,
 def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float,
                 rotation_rad: float = 0.0, reflect: bool = False, deform="random",
                 rng: np.random.Generator | int,
-                difficulty: WorldDifficulty = DEFAULT_DIFFICULTY) -> RenderedSock:
+                difficulty: WorldDifficulty = DEFAULT_DIFFICULTY,
+                looks: WorldLooks = CLASSIC_LOOKS) -> RenderedSock:
     """Render one sock into a tight patch.
 
     Parameters
@@ -124,6 +129,8 @@ def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float
         an amplitude in mm, or a ``SmoothDeformation``.
     rng : numpy Generator or int seed (deformation, fuzz).
     difficulty : the world's knobs.
+    looks : with ``cloth_relief`` the sock gets a height field (``height_mm``) for the scene's
+        light instead of painted shading (``sim.world.shading``).
 
     Returns
     -------
@@ -156,11 +163,18 @@ def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float
     colour = shade_sock(spec.design, spec.shape, mode=mode, s_mm=s, t_mm=t, inside=inside, part=part,
                         texture_seed=spec.texture_seed, rng=rng, px_per_mm=px_per_mm,
                         difficulty=difficulty, wear=spec.wear)
-    shading = _shading(alpha, mat, layout, px_per_mm=px_per_mm, rng=rng, difficulty=difficulty)
-    rgb = np.zeros((height, width, 3), dtype=np.float32)
-    rgb[alpha] = colour * shading[alpha][:, None]
     labels = np.zeros((height, width), dtype=np.uint8)
     labels[alpha] = part
+    rgb = np.zeros((height, width, 3), dtype=np.float32)
+    relief = None
+    if looks.cloth_relief:
+        rgb[alpha] = colour
+        relief = sock_relief_mm(alpha, s_mm=np.where(alpha, mat.s, 0.0), rolled=alpha & mat.flipped,
+                                heel=(labels == L.HEEL) & (mode == "heel_up"), mode=mode,
+                                fold_mm=layout.fold_mm, px_per_mm=px_per_mm, rng=rng, looks=looks)
+    else:
+        shading = _shading(alpha, mat, layout, px_per_mm=px_per_mm, rng=rng, difficulty=difficulty)
+        rgb[alpha] = colour * shading[alpha][:, None]
     side = np.zeros((height, width), dtype=np.uint8)
     side[alpha] = np.where(inside, L.SIDE_INSIDE, L.SIDE_OUTSIDE)
     marks = landmarks_mm(layout)
@@ -171,7 +185,7 @@ def render_sock(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: float
         landmarks_px=lm_px, landmarks_mm=lm_mm,
         landmarks_visible={k: marks[k]["visible"] for k in LANDMARK_NAMES},
         outline_mm=outline_mm, outline_px=_largest_contour(alpha), pose=pose, spec=spec, mode=mode,
-        inside_out=bool(inside_out), px_per_mm=float(px_per_mm), layout=layout)
+        inside_out=bool(inside_out), px_per_mm=float(px_per_mm), layout=layout, height_mm=relief)
 
 
 def _frame_coordinates(pose: SockPose, width: int, height: int, *, step_px: int = 8):

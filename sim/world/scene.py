@@ -12,19 +12,22 @@ import numpy as np
 from sim.world import labels as L
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.render import RenderedSock
+from sim.world.shading import (BACKGROUND_KINDS, CLASSIC_BACKGROUNDS, CLASSIC_LOOKS, WorldLooks,
+                                 lamp_glare, light_relief, phone_processing, sample_key_light,
+                                 smooth_noise)
 from sim.world.specs import as_generator, pairing_key
 
-BACKGROUNDS = ("green_cloth", "grey_sheet", "light_floor")
+#: the classic world's backgrounds; every kind the composer draws is ``BACKGROUND_KINDS``
+BACKGROUNDS = CLASSIC_BACKGROUNDS
 GT_FORMAT = "sockd-world-gt/1"
-
-
-def _low_freq(rng: np.random.Generator, size_wh: tuple[int, int], cells: int) -> np.ndarray:
-    """Smooth noise, zero mean, unit-ish spread: ``cells`` random values across the width, upsampled."""
-    w, h = size_wh
-    cw = max(2, cells)
-    ch = max(2, int(round(cells * h / w)))
-    small = rng.normal(0.0, 1.0, (ch, cw)).astype(np.float32)
-    return cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+#: colours of the new grounds, RGB in [0, 1] (one drawn per background, then jittered)
+_SHEET_COLOURS = {"grey_sheet": ((0.62, 0.62, 0.63), (0.80, 0.80, 0.80)),
+                  "white_sheet": ((0.86, 0.87, 0.89), (0.95, 0.95, 0.95))}
+_STONE_BASES = ((0.86, 0.80, 0.68), (0.90, 0.88, 0.84), (0.80, 0.78, 0.74), (0.88, 0.82, 0.74))
+_WOOD_BASES = ((0.62, 0.44, 0.28), (0.74, 0.58, 0.40), (0.45, 0.30, 0.18), (0.82, 0.70, 0.52))
+_CARPET_BASES = ((0.45, 0.45, 0.46), (0.62, 0.56, 0.48), (0.35, 0.38, 0.45), (0.50, 0.40, 0.33))
+_PRINT_COLOURS = ((0.80, 0.35, 0.35), (0.30, 0.45, 0.75), (0.90, 0.75, 0.30), (0.40, 0.65, 0.45),
+                  (0.55, 0.40, 0.65), (0.35, 0.35, 0.38))
 
 
 def _threads(rng: np.random.Generator, n: int, pitch_px: float) -> np.ndarray:
@@ -36,12 +39,40 @@ def _threads(rng: np.random.Generator, n: int, pitch_px: float) -> np.ndarray:
 
 def background_image(kind: str, *, size_wh: tuple[int, int], px_per_mm: float,
                      rng: np.random.Generator | int) -> np.ndarray:
-    """A background: ``"green_cloth"`` (the paper's tablecloth), ``"grey_sheet"`` (a bed sheet) or
-    ``"light_floor"`` (pale marble), as (H, W, 3) float32 RGB in [0, 1] before lighting."""
-    if kind not in BACKGROUNDS:
-        raise ValueError(f"unknown background {kind!r}; use one of {BACKGROUNDS}")
+    """A background's colour, (H, W, 3) float32 RGB in [0, 1] before lighting: one of
+    ``BACKGROUND_KINDS`` (see :func:`background_layers`)."""
+    return background_layers(kind, size_wh=size_wh, px_per_mm=px_per_mm, rng=rng)[0]
+
+
+def background_layers(kind: str, *, size_wh: tuple[int, int], px_per_mm: float,
+                      rng: np.random.Generator | int,
+                      relief: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A background: colour, height and gloss.
+
+    Kinds: ``"green_cloth"`` (the paper's tablecloth), ``"grey_sheet"`` and ``"white_sheet"`` (bed
+    sheets: weave, mottling, folds), ``"printed_sheet"`` (a sheet with a print of pale blotches,
+    dots or checks), ``"light_floor"`` (pale marble with veins), ``"stone"`` (limestone: mottled
+    patches, thin cracks; glossy), ``"wood"`` (boards with grain), ``"carpet"`` (fibres).
+
+    Parameters
+    ----------
+    kind : one of ``BACKGROUND_KINDS``.
+    size_wh : (width, height) px; px_per_mm : scale (weave, grain and folds are sized in mm).
+    rng : numpy Generator or int seed.
+    relief : the sheets' folds are heights (lit by the scene) instead of painted shading; the
+        classic kinds are otherwise drawn exactly as without it.
+
+    Returns
+    -------
+    albedo : (H, W, 3) float32 in [0, 1]; height_mm : (H, W) float32 mm (0 for flat grounds);
+    gloss : (H, W) float32 in [0, 1] (lamp glare shows where it is high).
+    """
+    if kind not in BACKGROUND_KINDS:
+        raise ValueError(f"unknown background {kind!r}; use one of {BACKGROUND_KINDS}")
     rng = as_generator(rng)
     w, h = size_wh
+    height = np.zeros((h, w), np.float32)
+    gloss = 0.0
     if kind in ("green_cloth", "grey_sheet"):
         if kind == "green_cloth":
             base = np.array([0.16, 0.42, 0.22]) + rng.normal(0, 0.03, 3)
@@ -51,21 +82,143 @@ def background_image(kind: str, *, size_wh: tuple[int, int], px_per_mm: float,
             weave_amp, mottle_amp, wrinkle_amp, pitch_mm = 0.04, 0.03, 0.12, 0.5
         pitch = max(pitch_mm * px_per_mm, 1.5)
         weave = _threads(rng, h, pitch)[:, None] + _threads(rng, w, pitch)[None, :]
-        lum = 1.0 + weave_amp * weave + mottle_amp * _low_freq(rng, size_wh, 10)
-        # creases: a few long folds (ridges of light and shade)
-        folds = _low_freq(rng, size_wh, 5)
-        lum = lum + wrinkle_amp * np.sin(3.0 * folds)
+        lum = 1.0 + weave_amp * weave + mottle_amp * smooth_noise(rng, size_wh, 10)
+        # creases: a few long folds (ridges of light and shade), as heights where the scene lights them
+        folds = smooth_noise(rng, size_wh, 5)
+        if relief:
+            height = _FOLD_HEIGHT_MM * wrinkle_amp / 0.12 * np.sin(3.0 * folds)
+        else:
+            lum = lum + wrinkle_amp * np.sin(3.0 * folds)
         img = lum[:, :, None] * base[None, None, :].astype(np.float32)
-    else:
+    elif kind == "light_floor":
         base = np.array([0.86, 0.84, 0.80]) + rng.normal(0, 0.02, 3)
-        turb = _low_freq(rng, size_wh, 6) + 0.5 * _low_freq(rng, size_wh, 14) + 0.25 * _low_freq(rng, size_wh, 40)
+        turb = smooth_noise(rng, size_wh, 6) + 0.5 * smooth_noise(rng, size_wh, 14) + 0.25 * smooth_noise(rng, size_wh, 40)
         a = rng.uniform(0, np.pi)
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         phase = (xx * np.cos(a) + yy * np.sin(a)) / (90.0 * px_per_mm) * 2 * np.pi + 2.5 * turb
         vein = np.exp(-np.abs(np.sin(phase)) * 12.0)
         lum = 1.0 - 0.18 * vein + 0.03 * turb + 0.015 * rng.normal(0, 1, (h, w)).astype(np.float32)
         img = lum[:, :, None] * base[None, None, :].astype(np.float32)
-    return np.clip(img, 0.0, 1.0).astype(np.float32)
+        gloss = 1.0
+    elif kind in ("white_sheet", "printed_sheet"):
+        img, height = _sheet(kind, rng, size_wh, px_per_mm)
+    elif kind == "stone":
+        img = _stone(rng, size_wh, px_per_mm)
+        gloss = 1.0
+    elif kind == "wood":
+        img = _wood(rng, size_wh, px_per_mm)
+        gloss = 0.5
+    else:
+        img, height = _carpet(rng, size_wh, px_per_mm)
+    gloss_map = np.full((h, w), gloss, np.float32)
+    return np.clip(img, 0.0, 1.0).astype(np.float32), height.astype(np.float32), gloss_map
+
+
+#: peak height of a sheet's folds, mm
+_FOLD_HEIGHT_MM = 6.0
+
+
+def _cells(size_wh: tuple[int, int], px_per_mm: float, wavelength_mm: float) -> float:
+    """Noise cells across the width for features ``wavelength_mm`` apart."""
+    return max(2.0, size_wh[0] / px_per_mm / wavelength_mm)
+
+
+def _sheet(kind: str, rng: np.random.Generator, size_wh: tuple[int, int], ppm: float):
+    """A white or printed bed sheet: weave, mottling, folds and sharp creases (as heights)."""
+    w, h = size_wh
+    lo, hi = _SHEET_COLOURS["white_sheet" if kind == "white_sheet" or rng.random() < 0.5 else "grey_sheet"]
+    base = np.asarray(lo) + rng.uniform() * (np.asarray(hi) - np.asarray(lo)) + rng.normal(0, 0.01, 3)
+    pitch = max(0.4 * ppm, 1.5)
+    weave = _threads(rng, h, pitch)[:, None] + _threads(rng, w, pitch)[None, :]
+    lum = 1.0 + 0.035 * weave + 0.03 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 40.0))
+    img = lum[:, :, None] * base[None, None, :].astype(np.float32)
+    if kind == "printed_sheet":
+        img = _print(rng, img, size_wh, ppm)
+    folds = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 220.0))
+    crease_field = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 90.0))
+    # creases: ridges where a field crosses 0, fading in and out along their length
+    creases = np.exp(-np.abs(crease_field) / 0.15) * np.clip(
+        smooth_noise(rng, size_wh, _cells(size_wh, ppm, 150.0)) + 0.3, 0.0, 1.0)
+    height = _FOLD_HEIGHT_MM * rng.uniform(0.4, 1.0) * np.sin(2.5 * folds) + 2.0 * creases
+    return img, height
+
+
+def _print(rng: np.random.Generator, img: np.ndarray, size_wh: tuple[int, int], ppm: float) -> np.ndarray:
+    """A printed fabric: pale washed blotches, polka dots or a check, over the sheet's colour."""
+    w, h = size_wh
+    style = int(rng.integers(3))
+    colour = np.asarray(_PRINT_COLOURS[int(rng.integers(len(_PRINT_COLOURS)))], np.float32)
+    if style == 0:                # pale blotches (the real grey sheet's print)
+        field = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 25.0)) \
+            + 0.5 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 8.0))
+        cover = np.clip((field - 0.3) / 0.4, 0.0, 1.0) * 0.6
+        colour = np.minimum(img.mean(axis=(0, 1)) + 0.12, 1.0).astype(np.float32)
+    else:
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32) / np.float32(ppm)
+        period = rng.uniform(12.0, 40.0)
+        if style == 1:            # polka dots
+            row = np.floor(yy / period)
+            xs = xx + (row % 2) * period / 2
+            d = np.hypot(xs - (np.floor(xs / period) + 0.5) * period, yy - (row + 0.5) * period)
+            cover = np.clip((period * rng.uniform(0.15, 0.3) - d) / 0.6, 0.0, 1.0)
+        else:                     # a check of two stripe sets
+            bx = ((xx % period) < period * 0.3).astype(np.float32)
+            by = ((yy % period) < period * 0.3).astype(np.float32)
+            cover = 0.45 * bx + 0.45 * by
+    return img * (1.0 - cover[:, :, None]) + colour[None, None, :] * cover[:, :, None] * \
+        (img / np.maximum(img.mean(axis=2, keepdims=True), 1e-3))
+
+
+def _stone(rng: np.random.Generator, size_wh: tuple[int, int], ppm: float) -> np.ndarray:
+    """Polished limestone: a light unsaturated base, darker mottled patches, thin dark cracks."""
+    w, h = size_wh
+    base = np.asarray(_STONE_BASES[int(rng.integers(len(_STONE_BASES)))]) + rng.normal(0, 0.02, 3)
+    mottle = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 60.0)) \
+        + 0.6 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 20.0)) \
+        + 0.3 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 6.0))
+    patches = np.clip((mottle - 0.5) / 1.0, 0.0, 1.0)
+    # thin cracks where a field crosses 0, broken into pieces along their length
+    crack_field = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 70.0)) \
+        + 0.3 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 10.0))
+    pieces = np.clip(2.0 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 30.0)), 0.0, 1.0)
+    cracks = np.exp(-np.abs(crack_field) / 0.015) * pieces
+    speck = rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
+    lum = 1.0 + 0.025 * mottle - 0.25 * cracks + 0.012 * speck
+    tan = np.array([0.80, 0.70, 0.54], np.float32)      # the iron-stained patches
+    img = lum[:, :, None] * base[None, None, :].astype(np.float32)
+    mix = (0.5 * patches)[:, :, None]
+    return img * (1.0 - mix) + mix * tan[None, None, :] * lum[:, :, None]
+
+
+def _wood(rng: np.random.Generator, size_wh: tuple[int, int], ppm: float) -> np.ndarray:
+    """A wooden table or floor: boards along one axis, each with its tone and grain."""
+    w, h = size_wh
+    base = np.asarray(_WOOD_BASES[int(rng.integers(len(_WOOD_BASES)))]) * rng.uniform(0.9, 1.1)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32) / np.float32(ppm)
+    a = rng.choice([0.0, np.pi / 2]) + rng.normal(0, 0.05)
+    along = xx * np.cos(a) + yy * np.sin(a)
+    across = -xx * np.sin(a) + yy * np.cos(a)
+    board_mm = rng.uniform(80.0, 180.0)
+    board = np.floor(across / board_mm)
+    tone = 1.0 + 0.12 * np.sin(board * 12.9898 + rng.uniform(0, 6.28)).astype(np.float32)
+    turb = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 80.0))
+    grain = np.sin(2 * np.pi * (across / rng.uniform(2.0, 5.0) + 1.5 * turb + board * 0.37))
+    fine = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 3.0))
+    seam = np.clip(1.0 - np.abs(across - (board + 0.5) * board_mm - board_mm / 2) / 0.8, 0.0, 1.0)
+    lum = tone * (1.0 + 0.08 * grain + 0.03 * fine + 0.04 * np.sin(along / 300.0 + turb)) - 0.35 * seam
+    return lum[:, :, None] * base[None, None, :].astype(np.float32)
+
+
+def _carpet(rng: np.random.Generator, size_wh: tuple[int, int], ppm: float):
+    """A carpet: a two-tone mix of fibre tufts (as small heights) over a slow mottle."""
+    w, h = size_wh
+    base = np.asarray(_CARPET_BASES[int(rng.integers(len(_CARPET_BASES)))]) + rng.normal(0, 0.02, 3)
+    tufts = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 2.5))
+    fibre = rng.normal(0.0, 1.0, (h, w)).astype(np.float32)
+    mottle = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 50.0))
+    lum = 1.0 + 0.10 * tufts + 0.06 * fibre + 0.04 * mottle
+    img = lum[:, :, None] * base[None, None, :].astype(np.float32)
+    return img, 0.8 * tufts
 
 
 @dataclass
@@ -174,12 +327,13 @@ _PAD = 64
 
 
 @lru_cache(maxsize=12)
-def _background_bank(kind: str, w: int, h: int, px_per_mm: float, k: int) -> np.ndarray:
-    """The k-th stored background texture of a kind (a little larger than the image, so that a
-    random crop and flip make each image's background different)."""
-    seed = [BACKGROUNDS.index(kind), k, int(round(px_per_mm * 1000))]
-    return background_image(kind, size_wh=(w + _PAD, h + _PAD), px_per_mm=px_per_mm,
-                            rng=np.random.default_rng(seed))
+def _background_bank(kind: str, w: int, h: int, px_per_mm: float, k: int,
+                     relief: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The k-th stored background (colour, height, gloss) of a kind, a little larger than the
+    image, so that a random crop and flip make each image's background different."""
+    seed = [BACKGROUND_KINDS.index(kind), k, int(round(px_per_mm * 1000))]
+    return background_layers(kind, size_wh=(w + _PAD, h + _PAD), px_per_mm=px_per_mm,
+                             rng=np.random.default_rng(seed), relief=relief)
 
 
 def _noise_tile(w: int, h: int) -> np.ndarray:
@@ -191,31 +345,86 @@ def _noise_bank(w: int, h: int) -> np.ndarray:
     return np.random.default_rng(12345).standard_normal((h, w, 3), dtype=np.float32)
 
 
-def _random_crop(rng: np.random.Generator, tile: np.ndarray, w: int, h: int) -> np.ndarray:
-    y0 = int(rng.integers(0, tile.shape[0] - h + 1))
-    x0 = int(rng.integers(0, tile.shape[1] - w + 1))
-    crop = tile[y0:y0 + h, x0:x0 + w]
+def _random_crop(rng: np.random.Generator, tiles: Sequence[np.ndarray], w: int, h: int) -> list[np.ndarray]:
+    """One random crop (and flips) of ``w x h`` applied to every tile (tiles of one size)."""
+    y0 = int(rng.integers(0, tiles[0].shape[0] - h + 1))
+    x0 = int(rng.integers(0, tiles[0].shape[1] - w + 1))
+    crops = [t[y0:y0 + h, x0:x0 + w] for t in tiles]
     if rng.random() < 0.5:
-        crop = crop[::-1]
+        crops = [c[::-1] for c in crops]
     if rng.random() < 0.5:
-        crop = crop[:, ::-1]
-    return crop
+        crops = [c[:, ::-1] for c in crops]
+    return crops
+
+
+def column_positions(socks: Sequence[RenderedSock], *, size_wh: tuple[int, int], rng: np.random.Generator,
+                     overlap_mm: tuple[float, float], margin_px: int = 4) -> list[tuple[int, int]]:
+    """Top-left positions that lay the socks in columns, each sock below the previous one, touching
+    or overlapping it by ``overlap_mm`` (a negative value leaves a gap), as socks are laid out in a
+    line on a bed; a column that reaches the image's bottom continues to the right. Later socks lie
+    on top (``compose_scene`` draws them in order).
+
+    Raises ValueError when the socks need more columns than the image is wide.
+    """
+    w, h = size_wh
+    ppm = socks[0].px_per_mm
+    positions: list[tuple[int, int]] = []
+    column = np.zeros((h, w), dtype=bool)       # the current column's socks
+    col_x0, col_x1 = margin_px, margin_px
+    y_top = margin_px + int(rng.integers(0, max(1, h // 20)))
+    for k, sock in enumerate(socks):
+        ph, pw = sock.alpha.shape
+        overlap = int(round(rng.uniform(*overlap_mm) * ppm))
+        for _ in range(2):
+            x0 = min(max(col_x0 + int(rng.integers(0, max(1, int(20 * ppm)))), margin_px), w - pw - margin_px)
+            if x0 < margin_px:
+                raise ValueError(f"sock {k} ({pw} px wide) does not fit the {w} px wide image")
+            cols = sock.alpha.any(axis=0)
+            top = np.argmax(sock.alpha, axis=0)                  # first sock row per patch column
+            occupied = column[:, x0:x0 + pw]
+            bottom = np.where(occupied.any(axis=0), h - 1 - np.argmax(occupied[::-1], axis=0), -1)
+            need = np.where(cols & (bottom >= 0), bottom - top + 1, -10 ** 6)
+            y0 = max(int(need.max()) - overlap, y_top) if need.max() > -10 ** 6 else y_top
+            if y0 + ph + margin_px <= h:
+                break
+            # start a new column right of this one (touching or overlapping it a little)
+            col_x0 = col_x1 - max(overlap, 0)
+            column[:] = False
+            y_top = margin_px + int(rng.integers(0, max(1, h // 20)))
+        else:
+            raise ValueError(f"sock {k} does not fit below the column nor in a new one ({w} x {h} image)")
+        if x0 + pw + margin_px > w:
+            raise ValueError(f"the column pile of {len(socks)} socks is wider than the {w} px image; "
+                             "use fewer socks or a lower px_per_mm")
+        column[y0:y0 + ph, x0:x0 + pw] |= sock.alpha
+        col_x1 = max(col_x1, x0 + pw)
+        positions.append((x0, y0))
+    # the pile lies anywhere on the ground, not in the top-left corner
+    x_end = max(x + s.alpha.shape[1] for s, (x, _) in zip(socks, positions))
+    y_end = max(y + s.alpha.shape[0] for s, (_, y) in zip(socks, positions))
+    dx = int(rng.integers(0, max(1, w - margin_px - x_end + 1)))
+    dy = int(rng.integers(0, max(1, h - margin_px - y_end + 1)))
+    return [(x + dx, y + dy) for x, y in positions]
 
 
 def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | int,
                   background: str = "green_cloth", size_wh: tuple[int, int] = (1280, 960),
                   positions: Sequence[tuple[int, int]] | None = None,
-                  difficulty: WorldDifficulty = DEFAULT_DIFFICULTY) -> Scene:
+                  difficulty: WorldDifficulty = DEFAULT_DIFFICULTY,
+                  looks: WorldLooks = CLASSIC_LOOKS) -> Scene:
     """Place rendered socks (same ``px_per_mm``) on a background and photograph them.
 
     Parameters
     ----------
-    socks : rendered socks, at least one, all at one ``px_per_mm``.
+    socks : rendered socks, at least one, all at one ``px_per_mm``; later socks lie on top of
+        earlier ones where they overlap (the maps and ground truth keep the occlusion order).
     rng : numpy Generator or int seed.
-    background : one of ``BACKGROUNDS``.
+    background : one of ``BACKGROUND_KINDS``.
     size_wh : image (width, height) in px.
-    positions : top-left pixel of each sock's patch; None: random, non-overlapping.
+    positions : top-left pixel of each sock's patch (may overlap); None: random, non-overlapping.
     difficulty : knobs for shadow, lighting, white balance, noise, blur, JPEG quality.
+    looks : cloth relief and its lighting, glare, phone processing (``sim.world.shading``); with
+        ``cloth_relief`` every sock must have been rendered with it (``RenderedSock.height_mm``).
 
     Returns
     -------
@@ -226,11 +435,14 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
     scales = {s.px_per_mm for s in socks}
     if len(scales) != 1:
         raise ValueError(f"all socks of a scene need the same px_per_mm, got {sorted(scales)}")
-    if background not in BACKGROUNDS:
-        raise ValueError(f"unknown background {background!r}; use one of {BACKGROUNDS}")
+    if background not in BACKGROUND_KINDS:
+        raise ValueError(f"unknown background {background!r}; use one of {BACKGROUND_KINDS}")
     w, h = (int(v) for v in size_wh)
     if w < 16 or h < 16:
         raise ValueError(f"size_wh must be at least 16 x 16 px, got {size_wh}")
+    if looks.cloth_relief and any(s.height_mm is None for s in socks):
+        raise ValueError("looks.cloth_relief needs socks rendered with it: pass the same looks to "
+                         "render_sock")
     rng = as_generator(rng)
     d = difficulty
     ppm = scales.pop()
@@ -238,7 +450,8 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
         positions = place_socks(socks, size_wh=(w, h), rng=rng)
     if len(positions) != len(socks):
         raise ValueError(f"need one position per sock: {len(socks)} socks, {len(positions)} positions")
-    bank = _background_bank(background, w, h, float(ppm), int(rng.integers(_BANK_SIZE)))
+    bank = _background_bank(background, w, h, float(ppm), int(rng.integers(_BANK_SIZE)),
+                            bool(looks.cloth_relief))
     instances = np.zeros((h, w), dtype=np.uint8)
     labels = np.zeros((h, w), dtype=np.uint8)
     side = np.zeros((h, w), dtype=np.uint8)
@@ -251,6 +464,57 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
         instances[win][a] = k
         labels[win][a] = sock.labels[a]
         side[win][a] = sock.side[a]
+    if looks.cloth_relief:
+        img = _lit_relief(socks, positions, bank, rng=rng, d=d, looks=looks, ppm=float(ppm), w=w, h=h)
+    else:
+        img = _painted(socks, positions, bank[0], instances, rng=rng, d=d, ppm=float(ppm), w=w, h=h)
+    blur = rng.uniform(*d.blur_sigma_px)
+    if blur > 0.05:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    # sensor noise: read noise plus photon noise growing with the signal (linearised)
+    sigma_read = rng.uniform(*d.noise_sigma) / 255.0
+    noise = _random_crop(rng, [_noise_tile(w, h)], w, h)[0]
+    img += noise * (np.float32(sigma_read) + np.float32(d.shot_noise / 255.0) * img)
+    img = phone_processing(img, rng=rng, noise=noise[::-1], sigma=float(sigma_read), looks=looks)
+    # |x| of the saturating conversion only touches values within noise of 0: none in practice
+    rgb8 = cv2.convertScaleAbs(img, alpha=255.0, beta=0.5)
+    quality = int(rng.integers(d.jpeg_quality[0], d.jpeg_quality[1] + 1))
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("OpenCV could not encode the scene as JPEG")
+    stored = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    gt = {
+        "format": GT_FORMAT,
+        "width": w, "height": h, "px_per_mm": float(ppm), "background": background,
+        "looks": looks.name,
+        "jpeg_quality": quality, "blur_sigma_px": round(float(blur), 3),
+        "noise_sigma": round(float(sigma_read * 255.0), 3),
+        "socks": [_sock_truth(k, sock, pos, ppm, instances) for k, (sock, pos) in
+                  enumerate(zip(socks, positions), start=1)],
+    }
+    return Scene(rgb=stored, jpeg=buf.tobytes(), instances=instances, labels=labels, side=side,
+                 ground_truth=gt)
+
+
+def _blend_socks(img: np.ndarray, socks: Sequence[RenderedSock], positions, light_full=None) -> None:
+    """Alpha-blend each sock's colour into ``img`` (in place) with a slightly soft edge, in order;
+    ``light_full`` (H, W, 3) multiplies the sock's colour where given."""
+    for sock, (x0, y0) in zip(socks, positions):
+        ph, pw = sock.alpha.shape
+        win = (slice(y0, y0 + ph), slice(x0, x0 + pw))
+        a = sock.alpha.astype(np.float32)
+        soft = np.maximum(cv2.GaussianBlur(a, (0, 0), 0.6), 0.6 * a)[:, :, None]
+        colour = cv2.dilate(sock.rgb, np.ones((3, 3), np.uint8))   # sock colour a pixel outward
+        colour = np.where(sock.alpha[:, :, None], sock.rgb, colour).astype(np.float32) / 255.0
+        if light_full is not None:
+            colour = colour * light_full[win]
+        img[win] = img[win] * (1.0 - soft) + colour * soft
+
+
+def _painted(socks, positions, albedo, instances, *, rng, d: WorldDifficulty, ppm: float,
+             w: int, h: int) -> np.ndarray:
+    """The classic world's light: a smooth gain field and the union's offset, blurred shadow."""
     # light (gradient, vignette, exposure, white balance) and the socks' cast shadow are smooth:
     # both are made at 1/q scale; the shadow is the silhouette offset away from the light, blurred
     q = 4
@@ -263,57 +527,52 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
     shadow = cv2.warpAffine(union_small, shift, (sw, sh))
     shadow = cv2.GaussianBlur(shadow, (0, 0), max(d.shadow_blur_mm * ppm / q, 0.5))
     shaded = light * (1.0 - np.float32(rng.uniform(*d.shadow_strength)) * shadow)[:, :, None]
-    img = _random_crop(rng, bank, w, h) * cv2.resize(shaded, (w, h), interpolation=cv2.INTER_LINEAR)
-    light_full = None
+    img = _random_crop(rng, [albedo], w, h)[0] * cv2.resize(shaded, (w, h), interpolation=cv2.INTER_LINEAR)
+    _blend_socks(img, socks, positions, cv2.resize(light, (w, h), interpolation=cv2.INTER_LINEAR))
+    return img
+
+
+def _lit_relief(socks, positions, bank, *, rng, d: WorldDifficulty, looks: WorldLooks, ppm: float,
+                w: int, h: int) -> np.ndarray:
+    """The relief world's light: the socks' heights stacked on the ground's, lit by a soft key light
+    (shading, cast and contact shadows, sheen, glare) times the smooth gain field."""
+    q = 4
+    light = _lighting(rng, (max(2, w // q), max(2, h // q)), d)
+    albedo, height, gloss = (np.array(t, dtype=np.float32) for t in _random_crop(rng, bank, w, h))
+    _blend_socks(albedo, socks, positions)
     for sock, (x0, y0) in zip(socks, positions):
-        # alpha-blend each sock with a slightly soft edge, inside its own patch
         ph, pw = sock.alpha.shape
         win = (slice(y0, y0 + ph), slice(x0, x0 + pw))
-        if light_full is None:
-            light_full = cv2.resize(light, (w, h), interpolation=cv2.INTER_LINEAR)
-        a = sock.alpha.astype(np.float32)
-        soft = np.maximum(cv2.GaussianBlur(a, (0, 0), 0.6), 0.6 * a)[:, :, None]
-        colour = cv2.dilate(sock.rgb, np.ones((3, 3), np.uint8))   # sock colour a pixel outward
-        colour = np.where(sock.alpha[:, :, None], sock.rgb, colour).astype(np.float32) / 255.0
-        img[win] = img[win] * (1.0 - soft) + colour * light_full[win] * soft
-    blur = rng.uniform(*d.blur_sigma_px)
-    if blur > 0.05:
-        img = cv2.GaussianBlur(img, (0, 0), blur)
-    # sensor noise: read noise plus photon noise growing with the signal (linearised)
-    sigma_read = rng.uniform(*d.noise_sigma) / 255.0
-    noise = _random_crop(rng, _noise_tile(w, h), w, h)
-    img += noise * (np.float32(sigma_read) + np.float32(d.shot_noise / 255.0) * img)
-    # |x| of the saturating conversion only touches values within noise of 0: none in practice
-    rgb8 = cv2.convertScaleAbs(img, alpha=255.0, beta=0.5)
-    quality = int(rng.integers(d.jpeg_quality[0], d.jpeg_quality[1] + 1))
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb8, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("OpenCV could not encode the scene as JPEG")
-    stored = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    gt = {
-        "format": GT_FORMAT,
-        "width": w, "height": h, "px_per_mm": float(ppm), "background": background,
-        "jpeg_quality": quality, "blur_sigma_px": round(float(blur), 3),
-        "noise_sigma": round(float(sigma_read * 255.0), 3),
-        "socks": [_sock_truth(k, sock, pos, ppm) for k, (sock, pos) in
-                  enumerate(zip(socks, positions), start=1)],
-    }
-    return Scene(rgb=stored, jpeg=buf.tobytes(), instances=instances, labels=labels, side=side,
-                 ground_truth=gt)
+        a = sock.alpha
+        height[win][a] += sock.height_mm[a]        # on the ground, or on the socks beneath
+        gloss[win][a] = 0.0
+    key = sample_key_light(rng, looks)
+    glare = lamp_glare(rng, (w, h)) if looks.glare > 0 and gloss.max() > 0 else None
+    img = light_relief(albedo, height, px_per_mm=ppm, light=key, looks=looks, gloss=gloss, glare=glare)
+    return img * cv2.resize(light, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def _sock_truth(k: int, sock: RenderedSock, pos: tuple[int, int], ppm: float) -> dict:
+def _sock_truth(k: int, sock: RenderedSock, pos: tuple[int, int], ppm: float,
+                instances: np.ndarray) -> dict:
+    """Ground truth of the k-th sock; area, box and landmark visibility count only what the socks
+    above it leave visible."""
     x0, y0 = pos
-    ys, xs = np.nonzero(sock.alpha)
+    ph, pw = sock.alpha.shape
+    visible = sock.alpha & (instances[y0:y0 + ph, x0:x0 + pw] == k)
+    shown = visible if visible.any() else sock.alpha
+    ys, xs = np.nonzero(shown)
     spec = sock.spec
     marks = {}
     for name, p in sock.landmarks_px.items():
         px = (float(p[0] + x0), float(p[1] + y0))
+        r, c = int(round(px[1])), int(round(px[0]))
+        covered = 0 <= r < instances.shape[0] and 0 <= c < instances.shape[1] and \
+            instances[r, c] not in (0, k)
         marks[name] = {"px": [round(px[0], 2), round(px[1], 2)],
                        "mm": [round(px[0] / ppm, 2), round(px[1] / ppm, 2)],
                        "sock_mm": [round(float(v), 2) for v in sock.landmarks_mm[name]],
-                       "visible": bool(sock.landmarks_visible[name])}
+                       "visible": bool(sock.landmarks_visible[name]) and not covered}
+    area = int(visible.sum())
     return {
         "instance": k, "sock_id": spec.sock_id, "pair_id": spec.pair_id,
         "design_id": spec.design.design_id, "design_kind": spec.design.kind,
@@ -323,9 +582,10 @@ def _sock_truth(k: int, sock: RenderedSock, pos: tuple[int, int], ppm: float) ->
         "mode": sock.mode, "inside_out": sock.inside_out,
         "rotation_rad": round(sock.pose.rotation_rad, 5), "reflect": sock.pose.reflect,
         "bbox_px": [int(xs.min() + x0), int(ys.min() + y0), int(xs.max() + x0 + 1), int(ys.max() + y0 + 1)],
-        "area_px": int(sock.alpha.sum()),
+        "area_px": area,
+        "occluded_share": round(1.0 - area / max(int(sock.alpha.sum()), 1), 4),
         "landmarks": marks,
         "shape": {k2: round(float(v), 4) for k2, v in vars(spec.shape).items()},
         "label_counts": {L.LABEL_NAMES[int(v)]: int(c) for v, c in
-                         zip(*np.unique(sock.labels[sock.alpha], return_counts=True))},
+                         zip(*np.unique(sock.labels[visible], return_counts=True))},
     }

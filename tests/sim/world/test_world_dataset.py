@@ -50,7 +50,7 @@ def test_scene_bad_arguments():
     with pytest.raises(ValueError, match="at least one"):
         compose_scene([], rng=0)
     with pytest.raises(ValueError, match="unknown background"):
-        compose_scene([sock], rng=0, background="carpet")
+        compose_scene([sock], rng=0, background="lava")
     big = render_sock(spec, mode="heel_up", inside_out=False, px_per_mm=3.0, rng=0, rotation_rad=0.7)
     with pytest.raises(ValueError, match="does not fit"):
         compose_scene([big], rng=0, size_wh=(320, 240))
