@@ -1,10 +1,12 @@
 """The sock world's own benchmark: texture realism against real knit, inside/outside separation,
-and the cost of generating the paper-shaped data set.
+the distance between synthetic and real sock and background patches (transfer statistics, for
+each look of the world), render cost, and the cost of generating the paper-shaped data set.
 
-Data: synthetic (our sock generator) and real (the knit close-ups in ``../shared/real-socks/knit/``,
-skipped with a note where absent). LBP: ``skimage.feature.local_binary_pattern`` P=8, R=1,
-"uniform" (10 bins), chi-squared distance ``0.5 * sum((a - b)^2 / (a + b))``.
-Writes ``bench/out/world.json`` and ``bench/out/world.png``.
+Data: synthetic (our sock generator) and real (the knit close-ups in ``../shared/real-socks/knit/``
+and the labelled photographs, ``bench/real_labels.json``, split tune / check by scene; skipped with
+a note where absent). LBP: ``skimage.feature.local_binary_pattern`` P=8, R=1, "uniform" (10 bins),
+chi-squared distance ``0.5 * sum((a - b)^2 / (a + b))``.
+Writes ``bench/out/world.json``, ``bench/out/world.png`` and ``bench/out/world_transfer.png``.
 """
 
 from __future__ import annotations
@@ -156,6 +158,237 @@ def render_time(*, n_socks: int = 8, px_per_mm: float = 3.0) -> dict:
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
+#: transfer patches: this many mm square, compared at this scale
+PATCH_MM = 20.0
+PATCH_PX_PER_MM = 3.0
+#: a real photograph's scale is taken from its labelled socks' length along the tube (opening,
+#: heel, toe), against this nominal length; socks here run from children's to adult sizes, so the
+#: scale is rough (within about 30 %), which the 20 mm patches tolerate
+NOMINAL_TUBE_LENGTH_MM = 220.0
+#: background patches lie at least this far from every labelled sock point or segment
+BACKGROUND_CLEARANCE_MM = 60.0
+
+
+def _colour_hist(rgb: np.ndarray) -> np.ndarray:
+    """Joint RGB histogram, 4 x 4 x 4 bins, L1-normalised."""
+    q = (rgb.reshape(-1, 3).astype(np.int64) * 4) // 256
+    h = np.bincount(q[:, 0] * 16 + q[:, 1] * 4 + q[:, 2], minlength=64).astype(np.float64)
+    return h / h.sum()
+
+
+def _patch(rgb: np.ndarray, centre_xy, px_per_mm: float):
+    """The PATCH_MM square around a point, resampled to PATCH_PX_PER_MM; None off the image."""
+    import cv2
+    half = PATCH_MM * px_per_mm / 2
+    x, y = centre_xy
+    x0, y0, x1, y1 = int(round(x - half)), int(round(y - half)), int(round(x + half)), int(round(y + half))
+    if x0 < 0 or y0 < 0 or x1 > rgb.shape[1] or y1 > rgb.shape[0] or x1 - x0 < 4:
+        return None
+    n = int(round(PATCH_MM * PATCH_PX_PER_MM))
+    interp = cv2.INTER_AREA if x1 - x0 > n else cv2.INTER_LINEAR
+    return cv2.resize(rgb[y0:y1, x0:x1], (n, n), interpolation=interp)
+
+
+def _features(patches: list) -> dict:
+    import cv2
+    return {"colour": np.array([_colour_hist(p) for p in patches]),
+            "lbp": np.array([_lbp_hist(cv2.cvtColor(p, cv2.COLOR_RGB2GRAY)) for p in patches])}
+
+
+def _sock_polyline(sock: dict) -> np.ndarray:
+    pts = [sock[k] for k in ("opening_px", "heel_px", "point_px", "toe_px") if sock.get(k) is not None]
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _distance_to_polylines(points: np.ndarray, lines: list) -> np.ndarray:
+    best = np.full(len(points), np.inf)
+    for line in lines:
+        segs = [(line[i], line[i + 1]) for i in range(len(line) - 1)] or [(line[0], line[0])]
+        for a, b in segs:
+            ab = b - a
+            t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-9), 0.0, 1.0)
+            best = np.minimum(best, np.linalg.norm(points - (a + t[:, None] * ab), axis=1))
+    return best
+
+
+def real_patches(*, max_background: int = 8) -> dict | None:
+    """Sock and background patches of the labelled photographs, by split; None where absent.
+
+    Sock patches: around each sock's labelled inner point and 40 % of the way from it towards its
+    opening, heel and toe. Background patches: a grid, kept where at least
+    ``BACKGROUND_CLEARANCE_MM`` from every labelled sock (not on software-removed white cut-outs).
+    """
+    import cv2
+
+    from bench.real_data import load_labels, real_socks_dir
+    root = real_socks_dir()
+    if root is None:
+        return None
+    out = {split: {"sock": [], "background": []} for split in ("tune", "check")}
+    rng = np.random.default_rng(16)
+    for name, photo in sorted(load_labels().items()):
+        if photo.get("same_image_as"):
+            continue
+        bgr = cv2.imread(str(root / name), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise FileNotFoundError(f"labelled photograph {root / name} cannot be read")
+        rgb = bgr[:, :, ::-1]
+        lines = [_sock_polyline(s) for s in photo["socks"]]
+        lengths = [float(np.sum(np.linalg.norm(np.diff(l, axis=0), axis=1))) for l in lines if len(l) > 2]
+        ppm = (float(np.median(lengths)) if lengths else max(rgb.shape[:2]) * 0.8) / NOMINAL_TUBE_LENGTH_MM
+        bucket = out[photo["split"]]
+        for sock, line in zip(photo["socks"], lines):
+            centre = np.asarray(sock["point_px"], dtype=np.float64)
+            for c in [centre] + [centre + 0.4 * (np.asarray(sock[k]) - centre)
+                                 for k in ("opening_px", "heel_px", "toe_px") if sock.get(k) is not None]:
+                p = _patch(rgb, c, ppm)
+                if p is not None:
+                    bucket["sock"].append(p)
+        if photo["background"] == "white_cutout":
+            continue
+        h, w = rgb.shape[:2]
+        gx, gy = np.meshgrid(np.linspace(0, w, 14)[1:-1], np.linspace(0, h, 14)[1:-1])
+        grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        far = _distance_to_polylines(grid, lines) >= BACKGROUND_CLEARANCE_MM * ppm
+        keep = grid[far]
+        if len(keep) > max_background:
+            keep = keep[rng.choice(len(keep), max_background, replace=False)]
+        for c in keep:
+            p = _patch(rgb, c, ppm)
+            if p is not None:
+                bucket["background"].append(p)
+    return out
+
+
+def synthetic_patches(looks, *, n_scenes: int, seed: int = 0) -> dict:
+    """Sock and background patches of the world's scenes with ``looks``: one rightside-out sock
+    (flat or bunched, as in the photographs) per scene on the looks' grounds in turn, at the patches'
+    own scale (``PATCH_PX_PER_MM``), as the paper set is rendered."""
+    import cv2
+
+    from sim.world import render_sock, sample_sock_specs
+    from sim.world.scene import compose_scene
+    ppm, size_wh = PATCH_PX_PER_MM, (1280, 960)
+    rng = np.random.default_rng([seed, 5])
+    specs = sample_sock_specs(2 * n_scenes, rng=np.random.default_rng([seed, 6]))[::2]
+    out = {"sock": [], "background": []}
+    for k in range(n_scenes):
+        socks = [render_sock(s, mode=str(rng.choice(["sideways", "heel_up", "heel_down", "bunched"],
+                                                     p=[0.4, 0.25, 0.2, 0.15])),
+                             inside_out=False, px_per_mm=ppm,
+                             rotation_rad=float(rng.uniform(-0.4, 0.4) + np.pi * (rng.random() < 0.5)),
+                             reflect=bool(rng.random() < 0.5), rng=rng, looks=looks)
+                 for s in specs[k:k + 1]]
+        scene = compose_scene(socks, rng=rng, background=looks.backgrounds[k % len(looks.backgrounds)],
+                              size_wh=size_wh, looks=looks)
+        inside = cv2.distanceTransform((scene.instances > 0).astype(np.uint8), cv2.DIST_L2, 5) / ppm
+        outside = cv2.distanceTransform((scene.instances == 0).astype(np.uint8), cv2.DIST_L2, 5) / ppm
+        for mask, n, key in ((inside >= 12.0, 8, "sock"), (outside >= BACKGROUND_CLEARANCE_MM, 8, "background")):
+            ys, xs = np.nonzero(mask)
+            for i in rng.choice(len(xs), min(n, len(xs)), replace=False) if len(xs) else []:
+                p = _patch(scene.rgb, (xs[i], ys[i]), ppm)
+                if p is not None:
+                    out[key].append(p)
+    return out
+
+
+def _distances(real: np.ndarray, synthetic: np.ndarray) -> dict:
+    """Pooled: chi2 of the mean histograms; nearest: median over real patches of the chi2 to the
+    nearest synthetic patch (is every real patch like something the world makes?)."""
+    pooled = _chi2(real.mean(axis=0), synthetic.mean(axis=0))
+    d = 0.5 * np.sum((real[:, None, :] - synthetic[None, :, :]) ** 2
+                     / (real[:, None, :] + synthetic[None, :, :] + 1e-12), axis=2)
+    return {"pooled_chi2": round(pooled, 4), "nearest_chi2_median": round(float(np.median(d.min(axis=1))), 4)}
+
+
+def transfer_statistics(*, n_scenes: int) -> tuple[dict, list]:
+    """Distance between synthetic and real patch statistics (colour and LBP histograms), for the
+    world's looks before (classic) and after (photo); real patches by split."""
+    from sim.world.shading import CLASSIC_LOOKS, PHOTO_LOOKS
+    real = real_patches()
+    if real is None:
+        from bench.real_data import where_looked
+        return {"skipped": f"real photographs not found ({where_looked()})"}, []
+    worlds = {"classic (before)": CLASSIC_LOOKS, "photo (after)": PHOTO_LOOKS}
+    synth = {name: synthetic_patches(looks, n_scenes=n_scenes) for name, looks in worlds.items()}
+    result = {
+        "data": "real: labelled photographs (bench/real_labels.json; patches around labelled sock points "
+                "and on the ground far from every sock); synthetic: our sock world, one rightside-out sock "
+                "per scene at 3 px/mm on each look's grounds in turn",
+        "split": "tune and check reported apart (bench.real_data SPLIT_NAME); the looks' constants were "
+                 "set by eye against the tune photographs; no constant was chosen on these distances",
+        "patch": f"{PATCH_MM:g} mm squares at {PATCH_PX_PER_MM:g} px/mm; real scale from the labelled "
+                 f"socks' tube length / {NOMINAL_TUBE_LENGTH_MM:g} mm (rough)",
+        "features": {"colour": "joint RGB histogram 4x4x4", "lbp": "skimage uniform P=8 R=1, 10 bins"},
+        "distances": "pooled_chi2: chi2 of the mean histograms; nearest_chi2_median: median over real "
+                     "patches of the chi2 to the nearest synthetic patch",
+        "n_scenes_per_look": n_scenes,
+        "counts": {"real": {sp: {k: len(v) for k, v in d.items()} for sp, d in real.items()},
+                   "synthetic": {w: {k: len(v) for k, v in d.items()} for w, d in synth.items()}},
+        "by_split": {},
+    }
+    real_f = {sp: {k: _features(v) for k, v in d.items() if v} for sp, d in real.items()}
+    synth_f = {w: {k: _features(v) for k, v in d.items() if v} for w, d in synth.items()}
+    for sp, cats in real_f.items():
+        entry = {}
+        for cat, feats in cats.items():
+            entry[cat] = {f: {w: _distances(feats[f], synth_f[w][cat][f]) for w in synth_f if cat in synth_f[w]}
+                          for f in feats}
+        result["by_split"][sp] = entry
+    if "tune" in real_f and "check" in real_f:
+        result["real_tune_vs_check_pooled_chi2"] = {
+            cat: {f: round(_chi2(real_f["tune"][cat][f].mean(axis=0), real_f["check"][cat][f].mean(axis=0)), 4)
+                  for f in real_f["tune"][cat]} for cat in real_f["tune"] if cat in real_f["check"]}
+    examples = [("real", real["tune"]), ("real check", real["check"])] + list(synth.items())
+    return result, examples
+
+
+def _plot_transfer(path: Path, examples) -> None:
+    """Rows: real tune, real check, each look's synthetic; sock patches then background patches."""
+    import cv2
+    rows = []
+    for name, d in examples:
+        tiles = (d["sock"][:8] + [np.zeros((60, 60, 3), np.uint8)] * 8)[:8] + \
+                (d["background"][:6] + [np.zeros((60, 60, 3), np.uint8)] * 6)[:6]
+        row = np.hstack([cv2.resize(t, (60, 60)) for t in tiles])
+        label = np.zeros((60, 130, 3), np.uint8)
+        cv2.putText(label, name[:16], (3, 34), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.hstack([label, row]))
+    if rows:
+        cv2.imwrite(str(path), np.vstack(rows)[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+
+
+def render_cost(*, n_images: int) -> dict:
+    """CPU seconds to render and compose one 1280 x 960 image, each look: one sock at 3 px/mm (the
+    paper set) and a pile of 10 at 1 px/mm (scattered for classic, a column for photo)."""
+    from sim.world import render_sock, sample_sock_specs
+    from sim.world.scene import column_positions, compose_scene
+    from sim.world.shading import CLASSIC_LOOKS, PHOTO_LOOKS
+    specs = sample_sock_specs(10, rng=np.random.default_rng([2026, 9]))
+    out = {"data": "synthetic", "size_wh": [1280, 960], "n_images": n_images,
+           "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()]}
+    for name, looks in (("classic", CLASSIC_LOOKS), ("photo", PHOTO_LOOKS)):
+        rng = np.random.default_rng(1)
+        t0 = time.process_time()
+        for k in range(n_images):
+            sock = render_sock(specs[k % 10], mode="sideways", inside_out=False, px_per_mm=3.0,
+                               rotation_rad=0.2 * k, rng=rng, looks=looks)
+            compose_scene([sock], rng=rng, size_wh=(1280, 960), looks=looks,
+                          background=looks.backgrounds[k % len(looks.backgrounds)])
+        single = (time.process_time() - t0) / n_images
+        t0 = time.process_time()
+        for k in range(max(1, n_images // 2)):
+            socks = [render_sock(s, mode="heel_up", inside_out=False, px_per_mm=1.0,
+                                 rotation_rad=float(rng.normal(0, 0.1)), rng=rng, looks=looks) for s in specs]
+            pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm) \
+                if looks.pile_layout == "column" else None
+            compose_scene(socks, rng=rng, size_wh=(1280, 960), positions=pos, looks=looks,
+                          background=looks.backgrounds[k % len(looks.backgrounds)])
+        pile = (time.process_time() - t0) / max(1, n_images // 2)
+        out[name] = {"cpu_s_per_single_sock_image": round(single, 3), "cpu_s_per_pile_image": round(pile, 3)}
+    return out
+
+
 def generation_cost(*, n_socks: int, out_dir: Path) -> dict:
     """Generate a data set of ``n_socks`` (2 workers) and time it (wall, and CPU of all processes)."""
     from sim.world import make_dataset
@@ -200,15 +433,18 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     texture, examples = texture_statistics(n_socks=12 if quick else 40)
+    transfer, transfer_examples = transfer_statistics(n_scenes=8 if quick else 32)
+    render = render_cost(n_images=2 if quick else 8)
     cost = generation_cost(n_socks=4 if quick else 100, out_dir=out_dir / "cache" / "world_timing")
     from sim.world import GENERATOR_VERSION
     result = {"benchmark": "world", "quick": quick, "generator_version": GENERATOR_VERSION,
               "lbp": "skimage uniform P=8 R=1, 10 bins; chi2 = 0.5 sum (a-b)^2/(a+b)",
-              "texture": texture, "generation": cost,
+              "texture": texture, "transfer": transfer, "render_cost": render, "generation": cost,
               "population": population(n_socks=40 if quick else 400),
               "render_one_image": render_time(n_socks=4 if quick else 8),
               "plot": "world.png: rows real knit close-up (grey) / synthetic outside / synthetic "
                       f"inside at {CLOSEUP_PX_PER_MM:g} px/mm"}
     (out_dir / "world.json").write_text(json.dumps(result, indent=2))
     _plot(out_dir / "world.png", examples)
+    _plot_transfer(out_dir / "world_transfer.png", transfer_examples)
     return result

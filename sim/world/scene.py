@@ -128,9 +128,11 @@ def _sheet(kind: str, rng: np.random.Generator, size_wh: tuple[int, int], ppm: f
     w, h = size_wh
     lo, hi = _SHEET_COLOURS["white_sheet" if kind == "white_sheet" or rng.random() < 0.5 else "grey_sheet"]
     base = np.asarray(lo) + rng.uniform() * (np.asarray(hi) - np.asarray(lo)) + rng.normal(0, 0.01, 3)
-    pitch = max(0.4 * ppm, 1.5)
-    weave = _threads(rng, h, pitch)[:, None] + _threads(rng, w, pitch)[None, :]
-    lum = 1.0 + 0.035 * weave + 0.03 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 40.0))
+    pitch = 0.4 * ppm
+    weave = _threads(rng, h, max(pitch, 1.5))[:, None] + _threads(rng, w, max(pitch, 1.5))[None, :]
+    # threads finer than the pixels average out (a phone photo of a sheet shows no weave)
+    weave_amp = 0.035 * float(np.clip((pitch - 1.0) / 2.0, 0.0, 1.0))
+    lum = 1.0 + weave_amp * weave + 0.03 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 40.0))
     img = lum[:, :, None] * base[None, None, :].astype(np.float32)
     if kind == "printed_sheet":
         img = _print(rng, img, size_wh, ppm)
@@ -469,6 +471,8 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
     else:
         img = _painted(socks, positions, bank[0], instances, rng=rng, d=d, ppm=float(ppm), w=w, h=h)
     blur = rng.uniform(*d.blur_sigma_px)
+    if looks.optics_blur_px[1] > 0:
+        blur = float(np.hypot(blur, rng.uniform(*looks.optics_blur_px)))
     if blur > 0.05:
         img = cv2.GaussianBlur(img, (0, 0), blur)
     # sensor noise: read noise plus photon noise growing with the signal (linearised)

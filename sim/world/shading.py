@@ -52,6 +52,9 @@ class WorldLooks:
     pile_layout : ``"scattered"`` (no two socks touch) or ``"column"`` (socks lying across a
         column, touching and overlapping their neighbours, mates together, as in real piles).
     overlap_mm : ``(low, high)`` overlap of neighbours in a column pile, mm (negative: a gap).
+    optics_blur_px : ``(low, high)`` blur of the phone's lens and demosaicing, px, added in
+        quadrature to ``WorldDifficulty.blur_sigma_px`` (cloth rendered per pixel is sharper than any
+        camera sees it).
     warmth_sd : spread of the colour temperature of the light (a shift along blue - amber),
         relative; phones' white balance leaves indoor light amber or cool.
     sharpen : strength of the phone's unsharp mask (halos at edges), 0 = none.
@@ -76,6 +79,7 @@ class WorldLooks:
     backgrounds: tuple[str, ...] = CLASSIC_BACKGROUNDS
     pile_layout: str = "scattered"
     overlap_mm: tuple[float, float] = (-4.0, 14.0)
+    optics_blur_px: tuple[float, float] = (0.0, 0.0)
     warmth_sd: float = 0.0
     sharpen: float = 0.0
     chroma_noise: float = 0.0
@@ -89,7 +93,8 @@ class WorldLooks:
                      "contact_radius_mm", "warmth_sd", "sharpen", "chroma_noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"WorldLooks.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("sock_thickness_mm", "wrinkle_wavelength_mm", "key_elevation_rad", "overlap_mm"):
+        for name in ("sock_thickness_mm", "wrinkle_wavelength_mm", "key_elevation_rad", "overlap_mm",
+                     "optics_blur_px"):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"WorldLooks.{name} must be a (low, high) pair, got {(lo, hi)}")
@@ -126,7 +131,7 @@ PHOTO_LOOKS = WorldLooks(
     name="photo", cloth_relief=True, glare=0.55,
     backgrounds=("grey_sheet", "white_sheet", "printed_sheet", "stone", "wood", "carpet",
                  "green_cloth", "light_floor"),
-    pile_layout="column", warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
+    pile_layout="column", optics_blur_px=(0.5, 1.0), warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
 LOOKS_PRESETS = {"classic": CLASSIC_LOOKS, "photo": PHOTO_LOOKS}
 
 
@@ -219,10 +224,12 @@ class KeyLight:
 
 def sample_key_light(rng: np.random.Generator, looks: WorldLooks) -> KeyLight:
     """A key light for one scene: random azimuth, elevation in ``looks.key_elevation_rad``, colour
-    temperature shifted along blue - amber by ``looks.warmth_sd``."""
+    temperature shifted along blue - amber by ``looks.warmth_sd`` (a little towards amber)."""
     az = float(rng.uniform(-np.pi, np.pi))
     el = float(rng.uniform(*looks.key_elevation_rad))
-    warm = float(np.clip(rng.normal(0.0, looks.warmth_sd), -0.2, 0.2)) if looks.warmth_sd > 0 else 0.0
+    # indoor lamps leave phone photos a little amber more often than blue
+    warm = float(np.clip(rng.normal(0.4 * looks.warmth_sd, looks.warmth_sd), -0.2, 0.2)) \
+        if looks.warmth_sd > 0 else 0.0
     gain = (1.0 + warm, 1.0 + 0.2 * warm, 1.0 - warm)
     return KeyLight(azimuth_rad=az, elevation_rad=el, rgb_gain=gain)
 
