@@ -6,7 +6,8 @@ Data: synthetic (our sock generator) and real (the knit close-ups in ``../shared
 and the labelled photographs, ``bench/real_labels.json``, split tune / check by scene; skipped with
 a note where absent). LBP: ``skimage.feature.local_binary_pattern`` P=8, R=1, "uniform" (10 bins),
 chi-squared distance ``0.5 * sum((a - b)^2 / (a + b))``.
-Writes ``bench/out/world.json``, ``bench/out/world.png`` and ``bench/out/world_transfer.png``.
+Writes ``bench/out/world.json``, ``bench/out/world.png``, ``bench/out/world_transfer.png`` and
+``bench/out/world_looks.png`` (the looks' contact sheet, copied to ``docs/img/world_looks.png``).
 """
 
 from __future__ import annotations
@@ -389,6 +390,44 @@ def render_cost(*, n_images: int) -> dict:
     return out
 
 
+def looks_sheet(path: Path, *, thumb_wh: tuple[int, int] = (320, 240)) -> None:
+    """A contact sheet of the world's looks (synthetic): the first row the classic world (a sock on
+    the green cloth, scattered piles on its other grounds), then the photo looks on each of its
+    grounds, single socks, pairs and column piles in turn."""
+    import cv2
+
+    from sim.world import render_sock, sample_sock_specs
+    from sim.world.scene import column_positions, compose_scene
+    from sim.world.shading import CLASSIC_BACKGROUNDS, CLASSIC_LOOKS, PHOTO_LOOKS
+    specs = sample_sock_specs(10, rng=np.random.default_rng([2026, 16]))
+    jobs = [(CLASSIC_LOOKS, bg, kind) for bg, kind in zip(CLASSIC_BACKGROUNDS, ("single", "pile", "pile"))]
+    jobs += [(PHOTO_LOOKS, bg, ("pile", "single", "pair")[k % 3]) for k, bg in enumerate(PHOTO_LOOKS.backgrounds)]
+    thumbs = []
+    for k, (looks, bg, kind) in enumerate(jobs):
+        rng = np.random.default_rng([16, k])
+        ppm = {"single": 3.0, "pair": 1.6, "pile": 1.0}[kind]
+        chosen = {"single": specs[k % 10:k % 10 + 1], "pair": specs[2 * (k % 5):2 * (k % 5) + 2], "pile": specs}[kind]
+        column = kind == "pile" and looks.pile_layout == "column"
+        socks = []
+        for s in chosen:
+            theta = float(rng.normal(0, 0.08) + np.pi * (rng.random() < 0.5)) if column or kind == "single" \
+                else float(rng.uniform(-np.pi, np.pi))
+            mode = str(rng.choice(["sideways", "heel_up", "heel_down", "bunched"], p=[0.4, 0.3, 0.2, 0.1]))
+            socks.append(render_sock(s, mode=mode, inside_out=False, px_per_mm=ppm, rotation_rad=theta,
+                                     reflect=bool(rng.random() < 0.5), rng=rng, looks=looks))
+        pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm) if column else None
+        scene = compose_scene(socks, rng=rng, background=bg, size_wh=(1280, 960), positions=pos, looks=looks)
+        t = cv2.resize(scene.rgb, thumb_wh, interpolation=cv2.INTER_AREA)
+        text = f"{looks.name}: {bg}"
+        cv2.putText(t, text, (5, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(t, text, (5, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        thumbs.append(t)
+    blank = np.zeros_like(thumbs[0])
+    rows = [thumbs[:3] + [blank]] + [thumbs[i:i + 4] for i in range(3, len(thumbs), 4)]
+    rows = [r + [blank] * (4 - len(r)) for r in rows]
+    cv2.imwrite(str(path), np.vstack([np.hstack(r) for r in rows])[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
+
+
 def generation_cost(*, n_socks: int, out_dir: Path) -> dict:
     """Generate a data set of ``n_socks`` (2 workers) and time it (wall, and CPU of all processes)."""
     from sim.world import make_dataset
@@ -447,4 +486,5 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     (out_dir / "world.json").write_text(json.dumps(result, indent=2))
     _plot(out_dir / "world.png", examples)
     _plot_transfer(out_dir / "world_transfer.png", transfer_examples)
+    looks_sheet(out_dir / "world_looks.png")
     return result

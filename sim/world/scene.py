@@ -179,9 +179,14 @@ def _stone(rng: np.random.Generator, size_wh: tuple[int, int], ppm: float) -> np
         + 0.6 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 20.0)) \
         + 0.3 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 6.0))
     patches = np.clip((mottle - 0.5) / 1.0, 0.0, 1.0)
-    # thin cracks where a field crosses 0, broken into pieces along their length
-    crack_field = smooth_noise(rng, size_wh, _cells(size_wh, ppm, 70.0)) \
-        + 0.3 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 10.0))
+    # thin cracks where a field crosses 0 (stretched along the stone's bedding, so they run long
+    # rather than in loops), broken into pieces along their length
+    cx, cy = _cells(size_wh, ppm, 250.0), _cells(size_wh, ppm, 60.0) * h / w
+    grid = rng.normal(0.0, 1.0, (max(2, int(cy)), max(2, int(cx)))).astype(np.float32)
+    bedding = cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+    if rng.random() < 0.5:
+        bedding = cv2.resize(cv2.resize(grid.T.copy(), (h, w), interpolation=cv2.INTER_CUBIC).T.copy(), (w, h))
+    crack_field = bedding + 0.12 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 10.0))
     pieces = np.clip(2.0 * smooth_noise(rng, size_wh, _cells(size_wh, ppm, 30.0)), 0.0, 1.0)
     cracks = np.exp(-np.abs(crack_field) / 0.015) * pieces
     speck = rng.normal(0.0, 1.0, (h, w)).astype(np.float32)

@@ -128,7 +128,7 @@ class WorldLooks:
 CLASSIC_LOOKS = WorldLooks()
 #: scenes that look like the phone photographs in ``../shared/real-socks``
 PHOTO_LOOKS = WorldLooks(
-    name="photo", cloth_relief=True, glare=0.55,
+    name="photo", cloth_relief=True, glare=0.8,
     backgrounds=("grey_sheet", "white_sheet", "printed_sheet", "stone", "wood", "carpet",
                  "green_cloth", "light_floor"),
     pile_layout="column", optics_blur_px=(0.5, 1.0), warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
