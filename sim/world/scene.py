@@ -13,8 +13,8 @@ from sim.world import labels as L
 from sim.world.difficulty import DEFAULT_DIFFICULTY, WorldDifficulty
 from sim.world.render import RenderedSock
 from sim.world.shading import (BACKGROUND_KINDS, CLASSIC_BACKGROUNDS, CLASSIC_LOOKS, WorldLooks,
-                                 lamp_glare, light_relief, phone_processing, sample_key_light,
-                                 smooth_noise)
+                                 lamp_glare, light_relief, oblique_homography, phone_processing,
+                                 sample_key_light, smooth_noise)
 from sim.world.specs import as_generator, pairing_key
 
 #: the classic world's backgrounds; every kind the composer draws is ``BACKGROUND_KINDS``
@@ -475,6 +475,12 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
         img = _lit_relief(socks, positions, bank, rng=rng, d=d, looks=looks, ppm=float(ppm), w=w, h=h)
     else:
         img = _painted(socks, positions, bank[0], instances, rng=rng, d=d, ppm=float(ppm), w=w, h=h)
+    truths = [_sock_truth(k, sock, pos, ppm, instances) for k, (sock, pos) in
+              enumerate(zip(socks, positions), start=1)]
+    view = {"view": "overhead"}
+    if looks.oblique_share > 0 and rng.random() < looks.oblique_share:
+        img, instances, labels, side, truths, view = _oblique(img, instances, labels, side, truths, rng=rng,
+                                                              looks=looks)
     blur = rng.uniform(*d.blur_sigma_px)
     if looks.optics_blur_px[1] > 0:
         blur = float(np.hypot(blur, rng.uniform(*looks.optics_blur_px)))
@@ -496,14 +502,65 @@ def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | i
     gt = {
         "format": GT_FORMAT,
         "width": w, "height": h, "px_per_mm": float(ppm), "background": background,
-        "looks": looks.name,
+        "looks": looks.name, **view,
         "jpeg_quality": quality, "blur_sigma_px": round(float(blur), 3),
         "noise_sigma": round(float(sigma_read * 255.0), 3),
-        "socks": [_sock_truth(k, sock, pos, ppm, instances) for k, (sock, pos) in
-                  enumerate(zip(socks, positions), start=1)],
+        "socks": truths,
     }
     return Scene(rgb=stored, jpeg=buf.tobytes(), instances=instances, labels=labels, side=side,
                  ground_truth=gt)
+
+
+#: an oblique view must keep at least this share of every sock in the picture
+_MIN_IN_VIEW = 0.6
+
+
+def _oblique(img, instances, labels, side, truths, *, rng: np.random.Generator, looks: WorldLooks):
+    """The scene as a phone held at an angle sees it: the lit overhead image and its maps warped by
+    :func:`oblique_homography` (maps by nearest neighbour); landmarks, boxes and areas follow. A
+    tilt that would cut off much of a sock is drawn again smaller; the overhead view is kept when
+    none fits."""
+    h, w = instances.shape
+    tilt = rng.uniform(*looks.oblique_tilt_rad)
+    ys, xs = np.nonzero(instances[::4, ::4])
+    ids = instances[::4, ::4][ys, xs]
+    pts = np.stack([xs * 4.0, ys * 4.0, np.ones(len(xs))])
+    for _ in range(3):
+        hom = oblique_homography(rng, (w, h), tilt)
+        q = hom @ pts
+        qx, qy = q[0] / q[2], q[1] / q[2]
+        seen = (qx >= 0) & (qx <= w - 1) & (qy >= 0) & (qy <= h - 1)
+        shares = [seen[ids == t["instance"]].mean() if np.any(ids == t["instance"]) else 1.0 for t in truths]
+        if min(shares) >= _MIN_IN_VIEW:
+            in_view = dict(zip((t["instance"] for t in truths), shares))
+            break
+        tilt *= 0.6
+    else:
+        return img, instances, labels, side, truths, {"view": "overhead"}
+    warped = cv2.warpPerspective(instances, hom, (w, h), flags=cv2.INTER_NEAREST,
+                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    img = cv2.warpPerspective(img, hom, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    maps = [cv2.warpPerspective(m, hom, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=0) for m in (labels, side)]
+    out = []
+    for t in truths:
+        k = t["instance"]
+        mine = warped == k
+        ys, xs = np.nonzero(mine)
+        t = dict(t, area_px=int(mine.sum()), truncated=bool(in_view[k] < 0.999),
+                 bbox_px=[int(xs.min()), int(ys.min()), int(xs.max() + 1), int(ys.max() + 1)],
+                 landmarks={name: dict(lm) for name, lm in t["landmarks"].items()})
+        for lm in t["landmarks"].values():
+            p = hom @ np.array([lm["px"][0], lm["px"][1], 1.0])
+            x, y = p[0] / p[2], p[1] / p[2]
+            r, c = int(round(y)), int(round(x))
+            inside = 0 <= r < h and 0 <= c < w
+            lm["px"] = [round(float(x), 2), round(float(y), 2)]
+            lm["visible"] = bool(lm["visible"] and inside and warped[r, c] == k)
+        out.append(t)
+    view = {"view": "oblique", "tilt_rad": round(float(tilt), 4),
+            "homography": [[round(float(v), 8) for v in row] for row in hom]}
+    return img, warped, maps[0], maps[1], out, view
 
 
 def _blend_socks(img: np.ndarray, socks: Sequence[RenderedSock], positions, light_full=None) -> None:

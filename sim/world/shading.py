@@ -55,6 +55,9 @@ class WorldLooks:
     optics_blur_px : ``(low, high)`` blur of the phone's lens and demosaicing, px, added in
         quadrature to ``WorldDifficulty.blur_sigma_px`` (cloth rendered per pixel is sharper than any
         camera sees it).
+    oblique_share : share of scenes photographed by a hand-held phone at an angle instead of the
+        overhead camera (a perspective view; the ground truth carries its homography).
+    oblique_tilt_rad : ``(low, high)`` tilt of the oblique camera from straight down, radians.
     warmth_sd : spread of the colour temperature of the light (a shift along blue - amber),
         relative; phones' white balance leaves indoor light amber or cool.
     sharpen : strength of the phone's unsharp mask (halos at edges), 0 = none.
@@ -80,12 +83,14 @@ class WorldLooks:
     pile_layout: str = "scattered"
     overlap_mm: tuple[float, float] = (-4.0, 14.0)
     optics_blur_px: tuple[float, float] = (0.0, 0.0)
+    oblique_share: float = 0.0
+    oblique_tilt_rad: tuple[float, float] = (0.17, 0.52)
     warmth_sd: float = 0.0
     sharpen: float = 0.0
     chroma_noise: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("fold_share", "ambient", "contact_shadow", "glare"):
+        for name in ("fold_share", "ambient", "contact_shadow", "glare", "oblique_share"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"WorldLooks.{name} must be in [0, 1], got {value}")
@@ -94,13 +99,15 @@ class WorldLooks:
             if getattr(self, name) < 0:
                 raise ValueError(f"WorldLooks.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("sock_thickness_mm", "wrinkle_wavelength_mm", "key_elevation_rad", "overlap_mm",
-                     "optics_blur_px"):
+                     "optics_blur_px", "oblique_tilt_rad"):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"WorldLooks.{name} must be a (low, high) pair, got {(lo, hi)}")
         if self.sock_thickness_mm[0] <= 0 or self.wrinkle_wavelength_mm[0] <= 0:
             raise ValueError("WorldLooks.sock_thickness_mm and wrinkle_wavelength_mm must be > 0, got "
                              f"{self.sock_thickness_mm} and {self.wrinkle_wavelength_mm}")
+        if not (0.0 <= self.oblique_tilt_rad[0] and self.oblique_tilt_rad[1] < 1.2):
+            raise ValueError(f"WorldLooks.oblique_tilt_rad must lie in [0, 1.2) rad, got {self.oblique_tilt_rad}")
         if not (0.0 < self.key_elevation_rad[0] and self.key_elevation_rad[1] <= np.pi / 2):
             raise ValueError(f"WorldLooks.key_elevation_rad must lie in (0, pi/2], got {self.key_elevation_rad}")
         unknown = set(self.backgrounds) - set(BACKGROUND_KINDS)
@@ -131,7 +138,7 @@ PHOTO_LOOKS = WorldLooks(
     name="photo", cloth_relief=True, glare=0.8,
     backgrounds=("grey_sheet", "white_sheet", "printed_sheet", "stone", "wood", "carpet",
                  "green_cloth", "light_floor"),
-    pile_layout="column", optics_blur_px=(0.5, 1.0), warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
+    pile_layout="column", optics_blur_px=(0.5, 1.0), oblique_share=0.3, warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
 LOOKS_PRESETS = {"classic": CLASSIC_LOOKS, "photo": PHOTO_LOOKS}
 
 
@@ -325,6 +332,34 @@ def lamp_glare(rng: np.random.Generator, size_wh: tuple[int, int]) -> np.ndarray
         peak = rng.uniform(0.5, 1.0) if k == 0 else rng.uniform(0.2, 0.6)
         out = np.maximum(out, peak * np.exp(-0.5 * ((ex / sx) ** 2 + (ey / sy) ** 2)))
     return cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+#: a phone's main camera: horizontal field of view of about 70 degrees
+PHONE_FOCAL_PER_WIDTH = 0.73
+
+
+def oblique_homography(rng: np.random.Generator, size_wh: tuple[int, int], tilt_rad: float) -> np.ndarray:
+    """The homography (3, 3) float64 from the overhead image to a phone's view of the same ground
+    tilted by ``tilt_rad`` about a random horizontal axis (a camera rotated about its centre sees a
+    plane through exactly this map), re-aimed at the ground's centre and zoomed just enough that
+    every pixel of the view sees the overhead image."""
+    w, h = size_wh
+    f = PHONE_FOCAL_PER_WIDTH * w
+    k = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1]], dtype=np.float64)
+    az = rng.uniform(0, 2 * np.pi)
+    rot, _ = cv2.Rodrigues(np.array([np.cos(az), np.sin(az), 0.0]) * float(tilt_rad))
+    hom = k @ rot @ np.linalg.inv(k)
+    c = hom @ np.array([w / 2, h / 2, 1.0])              # keep the ground's centre in the middle
+    hom = np.array([[1, 0, w / 2 - c[0] / c[2]], [0, 1, h / 2 - c[1] / c[2]], [0, 0, 1]]) @ hom
+    corners = np.array([[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], dtype=np.float64).T
+    for zoom in np.arange(1.0, 4.0, 0.02):
+        z = np.array([[zoom, 0, (1 - zoom) * w / 2], [0, zoom, (1 - zoom) * h / 2], [0, 0, 1]])
+        full = z @ hom
+        back = np.linalg.solve(full, corners)
+        back = back[:2] / back[2]
+        if np.all(back[0] >= 0) and np.all(back[0] <= w - 1) and np.all(back[1] >= 0) and np.all(back[1] <= h - 1):
+            return full / full[2, 2]
+    raise ValueError(f"a tilt of {tilt_rad} rad leaves no view of the ground; use a smaller oblique_tilt_rad")
 
 
 def phone_processing(img: np.ndarray, *, rng: np.random.Generator, noise: np.ndarray,

@@ -8,8 +8,11 @@ import pytest
 from sim.world import render_sock, sample_sock_specs
 from sim.world.dataset import make_dataset
 from sim.world.scene import background_layers, column_positions, compose_scene
+from dataclasses import replace
+
 from sim.world.shading import (BACKGROUND_KINDS, CLASSIC_LOOKS, PHOTO_LOOKS, KeyLight, WorldLooks,
-                               lamp_glare, light_relief, looks_preset, phone_processing)
+                               lamp_glare, light_relief, looks_preset, oblique_homography,
+                               phone_processing)
 
 
 def test_looks_validate_and_round_trip_through_json():
@@ -185,3 +188,36 @@ def test_photo_dataset_records_its_looks_and_uses_its_grounds(tmp_path):
         assert gt["looks"] == "photo" and all("occluded_share" in s for s in gt["socks"])
         pair_ids = [s["pair_id"] for s in gt["socks"]]
         assert pair_ids[0::2] == pair_ids[1::2]                  # mates lie together
+
+
+def test_oblique_homography_keeps_the_view_on_the_ground():
+    hom = oblique_homography(np.random.default_rng(1), (640, 480), 0.4)
+    assert hom.shape == (3, 3) and abs(hom[2, 2] - 1.0) < 1e-9
+    corners = np.array([[0, 0, 1], [639, 0, 1], [639, 479, 1], [0, 479, 1]], float).T
+    back = np.linalg.solve(hom, corners)
+    back = back[:2] / back[2]
+    assert back.min() >= -1e-6 and back[0].max() <= 639 + 1e-6 and back[1].max() <= 479 + 1e-6
+    assert not np.allclose(hom[2, :2], 0.0)                      # a real perspective, not affine
+
+
+def test_oblique_scene_moves_masks_landmarks_and_boxes_together():
+    looks = replace(PHOTO_LOOKS, oblique_share=1.0, oblique_tilt_rad=(0.3, 0.4))
+    specs = sample_sock_specs(2, rng=3)
+    rng = np.random.default_rng(41)
+    socks = [render_sock(s, mode="sideways", inside_out=False, px_per_mm=1.2, rotation_rad=0.3, rng=rng,
+                         looks=looks) for s in specs]
+    scene = compose_scene(socks, rng=rng, background="wood", size_wh=(800, 600), looks=looks)
+    gt = scene.ground_truth
+    assert gt["view"] == "oblique" and len(gt["homography"]) == 3 and 0.1 < gt["tilt_rad"] <= 0.4
+    for s in gt["socks"]:
+        mine = scene.instances == s["instance"]
+        ys, xs = np.nonzero(mine)
+        assert mine.sum() == s["area_px"] > 0 and isinstance(s["truncated"], bool)
+        assert s["bbox_px"] == [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+        for name, lm in s["landmarks"].items():
+            x, y = (int(round(v)) for v in lm["px"])
+            if lm["visible"]:
+                assert mine[y, x], name
+    assert ((scene.labels > 0) == (scene.instances > 0)).all()
+    overhead = compose_scene(socks, rng=5, background="wood", size_wh=(800, 600), looks=PHOTO_LOOKS)
+    assert overhead.ground_truth["view"] in ("overhead", "oblique")
