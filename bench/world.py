@@ -381,7 +381,8 @@ def render_cost(*, n_images: int) -> dict:
         for k in range(max(1, n_images // 2)):
             socks = [render_sock(s, mode="heel_up", inside_out=False, px_per_mm=1.0,
                                  rotation_rad=float(rng.normal(0, 0.1)), rng=rng, looks=looks) for s in specs]
-            pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm) \
+            pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm,
+                                   end_to_end_share=looks.end_to_end_share) \
                 if looks.pile_layout == "column" else None
             compose_scene(socks, rng=rng, size_wh=(1280, 960), positions=pos, looks=looks,
                           background=looks.backgrounds[k % len(looks.backgrounds)])
@@ -415,7 +416,8 @@ def looks_sheet(path: Path, *, thumb_wh: tuple[int, int] = (320, 240)) -> None:
             mode = str(rng.choice(["sideways", "heel_up", "heel_down", "bunched"], p=[0.4, 0.3, 0.2, 0.1]))
             socks.append(render_sock(s, mode=mode, inside_out=False, px_per_mm=ppm, rotation_rad=theta,
                                      reflect=bool(rng.random() < 0.5), rng=rng, looks=looks))
-        pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm) if column else None
+        pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm,
+                               end_to_end_share=looks.end_to_end_share) if column else None
         scene = compose_scene(socks, rng=rng, background=bg, size_wh=(1280, 960), positions=pos, looks=looks)
         t = cv2.resize(scene.rgb, thumb_wh, interpolation=cv2.INTER_AREA)
         text = f"{looks.name}: {bg}"

@@ -103,7 +103,8 @@ def _make_image(task: dict) -> tuple[dict, np.ndarray]:
                  for spec, mode, io, rr in zip(specs, task["modes"], task["inside_out"], ranges)]
         try:
             positions = column_positions(socks, size_wh=size_wh, rng=rng,
-                                         overlap_mm=looks.overlap_mm) if column else None
+                                         overlap_mm=looks.overlap_mm,
+                                         end_to_end_share=looks.end_to_end_share) if column else None
             scene = compose_scene(socks, rng=rng, background=task["background"], size_wh=size_wh,
                                   positions=positions, difficulty=difficulty, looks=looks)
             break

@@ -365,11 +365,14 @@ def _random_crop(rng: np.random.Generator, tiles: Sequence[np.ndarray], w: int, 
 
 
 def column_positions(socks: Sequence[RenderedSock], *, size_wh: tuple[int, int], rng: np.random.Generator,
-                     overlap_mm: tuple[float, float], margin_px: int = 4) -> list[tuple[int, int]]:
+                     overlap_mm: tuple[float, float], end_to_end_share: float = 0.0,
+                     margin_px: int = 4) -> list[tuple[int, int]]:
     """Top-left positions that lay the socks in columns, each sock below the previous one, touching
     or overlapping it by ``overlap_mm`` (a negative value leaves a gap), as socks are laid out in a
-    line on a bed; a column that reaches the image's bottom continues to the right. Later socks lie
-    on top (``compose_scene`` draws them in order).
+    line on a bed; a share ``end_to_end_share`` of them lies end to end with the previous one
+    instead (to its right, in the same row, where the image has room); a column that reaches the
+    image's bottom continues to the right. Later socks lie on top (``compose_scene`` draws them in
+    order).
 
     Raises ValueError when the socks need more columns than the image is wide.
     """
@@ -382,7 +385,9 @@ def column_positions(socks: Sequence[RenderedSock], *, size_wh: tuple[int, int],
     for k, sock in enumerate(socks):
         ph, pw = sock.alpha.shape
         overlap = int(round(rng.uniform(*overlap_mm) * ppm))
-        for _ in range(2):
+        beside = _end_to_end(sock, socks[k - 1], positions[-1], column, overlap=overlap, rng=rng,
+                             margin_px=margin_px) if k and rng.random() < end_to_end_share else None
+        for _ in range(0 if beside else 2):
             x0 = min(max(col_x0 + int(rng.integers(0, max(1, int(20 * ppm)))), margin_px), w - pw - margin_px)
             if x0 < margin_px:
                 raise ValueError(f"sock {k} ({pw} px wide) does not fit the {w} px wide image")
@@ -399,7 +404,9 @@ def column_positions(socks: Sequence[RenderedSock], *, size_wh: tuple[int, int],
             column[:] = False
             y_top = margin_px + int(rng.integers(0, max(1, h // 20)))
         else:
-            raise ValueError(f"sock {k} does not fit below the column nor in a new one ({w} x {h} image)")
+            if beside is None:
+                raise ValueError(f"sock {k} does not fit below the column nor in a new one ({w} x {h} image)")
+            x0, y0 = beside
         if x0 + pw + margin_px > w:
             raise ValueError(f"the column pile of {len(socks)} socks is wider than the {w} px image; "
                              "use fewer socks or a lower px_per_mm")
@@ -412,6 +419,25 @@ def column_positions(socks: Sequence[RenderedSock], *, size_wh: tuple[int, int],
     dx = int(rng.integers(0, max(1, w - margin_px - x_end + 1)))
     dy = int(rng.integers(0, max(1, h - margin_px - y_end + 1)))
     return [(x + dx, y + dy) for x, y in positions]
+
+
+def _end_to_end(sock: RenderedSock, previous: RenderedSock, previous_xy: tuple[int, int], column: np.ndarray,
+                *, overlap: int, rng: np.random.Generator, margin_px: int) -> tuple[int, int] | None:
+    """The position right of the previous sock, in its row, touching (or overlapping) whatever lies
+    there; None where the image has no room."""
+    h, w = column.shape
+    ph, pw = sock.alpha.shape
+    px0, py0 = previous_xy
+    y0 = py0 + (previous.alpha.shape[0] - ph) // 2 + int(rng.integers(-ph // 8, ph // 8 + 1))
+    if y0 < margin_px or y0 + ph + margin_px > h:
+        return None
+    rows = sock.alpha.any(axis=1)
+    left = np.argmax(sock.alpha, axis=1)                      # first sock column per patch row
+    band = column[y0:y0 + ph]
+    right = np.where(band.any(axis=1), w - 1 - np.argmax(band[:, ::-1], axis=1), -1)
+    need = np.where(rows & (right >= 0), right - left + 1, -10 ** 6)
+    x0 = int(need.max()) - overlap if need.max() > -10 ** 6 else px0 + previous.alpha.shape[1]
+    return (x0, y0) if x0 >= margin_px and x0 + pw + margin_px <= w else None
 
 
 def compose_scene(socks: Sequence[RenderedSock], *, rng: np.random.Generator | int,

@@ -52,6 +52,8 @@ class WorldLooks:
     pile_layout : ``"scattered"`` (no two socks touch) or ``"column"`` (socks lying across a
         column, touching and overlapping their neighbours, mates together, as in real piles).
     overlap_mm : ``(low, high)`` overlap of neighbours in a column pile, mm (negative: a gap).
+    end_to_end_share : share of a column pile's socks that lie end to end with the previous one
+        (in its row) rather than below it.
     optics_blur_px : ``(low, high)`` blur of the phone's lens and demosaicing, px, added in
         quadrature to ``WorldDifficulty.blur_sigma_px`` (cloth rendered per pixel is sharper than any
         camera sees it).
@@ -82,6 +84,7 @@ class WorldLooks:
     backgrounds: tuple[str, ...] = CLASSIC_BACKGROUNDS
     pile_layout: str = "scattered"
     overlap_mm: tuple[float, float] = (-4.0, 14.0)
+    end_to_end_share: float = 0.0
     optics_blur_px: tuple[float, float] = (0.0, 0.0)
     oblique_share: float = 0.0
     oblique_tilt_rad: tuple[float, float] = (0.17, 0.52)
@@ -90,7 +93,7 @@ class WorldLooks:
     chroma_noise: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("fold_share", "ambient", "contact_shadow", "glare", "oblique_share"):
+        for name in ("fold_share", "ambient", "contact_shadow", "glare", "oblique_share", "end_to_end_share"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"WorldLooks.{name} must be in [0, 1], got {value}")
@@ -138,7 +141,7 @@ PHOTO_LOOKS = WorldLooks(
     name="photo", cloth_relief=True, glare=0.8,
     backgrounds=("grey_sheet", "white_sheet", "printed_sheet", "stone", "wood", "carpet",
                  "green_cloth", "light_floor"),
-    pile_layout="column", optics_blur_px=(0.5, 1.0), oblique_share=0.3, warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
+    pile_layout="column", end_to_end_share=0.2, optics_blur_px=(0.5, 1.0), oblique_share=0.3, warmth_sd=0.05, sharpen=0.5, chroma_noise=0.6)
 LOOKS_PRESETS = {"classic": CLASSIC_LOOKS, "photo": PHOTO_LOOKS}
 
 

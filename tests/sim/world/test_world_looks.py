@@ -155,6 +155,17 @@ def test_column_pile_overlaps_with_exact_occlusion_order():
     assert ((scene.labels > 0) == (scene.instances > 0)).all()
 
 
+def test_column_pile_lays_some_socks_end_to_end():
+    socks, rng = _pile(PHOTO_LOOKS, n=6, ppm=0.8, seed=2)
+    pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=(0.0, 2.0), end_to_end_share=1.0)
+    boxes = [(x, y, x + s.alpha.shape[1], y + s.alpha.shape[0]) for s, (x, y) in zip(socks, pos)]
+    beside = [a for a, b in zip(boxes, boxes[1:]) if b[0] >= a[2] - 0.2 * (a[2] - a[0])
+              and min(a[3], b[3]) - max(a[1], b[1]) > 0.5 * (a[3] - a[1])]
+    assert beside                                      # in one row: to the right, rows overlapping
+    for (x0, y0), s in zip(pos, socks):
+        assert x0 >= 0 and y0 >= 0 and x0 + s.alpha.shape[1] <= 1280 and y0 + s.alpha.shape[0] <= 960
+
+
 def test_column_pile_that_cannot_fit_raises():
     socks, rng = _pile(PHOTO_LOOKS, n=8, ppm=2.0)
     with pytest.raises(ValueError, match="column|fit"):
