@@ -101,3 +101,22 @@ def test_a_sock_that_fits_only_rigid_is_rendered_rigid_at_the_base_margin(monkey
                                    difficulty=dataset.DEFAULT_DIFFICULTY, rotation_range=(0.0, 0.0))
     assert sock.alpha.shape == (100, 100)
     assert margins[-1] == 30.0 and max(margins) > 40.0
+
+
+def test_dataset_cli_unknown_looks_is_a_clear_error(tmp_path, caplog):
+    rc = main(["dataset", "--socks", "2", "--out", str(tmp_path / "x"), "--looks", "glossy"])
+    assert rc == 2
+    assert "unknown looks preset" in caplog.text and "photo" in caplog.text
+    assert not (tmp_path / "x" / "index.json").exists()
+
+
+def test_paper_dataset_keeps_each_looks_in_its_own_folder(tmp_path):
+    from daemon.training.datasets import paper_dataset
+    from sim.world.shading import PHOTO_LOOKS
+    kw = dict(n_socks=2, seed=1, root=tmp_path, px_per_mm=0.6, size_wh=(480, 360), n_piles=0,
+              pairing_set=False, workers=1)
+    classic = paper_dataset(**kw)
+    photo = paper_dataset(looks=PHOTO_LOOKS, **kw)
+    assert photo != classic and photo.name.endswith("_looks-photo")
+    assert "looks" not in json.loads((classic / "manifest.json").read_text())["params"]
+    assert json.loads((photo / "manifest.json").read_text())["params"]["looks"]["name"] == "photo"
