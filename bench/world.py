@@ -1,9 +1,10 @@
 """The sock world's own benchmark: texture realism against real knit, inside/outside separation,
 the distance between synthetic and real sock and background patches (transfer statistics, for
-each look of the world), render cost, and the cost of generating the paper-shaped data set.
+each look of the world), render time per image for each look, and the cost of generating the
+paper-shaped data set.
 
 Data: synthetic (our sock generator) and real (the knit close-ups in ``../shared/real-socks/knit/``
-and the labelled photographs, ``bench/real_labels.json``, split tune / check by scene; skipped with
+and the labelled photographs, ``daemon/training/real_labels.json``, split tune / check by scene; skipped with
 a note where absent). LBP: ``skimage.feature.local_binary_pattern`` P=8, R=1, "uniform" (10 bins),
 chi-squared distance ``0.5 * sum((a - b)^2 / (a + b))``.
 Writes ``bench/out/world.json``, ``bench/out/world.png``, ``bench/out/world_transfer.png`` and
@@ -140,17 +141,21 @@ def population(*, n_socks: int, seed: int = 2026) -> dict:
     }
 
 
-def render_time(*, n_socks: int = 8, px_per_mm: float = 3.0) -> dict:
+def render_time(*, n_socks: int = 8, px_per_mm: float = 3.0, looks=None) -> dict:
     """Wall and CPU seconds to render and compose one single-sock 1280 x 960 image (this
-    process, one thread), median over ``n_socks`` socks in a flat mode."""
+    process, one thread), median over ``n_socks`` socks in a flat mode, with ``looks`` (None: the
+    classic looks; grounds in turn)."""
     from sim.world import compose_scene, render_sock, sample_sock_specs
+    from sim.world.shading import CLASSIC_LOOKS
 
+    looks = CLASSIC_LOOKS if looks is None else looks
     specs = sample_sock_specs(n_socks, rng=np.random.default_rng([2026, 5]))
     walls, cpus = [], []
     for k, spec in enumerate(specs):
+        ground = "green_cloth" if looks == CLASSIC_LOOKS else looks.backgrounds[k % len(looks.backgrounds)]
         t0, c0 = time.perf_counter(), time.process_time()
-        sock = render_sock(spec, mode="heel_up", inside_out=False, px_per_mm=px_per_mm, rng=k)
-        compose_scene([sock], rng=k, size_wh=(1280, 960))
+        sock = render_sock(spec, mode="heel_up", inside_out=False, px_per_mm=px_per_mm, rng=k, looks=looks)
+        compose_scene([sock], rng=k, size_wh=(1280, 960), background=ground, looks=looks)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     return {"images": n_socks, "px_per_mm": px_per_mm,
@@ -221,7 +226,7 @@ def real_patches(*, max_background: int = 8) -> dict | None:
     """
     import cv2
 
-    from bench.real_data import load_labels, real_socks_dir
+    from daemon.training.real_data import load_labels, real_socks_dir
     root = real_socks_dir()
     if root is None:
         return None
@@ -308,15 +313,15 @@ def transfer_statistics(*, n_scenes: int) -> tuple[dict, list]:
     from sim.world.shading import CLASSIC_LOOKS, PHOTO_LOOKS
     real = real_patches()
     if real is None:
-        from bench.real_data import where_looked
+        from daemon.training.real_data import where_looked
         return {"skipped": f"real photographs not found ({where_looked()})"}, []
     worlds = {"classic (before)": CLASSIC_LOOKS, "photo (after)": PHOTO_LOOKS}
     synth = {name: synthetic_patches(looks, n_scenes=n_scenes) for name, looks in worlds.items()}
     result = {
-        "data": "real: labelled photographs (bench/real_labels.json; patches around labelled sock points "
+        "data": "real: labelled photographs (daemon/training/real_labels.json; patches around labelled sock points "
                 "and on the ground far from every sock); synthetic: our sock world, one rightside-out sock "
                 "per scene at 3 px/mm on each look's grounds in turn",
-        "split": "tune and check reported apart (bench.real_data SPLIT_NAME); the looks' constants were "
+        "split": "tune and check reported apart (daemon.training.real_data.SPLIT_NAME); the looks' constants were "
                  "set by eye against the tune photographs; no constant was chosen on these distances",
         "patch": f"{PATCH_MM:g} mm squares at {PATCH_PX_PER_MM:g} px/mm; real scale from the labelled "
                  f"socks' tube length / {NOMINAL_TUBE_LENGTH_MM:g} mm (rough)",
@@ -357,38 +362,6 @@ def _plot_transfer(path: Path, examples) -> None:
         rows.append(np.hstack([label, row]))
     if rows:
         cv2.imwrite(str(path), np.vstack(rows)[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
-
-
-def render_cost(*, n_images: int) -> dict:
-    """CPU seconds to render and compose one 1280 x 960 image, each look: one sock at 3 px/mm (the
-    paper set) and a pile of 10 at 1 px/mm (scattered for classic, a column for photo)."""
-    from sim.world import render_sock, sample_sock_specs
-    from sim.world.scene import column_positions, compose_scene
-    from sim.world.shading import CLASSIC_LOOKS, PHOTO_LOOKS
-    specs = sample_sock_specs(10, rng=np.random.default_rng([2026, 9]))
-    out = {"data": "synthetic", "size_wh": [1280, 960], "n_images": n_images,
-           "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()]}
-    for name, looks in (("classic", CLASSIC_LOOKS), ("photo", PHOTO_LOOKS)):
-        rng = np.random.default_rng(1)
-        t0 = time.process_time()
-        for k in range(n_images):
-            sock = render_sock(specs[k % 10], mode="sideways", inside_out=False, px_per_mm=3.0,
-                               rotation_rad=0.2 * k, rng=rng, looks=looks)
-            compose_scene([sock], rng=rng, size_wh=(1280, 960), looks=looks,
-                          background=looks.backgrounds[k % len(looks.backgrounds)])
-        single = (time.process_time() - t0) / n_images
-        t0 = time.process_time()
-        for k in range(max(1, n_images // 2)):
-            socks = [render_sock(s, mode="heel_up", inside_out=False, px_per_mm=1.0,
-                                 rotation_rad=float(rng.normal(0, 0.1)), rng=rng, looks=looks) for s in specs]
-            pos = column_positions(socks, size_wh=(1280, 960), rng=rng, overlap_mm=looks.overlap_mm,
-                                   end_to_end_share=looks.end_to_end_share) \
-                if looks.pile_layout == "column" else None
-            compose_scene(socks, rng=rng, size_wh=(1280, 960), positions=pos, looks=looks,
-                          background=looks.backgrounds[k % len(looks.backgrounds)])
-        pile = (time.process_time() - t0) / max(1, n_images // 2)
-        out[name] = {"cpu_s_per_single_sock_image": round(single, 3), "cpu_s_per_pile_image": round(pile, 3)}
-    return out
 
 
 def looks_sheet(path: Path, *, thumb_wh: tuple[int, int] = (320, 240)) -> None:
@@ -475,14 +448,15 @@ def main(out_dir: Path, *, quick: bool) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     texture, examples = texture_statistics(n_socks=12 if quick else 40)
     transfer, transfer_examples = transfer_statistics(n_scenes=8 if quick else 32)
-    render = render_cost(n_images=2 if quick else 8)
     cost = generation_cost(n_socks=4 if quick else 100, out_dir=out_dir / "cache" / "world_timing")
     from sim.world import GENERATOR_VERSION
+    from sim.world.shading import PHOTO_LOOKS
     result = {"benchmark": "world", "quick": quick, "generator_version": GENERATOR_VERSION,
               "lbp": "skimage uniform P=8 R=1, 10 bins; chi2 = 0.5 sum (a-b)^2/(a+b)",
-              "texture": texture, "transfer": transfer, "render_cost": render, "generation": cost,
+              "texture": texture, "transfer": transfer, "generation": cost,
               "population": population(n_socks=40 if quick else 400),
               "render_one_image": render_time(n_socks=4 if quick else 8),
+              "render_one_image_photo_looks": render_time(n_socks=4 if quick else 8, looks=PHOTO_LOOKS),
               "plot": "world.png: rows real knit close-up (grey) / synthetic outside / synthetic "
                       f"inside at {CLOSEUP_PX_PER_MM:g} px/mm"}
     (out_dir / "world.json").write_text(json.dumps(result, indent=2))

@@ -201,17 +201,19 @@ def sock_relief_mm(alpha: np.ndarray, *, s_mm: np.ndarray, rolled: np.ndarray, h
     ridges = np.sin(2 * np.pi * s / np.float32(lam * 1.3) + 2.0 * phase)
     wrinkles = looks.wrinkle_height_mm * (0.7 * bumps + 0.7 * ridges)
     height += wrinkles * np.clip(dist_mm / 4.0, 0.0, 1.0)      # wrinkles fade at the edge
+    extra = np.zeros_like(height)
     if mode == "bunched":
         # two more layers over the rolled part, a fat roll at the fold and a rim at the opening
         rolled_f = cv2.GaussianBlur(rolled.astype(np.float32), (0, 0), 2.0 * ppm)
         x = np.where(rolled, 2 * fold_mm - s_mm, s_mm)
         roll = np.exp(-((x - fold_mm) / 7.0) ** 2) * alpha
-        height += thick * (0.8 * rolled_f + 0.6 * roll)
+        extra += thick * (0.8 * rolled_f + 0.6 * roll)
     elif rng.random() < looks.fold_share:
         s_fold = rng.uniform(np.min(s_mm[alpha]), np.max(s_mm[alpha])) if alpha.any() else 0.0
-        height += 0.5 * thick * np.exp(-np.abs(s - s_fold) / 4.0) * alpha
+        extra += 0.5 * thick * np.exp(-np.abs(s - s_fold) / 4.0) * alpha
     if heel.any():
-        height += 0.35 * thick * cv2.GaussianBlur(heel.astype(np.float32), (0, 0), 4.0 * ppm)
+        extra += 0.35 * thick * cv2.GaussianBlur(heel.astype(np.float32), (0, 0), 4.0 * ppm)
+    height += extra * u                                        # every layer meets the ground rounded
     height = np.where(alpha, np.maximum(height, 0.0), 0.0).astype(np.float32)
     return cv2.GaussianBlur(height, (0, 0), max(0.5 * ppm, 0.5))
 

@@ -131,12 +131,13 @@ def _pile(looks, n=6, ppm=1.0, seed=0):
 
 
 def test_column_pile_overlaps_with_exact_occlusion_order():
-    socks, rng = _pile(PHOTO_LOOKS)
+    overhead = replace(PHOTO_LOOKS, oblique_share=0.0)
+    socks, rng = _pile(overhead)
     pos = column_positions(socks, size_wh=(900, 700), rng=rng, overlap_mm=(8.0, 12.0))
     scene = compose_scene(socks, rng=rng, background="grey_sheet", size_wh=(900, 700), positions=pos,
-                          looks=PHOTO_LOOKS)
+                          looks=overhead)
     gt = scene.ground_truth
-    assert gt["looks"] == "photo"
+    assert gt["looks"] == "photo" and gt["view"] == "overhead"
     occluded = [s["occluded_share"] for s in gt["socks"]]
     assert max(occluded) > 0.01 and occluded[-1] == 0.0          # the last sock lies on top
     for k, (sock, (x0, y0), truth) in enumerate(zip(socks, pos, gt["socks"]), start=1):
