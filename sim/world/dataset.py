@@ -80,6 +80,17 @@ def _render_fitting(spec: SockSpec, *, mode: str, inside_out: bool, px_per_mm: f
         ph, pw = sock.alpha.shape
         if pw + 8 <= size_wh[0] and ph + 8 <= size_wh[1]:
             return sock
+    # last, the rotations above are fitted to the unmirrored outline, and a mirrored (left / right)
+    # sock's extent at that rotation differs: fit the rotation to the mirror image it will be
+    reflect = bool(rng.random() < difficulty.reflect_share)
+    theta = rotation_that_fits(outline * np.array([1.0, -1.0]) if reflect else outline,
+                               px_per_mm=px_per_mm, size_wh=size_wh, rng=rng,
+                               rotation_range_rad=rotation_range, margin_px=base_margin)
+    sock = render_sock(spec, mode=mode, inside_out=inside_out, px_per_mm=px_per_mm, rotation_rad=theta,
+                       reflect=reflect, deform=None, rng=rng, difficulty=difficulty, looks=looks)
+    ph, pw = sock.alpha.shape
+    if pw + 8 <= size_wh[0] and ph + 8 <= size_wh[1]:
+        return sock
     raise ValueError(f"sock {spec.sock_id} in mode {mode} does not fit a {size_wh} image")
 
 

@@ -118,3 +118,18 @@ def test_paper_modes_subset_writes_the_full_sets_images(tmp_path):
             (tmp_path / "full" / entry["image"]).read_bytes(), entry["image"]
     with pytest.raises(ValueError, match="paper_modes"):
         make_dataset(tmp_path / "bad", paper_modes=("upside_down",), **kw)
+
+
+def test_the_default_sets_long_mirrored_sock_fits(tmp_path):
+    """Sock 5 of the default set (100 socks, seed 0) is long; mirrored, its extent at a rotation
+    fitted to the unmirrored outline overflowed the frame on every try (make_dataset failed)."""
+    from sim.world.dataset import _make_image, _tasks
+    from sim.world.difficulty import DEFAULT_DIFFICULTY
+
+    specs = sample_sock_specs(100, rng=np.random.default_rng([0, 99]))
+    tasks = _tasks(specs, out_dir=tmp_path, seed=0, px_per_mm=3.0, size_wh=(1280, 960),
+                   difficulty=DEFAULT_DIFFICULTY, pairing_set=True, n_piles=0, piles_px_per_mm=1.0,
+                   pile_socks=10)
+    task = next(t for t in tasks if t["set"] == "pairing" and t["stem"] == "sock005")
+    entry, _ = _make_image(task)
+    assert entry["image"] == "pairing/sock005.jpg" and (tmp_path / "pairing" / "sock005.jpg").exists()
