@@ -211,7 +211,7 @@ class WorldDifficulty:
 
     def to_json(self) -> dict:
         """The knobs as a JSON-ready dict (tuples become lists)."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        return options_to_json(self)
 
     def digest(self) -> str:
         """SHA-256 (hex) of the knobs: names a world, its data sets and the models made from it."""
@@ -223,11 +223,22 @@ class WorldDifficulty:
     @classmethod
     def from_json(cls, data: dict) -> "WorldDifficulty":
         """Inverse of :meth:`to_json`; unknown keys raise ``ValueError``."""
-        names = {f.name for f in fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown WorldDifficulty knobs {sorted(unknown)}; known: {sorted(names)}")
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()})
+        return options_from_json(cls, data, what="knobs")
+
+
+def options_to_json(options) -> dict:
+    """A frozen options dataclass as a JSON-ready dict (tuples become lists)."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
+
+
+def options_from_json(cls, data: dict, *, what: str = "fields"):
+    """Inverse of :func:`options_to_json` for the dataclass ``cls``; unknown keys raise
+    ``ValueError`` naming them and the known ones."""
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} {what} {sorted(unknown)}; known: {sorted(names)}")
+    return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()})
 
 
 #: the calibrated default world

@@ -14,10 +14,12 @@ Units: heights in mm, image scale ``px_per_mm``, angles in radians. Pure numpy +
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from sim.world.difficulty import options_from_json, options_to_json
 
 #: the backgrounds of the classic world (the data set's piles cycle over these)
 CLASSIC_BACKGROUNDS = ("green_cloth", "grey_sheet", "light_floor")
@@ -122,16 +124,12 @@ class WorldLooks:
 
     def to_json(self) -> dict:
         """The looks as a JSON-ready dict (tuples become lists)."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        return options_to_json(self)
 
     @classmethod
     def from_json(cls, data: dict) -> "WorldLooks":
         """Inverse of :meth:`to_json`; unknown keys raise ``ValueError``."""
-        names = {f.name for f in fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown WorldLooks fields {sorted(unknown)}; known: {sorted(names)}")
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()})
+        return options_from_json(cls, data)
 
 
 #: the world before these looks (painted shading, scattered socks on three grounds)
