@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from daemon.perception.segment.options import BACKGROUND_PRESETS
 from schemas import camera as camera_defaults
 from schemas import net
 
@@ -353,7 +354,7 @@ def _cameras(m: Any) -> tuple[CameraConfig, ...]:
 def _perception(m: Mapping) -> PerceptionConfig:
     _check_keys("perception", m, set(DEFAULTS["perception"]))
     return PerceptionConfig(
-        background=_str("perception.background", m["background"], choices=("auto", "green", "uniform")),
+        background=_str("perception.background", m["background"], choices=tuple(BACKGROUND_PRESETS)),
         max_socks=_int("perception.max_socks", m["max_socks"], lo=1, hi=200),
         bunched_threshold=_number("perception.bunched_threshold", m["bunched_threshold"], lo=0.0, hi=1.0),
         inside_out=_bool("perception.inside_out", m["inside_out"]),

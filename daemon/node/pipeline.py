@@ -422,13 +422,13 @@ def build_real_stages(perception, *, models_dir: str | None = None) -> tuple[Sta
     from daemon.perception.classify.classifiers import SockClassifiers
     from daemon.perception.pairing.signature import sock_signature
     from daemon.perception.segment.core import segment_socks
-    from daemon.perception.segment.options import SegmentOptions
+    from daemon.perception.segment.options import BACKGROUND_PRESETS, SegmentOptions
     from daemon.perception.segment.scale import estimate_scale
     from daemon.perception.sockmodel.model import CannotFit, SockModelFitter
 
     degraded: dict[str, str] = {}
-    # the daemon's preset, with the background model the config names
-    options = SegmentOptions.preset("auto").replace(background=perception.background)
+    # the preset of the background the config names
+    options = SegmentOptions.preset(BACKGROUND_PRESETS[perception.background])
 
     def segment(rgb, *, px_per_mm):
         return segment_socks(rgb, px_per_mm=px_per_mm, options=options)

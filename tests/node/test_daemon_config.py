@@ -151,3 +151,21 @@ def test_tls_and_access_control_pass_through_to_the_zenoh_config(tmp_path):
     assert conf.get_json("access_control/enabled") == "true"
     assert conf.get_json("access_control/default_permission") == '"deny"'
     assert conf.get_json("scouting/multicast/enabled") == "false"
+
+
+@pytest.mark.parametrize("background, preset", [("auto", "auto"), ("green", "green_cloth"),
+                                                ("uniform", "uniform"), ("sheet", "sheet")])
+def test_each_background_runs_its_segmentation_preset(background, preset, monkeypatch):
+    import daemon.perception.segment.core as core
+    from daemon.node.pipeline import build_real_stages
+    from daemon.perception.segment.options import PRESETS
+
+    config = parse_config({"perception": {"background": background, "inside_out": False,
+                                          "fit_model": False, "signatures": False}})
+    seen = []
+    monkeypatch.setattr(core, "segment_socks", lambda rgb, *, px_per_mm, options: seen.append(options) or [])
+    stages, _ = build_real_stages(config.perception)
+    stages.segment(None, px_per_mm=2.0)
+    assert seen == [PRESETS[preset]]
+    with pytest.raises(ConfigError, match="perception.background"):
+        parse_config({"perception": {"background": "carpet"}})

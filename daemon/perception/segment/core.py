@@ -55,7 +55,12 @@ White socks on a light sheet
 Their colour is the sheet's; on uniform backgrounds they are found by their lightness above the
 sheet around them (a morphological opening wider than a sock estimates the sheet), cut at strong
 edges into bodies that must be compact and outlined (:func:`bright_sock_cores`). This finds many
-but not all of them on the real photographs (see ``bench/out/segmentation.json``).
+but not all of them on the real photographs (see ``bench/out/segmentation.json``). The preset
+``sheet`` finds them as instances instead
+(:func:`daemon.perception.segment.instances.sheet_watershed`): each sock grown from its own
+core, lighter than the sheet or unlike it, to the strongest edges around it, neighbours kept
+apart where a shadow, a crease or a gap of sheet lies between them. Its sizes are in mm, so it
+needs the scale about right (within some 20%): a camera with CameraInfo.
 
 Photographs (preset ``photo``)
 ------------------------------
@@ -88,6 +93,8 @@ from daemon.perception.segment.sheet import (  # noqa: F401  (fill_holes: public
     grow_into_light,
     local_sheet_score,
 )
+from daemon.perception.segment.instances import cut_apart, sheet_watershed, touching_labels
+from daemon.perception.segment.instances import disk_kernel as _disk
 from daemon.perception.segment.options import BACKGROUNDS, PRESETS, SegmentOptions  # noqa: F401
 from daemon.perception.types import SockRegion
 
@@ -97,6 +104,9 @@ NOMINAL_SOCK_LENGTH_MM = 240.0
 MIXED_BORDER_SHARE = 0.7
 #: nominal width of a sock lying flat (its tube, pressed flat), for :func:`estimate_px_per_mm` (mm)
 NOMINAL_SOCK_WIDTH_MM = 90.0
+#: the least median gradient (Sobel of the 8-bit Lab) the instance watershed measures edges in:
+#: a phone photo's sheet or floor has about 10-20 from its texture and noise
+GRADIENT_FLOOR = 8.0
 
 
 def green_cloth_mask(rgb: np.ndarray, *, hue_range_deg=(70.0, 170.0),
@@ -225,15 +235,12 @@ def uniform_background_score(rgb: np.ndarray, *, iterations: int = 4, texture_we
                              texture_weight=texture_weight, use_lightness=use_lightness)
 
 
-def _disk(diameter_px: float) -> np.ndarray:
-    k = max(3, int(round(diameter_px)) | 1)
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-
-
-def edge_strength(lab: np.ndarray) -> np.ndarray:
+def edge_strength(lab: np.ndarray, *, min_median: float = 1e-3) -> np.ndarray:
     """Colour gradient magnitude of a Lab image in units of its median: (H, W) float32.
 
     Chroma counts twice (a sock's outline is often a change of hue more than of lightness).
+    ``min_median`` (Sobel units of the 8-bit Lab) keeps a flat, noiseless background (a studio
+    photo's white) from making every faint gradient a strong edge.
     """
     total = None
     for c, weight in ((0, 1.0), (1, 2.0), (2, 2.0)):
@@ -243,7 +250,7 @@ def edge_strength(lab: np.ndarray) -> np.ndarray:
         sq = cv2.multiply(cv2.add(cv2.multiply(gx, gx), cv2.multiply(gy, gy)), weight * weight)
         total = sq if total is None else cv2.add(total, sq)
     magnitude = cv2.sqrt(total)
-    return magnitude / (float(np.median(magnitude)) + 1e-3)
+    return magnitude / max(float(np.median(magnitude)), min_median)
 
 
 def bright_sock_cores(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndarray,
@@ -958,7 +965,16 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
     lab = _smoothed_lab(small, max(0.7, 0.75 * ppm))
     score, spread = _background_score(lab, iterations=4, texture_weight=1.0,
                                       use_lightness=kind != "green", return_spread=True)
-    if kind == "uniform" and o.local_sheet:
+    cut_lines = False
+    if kind == "uniform" and o.sheet_watershed:
+        instances, lighter = sheet_watershed(lab, score, edge_strength(lab, min_median=GRADIENT_FLOOR), px_per_mm=ppm,
+                                             threshold=o.threshold, max_area_mm2=o.max_sock_area_mm2)
+        fg = cut_apart(instances).view(np.uint8)
+        # the outline refinement sees white socks through their lightness
+        score = np.maximum(score, np.where(instances > 0, np.maximum(lighter, 0) * (o.threshold / 2.5), 0)
+                           ).astype(np.float32)
+        cut_lines = True
+    elif kind == "uniform" and o.local_sheet:
         score, _ = local_sheet_score(lab, score < 2.0, px_per_mm=ppm, min_spread=spread)
         fg = score > o.threshold
         # white socks on a light sheet: lighter than the sheet around them (in the sheet's own
@@ -980,7 +996,7 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
                                            0)).astype(np.float32)
     else:
         fg = (score > o.threshold).view(np.uint8)
-    if kind == "uniform" and o.bright_socks:
+    if kind == "uniform" and o.bright_socks and not o.sheet_watershed:
         # white socks on a light sheet: their colour is the sheet's, their lightness above the
         # sheet around them and their outlines are not; their bodies join the colour model's
         # socks, grown back over the edge band the cores were cut at
@@ -996,7 +1012,8 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
     if k <= o.max_cleanup_mm * ppm:
         # below ~1.5 px/mm a 3 px disk would be wider than the gaps between socks lying close
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-        fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
+        if not cut_lines:  # a closing would join the instances again across their lines
+            fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, kernel)
         fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, kernel)
     fg = fill_holes(fg.view(bool))
     if kind == "uniform" and o.local_sheet:
@@ -1026,8 +1043,14 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
         keep &= ~glare_components(lab, comp, stats, keep, px_per_mm=ppm, max_sharpness=o.glare_sharpness)
     fg = keep[comp]
     if o.split_socks:
-        labels, n, split = split_touching(fg, min_width_px=o.min_sock_width_mm * ppm, split_h=o.split_h,
-                                          max_radius_px=o.max_sock_width_mm * ppm / 2)
+        if cut_lines:
+            # the instances are apart already; a neck split would cut a crew sock at its ankle
+            n, labels = cv2.connectedComponents(fg.view(np.uint8), connectivity=8)
+            labels, n = labels.astype(np.int32), n - 1
+            split = touching_labels(labels)
+        else:
+            labels, n, split = split_touching(fg, min_width_px=o.min_sock_width_mm * ppm, split_h=o.split_h,
+                                              max_radius_px=o.max_sock_width_mm * ppm / 2)
         if n:
             labels, n, split = split_side_by_side(labels, n, split, px_per_mm=ppm,
                                                   max_area_mm2=o.max_sock_area_mm2,
@@ -1038,7 +1061,7 @@ def segment_socks(rgb, *, px_per_mm: float, options: SegmentOptions | None = Non
             labels, n, split = split_at_edges(labels, n, split, edge_strength(lab), px_per_mm=ppm,
                                               max_area_mm2=o.max_sock_area_mm2,
                                               max_radius_px=o.max_sock_width_mm * ppm / 2)
-        if len(split) > 1:
+        if len(split) > 1 and not cut_lines:  # instances were never split: nothing to rejoin
             labels, n, split = rejoin_pieces(labels, n, split, fg, max_radius_px=o.max_sock_width_mm * ppm / 2,
                                              max_area_px=o.max_sock_area_mm2 * ppm ** 2)
         if kind == "green" and n:

@@ -59,6 +59,11 @@ class SegmentOptions:
         (:func:`~daemon.perception.segment.core.glare_components`; None: kept)
     keep_sock_sized_at_border : bool, an object along the image border is kept when it is no
         bigger and no wider than one sock (a sock filling a close-up's frame); False: dropped
+    sheet_watershed : bool, on a uniform background find the socks as instances, each grown
+        from its own core to the strongest edges around it
+        (:func:`~daemon.perception.segment.instances.sheet_watershed`: white socks by their
+        lightness above the sheet, touching socks apart at the shadow lines between them);
+        False: the thresholded foreground (with ``bright_socks`` and ``local_sheet``)
     """
 
     background: str = "auto"
@@ -85,6 +90,7 @@ class SegmentOptions:
     ridge_width_share: float | None = None
     glare_sharpness: float | None = 0.4
     keep_sock_sized_at_border: bool = True
+    sheet_watershed: bool = False
 
     def __post_init__(self):
         if self.background not in BACKGROUNDS:
@@ -131,4 +137,8 @@ PRESETS: dict[str, SegmentOptions] = {
     "photo": SegmentOptions(work_max_px=1600, local_sheet=True, ridge_width_share=1.0, bright_socks=False,
                             glare_sharpness=None, keep_sock_sized_at_border=False),
     "foreground": SegmentOptions(split_socks=False),
+    "sheet": SegmentOptions(background="uniform", sheet_watershed=True),
 }
+
+#: the daemon's ``perception.background`` values and the preset each one runs
+BACKGROUND_PRESETS = {"auto": "auto", "green": "green_cloth", "uniform": "uniform", "sheet": "sheet"}
