@@ -36,6 +36,7 @@ import io
 import json
 import logging
 import os
+import shutil
 import subprocess
 import tempfile
 import threading
@@ -60,6 +61,8 @@ PHOTO_TIMEOUT_S = 600.0
 #: and for the inventory thread to record its sighting (signatures of every region)
 SIGHTING_TIMEOUT_S = 300.0
 #: the single-sock sets shown one at a time (each its own sequence: one camera, one image size)
+#: the daemon's other ``perception.background`` settings run over the photographs too (views)
+OTHER_BACKGROUNDS = ("sheet",)
 ONE_AT_A_TIME_SETS = {"colorful": "dev/socks-colorful-", "socksort": "extra/socksort/"}
 FLAT_MODES = ("sideways", "heel_up", "heel_down")
 
@@ -295,12 +298,13 @@ class RealDaemon:
     """A default-config ``sockd daemon`` (bench.daemon_bench.DaemonUnderTest, no CameraInfo, a
     temporary inventory) plus the grasp messages and the requests this bench needs."""
 
-    def __init__(self, inventory_path: Path):
+    def __init__(self, inventory_path: Path, *, background: str | None = None):
         from bench.daemon_bench import DaemonUnderTest
         from daemon.node.config import parse_config
         from schemas import net
 
-        self.dut = DaemonUnderTest(inventory_path=inventory_path, camera_info=False)
+        extra = () if background is None else ("--set", f'perception.background="{background}"')
+        self.dut = DaemonUnderTest(inventory_path=inventory_path, camera_info=False, extra=extra)
         self.grasps: dict[int, dict] = {}
         self._lock = threading.Lock()
 
@@ -373,7 +377,7 @@ def _code_commit() -> str | None:
 
 
 def run_views(daemon: RealDaemon, root: Path, labels: dict, names: Sequence[str], *, quick: bool,
-              out_dir: Path) -> dict[str, dict]:
+              out_dir: Path, overlay_prefix: str = "real_") -> dict[str, dict]:
     """Every photograph once: perception + grasp messages and the view pair reply, scored."""
     from schemas import net, wire
 
@@ -397,7 +401,7 @@ def run_views(daemon: RealDaemon, root: Path, labels: dict, names: Sequence[str]
         if label.get("same_image_as"):
             row["same_image_as"] = label["same_image_as"]
         rows[name] = row
-        draw_overlay(out_dir / f"real_{Path(name).stem}.png", jpeg, label, msg, m,
+        draw_overlay(out_dir / f"{overlay_prefix}{Path(name).stem}.png", jpeg, label, msg, m,
                      reply.get("pairs", []) if ok else [], row)
         log.info("%s: %d socks, %d regions (%s), %.0f ms", name, row["n_socks"], row["n_regions"],
                  row["verdict"], latency_ms)
@@ -577,6 +581,27 @@ def main(out_dir: Path, *, quick: bool, only: Sequence[str] | None = None) -> di
         except BaseException:
             daemon.close()
             raise
+    # the config a robot integrator would choose for a plain sheet or floor with socks lying
+    # close: every photograph once more, views only (overlays of the piles)
+    presets = {}
+    for background in OTHER_BACKGROUNDS:
+        with tempfile.TemporaryDirectory(prefix="sockd-real-") as tmp:
+            daemon = RealDaemon(Path(tmp) / "inventory.sqlite", background=background)
+            try:
+                piles = [n for n in names if labels[n]["n_socks"] > 1]
+                other = run_views(daemon, root, labels, names, quick=quick, out_dir=Path(tmp),
+                                  overlay_prefix=f"real_{background}_")
+                for n in piles:
+                    shutil.copy(Path(tmp) / f"real_{background}_{Path(n).stem}.png", out_dir)
+            finally:
+                daemon.close()
+        presets[background] = {
+            "config": f'perception.background = "{background}" (otherwise as above; no CameraInfo)',
+            "totals": {split: total([r for r in other.values() if r["split"] == split])
+                       for split in real_data.SPLITS},
+            "per_photo": {n: {k: r[k] for k in ("split", "n_socks", "n_regions", "verdict", "exact",
+                                                "merges", "extra", "latency_ms")}
+                          for n, r in other.items()}}
     totals = {split: total([r for r in rows.values() if r["split"] == split]) for split in real_data.SPLITS}
     for split in real_data.SPLITS:
         parts = [v for k, v in one_at_a_time.items() if k.startswith(split + "/") and "error" not in v]
@@ -601,6 +626,7 @@ def main(out_dir: Path, *, quick: bool, only: Sequence[str] | None = None) -> di
         "totals": totals,
         "one_at_a_time": one_at_a_time,
         "per_photo": rows,
+        "other_backgrounds": presets,
         "machine": {"cpus": os.cpu_count(), "loadavg_at_start": load_start,
                     "loadavg_at_end": [round(v, 2) for v in os.getloadavg()]},
         "wall_s": round(time.monotonic() - t0, 1),

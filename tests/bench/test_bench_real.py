@@ -229,3 +229,9 @@ def test_one_photograph_through_the_daemon(photo_root, tmp_path):
     assert result["daemon"]["shutdown"]["exit_code"] == 0
     png = tmp_path / "real_test_proc_2.png"
     assert png.is_file() and 0 < png.stat().st_size < real.OVERLAY_MAX_BYTES
+    # the other backgrounds' daemons saw it too (overlays of piles only: none here)
+    for background in real.OTHER_BACKGROUNDS:
+        other = result["other_backgrounds"][background]
+        assert other["totals"]["check"]["photos"] == 1
+        assert other["per_photo"][name]["n_socks"] == 1
+        assert not (tmp_path / f"real_{background}_test_proc_2.png").exists()
