@@ -476,5 +476,9 @@ def build_real_stages(perception, *, models_dir: str | None = None) -> tuple[Sta
         signature = sock_signature
     else:
         degraded["signature"] = "switched off in config (perception.signatures = false)"
+    def scale(rgb, *, fallback_px_per_mm):
+        # the socks' widths in the foreground of the same background model
+        return estimate_scale(rgb, fallback_px_per_mm=fallback_px_per_mm, segment_options=options)
+
     return Stages(segment=segment, inside_out=inside_out, bunched=bunched, fit=fit,
-                  signature=signature, scale=estimate_scale), degraded
+                  signature=signature, scale=scale), degraded

@@ -162,10 +162,16 @@ def test_each_background_runs_its_segmentation_preset(background, preset, monkey
 
     config = parse_config({"perception": {"background": background, "inside_out": False,
                                           "fit_model": False, "signatures": False}})
-    seen = []
+    import daemon.perception.segment.scale as scale
+
+    seen, measured = [], []
     monkeypatch.setattr(core, "segment_socks", lambda rgb, *, px_per_mm, options: seen.append(options) or [])
+    monkeypatch.setattr(scale, "estimate_scale",
+                        lambda rgb, *, fallback_px_per_mm, segment_options: measured.append(segment_options))
     stages, _ = build_real_stages(config.perception)
     stages.segment(None, px_per_mm=2.0)
-    assert seen == [PRESETS[preset]]
+    stages.scale(None, fallback_px_per_mm=2.0)
+    # the scale is measured on the foreground of the same background model
+    assert seen == [PRESETS[preset]] and measured == [PRESETS[preset]]
     with pytest.raises(ConfigError, match="perception.background"):
         parse_config({"perception": {"background": "carpet"}})

@@ -22,7 +22,7 @@ import numpy as np
 
 from daemon.perception.checks import check_positive, check_rgb
 from daemon.perception.segment.core import NOMINAL_SOCK_WIDTH_MM, _hull_area, segment_socks, sock_width_px
-from daemon.perception.segment.options import PRESETS
+from daemon.perception.segment.options import PRESETS, SegmentOptions
 from daemon.perception.types import ScaleEstimate
 
 #: one-sigma spread of flat sock widths around :data:`NOMINAL_SOCK_WIDTH_MM`, as a share of it
@@ -41,9 +41,10 @@ SCALE_WORK_MAX_PX = 640
 SETTLED_LOG_RATIO = 0.05
 
 
-def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) -> float | None:
+def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float,
+                 foreground: SegmentOptions) -> float | None:
     """The scale (of ``small``) that its foreground's medial width implies, or None."""
-    regions = segment_socks(small, px_per_mm=px_per_mm_small, options=PRESETS["foreground"])
+    regions = segment_socks(small, px_per_mm=px_per_mm_small, options=foreground)
     # solid regions only: a white sock seen as its outline only is a thin ring; and whole ones
     # where there are any (along the border lie the sheet's edge and a floor strip too)
     solid = [r for r in regions if r.area_px >= 0.6 * _hull_area(r.contour_px)] or regions
@@ -58,7 +59,8 @@ def _width_scale(small: np.ndarray, px_per_mm_small: float, *, width_mm: float) 
 
 
 def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: float | None = None,
-                   width_sd_share: float = WIDTH_SD_SHARE) -> ScaleEstimate:
+                   width_sd_share: float = WIDTH_SD_SHARE,
+                   segment_options: SegmentOptions | None = None) -> ScaleEstimate:
     """Estimate the scale of an uncalibrated frame of flat socks from their widths.
 
     Parameters
@@ -67,6 +69,8 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
     fallback_px_per_mm : float > 0, returned (``source="fallback"``) when no sock is found
     width_mm : float > 0, the nominal flat sock width (None: ``NOMINAL_SOCK_WIDTH_MM``)
     width_sd_share : float >= 0, one-sigma spread of real sock widths as a share of it
+    segment_options : SegmentOptions, the segmentation whose foreground (unsplit) is measured
+        (None: the daemon's default, ``PRESETS["foreground"]``)
 
     Returns
     -------
@@ -77,6 +81,8 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
     width_mm = NOMINAL_SOCK_WIDTH_MM if width_mm is None else check_positive(width_mm, "width_mm")
     if not width_sd_share >= 0:
         raise ValueError(f"width_sd_share must be >= 0, got {width_sd_share}")
+    foreground = (PRESETS["foreground"] if segment_options is None
+                  else segment_options.replace(split_socks=False))
     k = min(1.0, SCALE_WORK_MAX_PX / max(rgb.shape[:2]))
     small = (cv2.resize(rgb, (max(1, round(rgb.shape[1] * k)), max(1, round(rgb.shape[0] * k))),
                         interpolation=cv2.INTER_AREA) if k < 1.0 else rgb)
@@ -90,12 +96,12 @@ def estimate_scale(rgb: np.ndarray, *, fallback_px_per_mm: float, width_mm: floa
     # (the segmentation at a wrong scale smooths away or keeps the wrong things)
     best = None
     for start in START_PX_PER_MM:
-        first = _width_scale(small, start * k, width_mm=width_mm)
+        first = _width_scale(small, start * k, width_mm=width_mm, foreground=foreground)
         # outside the range: not a sock's width (a speck, the whole floor)
         if first is None or not lo <= first / k <= hi:
             continue
         first = first / k
-        second = _width_scale(small, first * k, width_mm=width_mm)
+        second = _width_scale(small, first * k, width_mm=width_mm, foreground=foreground)
         if second is None or not lo <= second / k <= hi:
             continue
         scale = second / k
