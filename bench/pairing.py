@@ -1120,8 +1120,9 @@ def cross_mode(test_by_mode: dict, ids: list, keys: list, *, before: dict, after
     return out
 
 
-#: training precision target of the stray threshold
-STRAY_PRECISION_TARGET = 0.99
+#: training precision target of the stray threshold: the operating point the figures are read
+#: at (recall at 98% precision), so the threshold is learned for it, not for a stricter one
+STRAY_PRECISION_TARGET = 0.98
 
 #: what the tuning pool chooses among: the matching cost's power and the hue smoothing kernel
 COST_POWER_CANDIDATES = (0.5, 0.75, 1.0)
@@ -1289,13 +1290,14 @@ def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
                  "test": dict(n_pairs=n_test_pairs, n_strays=0, seed=TEST_SEED),
                  "strays": dict(n_pairs=0, n_strays=n_strays, seed=STRAYS_SEED)}
     by_mode = {name: {} for name in pool_args}
+    labels = {}  # pool name -> (pair ids, pairing keys): the same socks in every mode
     for name, args in pool_args.items():
         for mode in FLAT_MODES:
             x, ids, keys = synthetic_pool(name, workers=workers, mode=mode, **args)
             by_mode[name][mode] = x
-            pool_args[name].update(ids=ids, keys=keys)
-    xtr, idtr, ktr = by_mode["train"]["sideways"], pool_args["train"]["ids"], pool_args["train"]["keys"]
-    xte, idte, kte = by_mode["test"]["sideways"], pool_args["test"]["ids"], pool_args["test"]["keys"]
+            labels[name] = (ids, keys)
+    xtr, (idtr, ktr) = by_mode["train"]["sideways"], labels["train"]
+    xte, (idte, kte) = by_mode["test"]["sideways"], labels["test"]
     xst = by_mode["strays"]["sideways"]
     stage("pools")
 
@@ -1417,8 +1419,7 @@ def main(out_dir: Path, *, quick: bool, save_model: bool = True) -> dict:
                          "heel_down (same socks, rotations, mirrors) for the mode-aware model "
                          "and cross_mode",
             "generator_version": GENERATOR_VERSION,
-            "pools": {name: pool_composition(a["ids"], a["keys"])
-                      for name, a in pool_args.items()},
+            "pools": {name: pool_composition(ids, keys) for name, (ids, keys) in labels.items()},
             "scoring": "a pair is right when its two socks share a pairing key (sim.world."
                        "pairing_key): mates, or any two socks of one multipack; accuracy = "
                        "right pairs made / right pairs possible (k // 2 per key of k socks)",
