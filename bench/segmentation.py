@@ -15,6 +15,9 @@ Data
   rough guesses). Count of regions, a one-region-per-sock check (for scoring only: the socks lie
   in one column), the count across scales and with the daemon's default options, and an overlay
   PNG per photo (``bench/out/segmentation_<photo>.png``) to judge the masks by eye.
+- real piles at known scales: the labelled pile photographs at 2.5-4 px/mm (as CameraInfo would
+  give it) with the daemon's default preset and with ``sheet``
+  (:func:`real_piles_at_known_scales`).
 - timing: ``segment_socks`` on 1280x960 frames from the sock world (``bench.daemon_bench``'s
   ``synthetic_frame``: one sock and ten socks at 1 px/mm on the green cloth) and on one paper
   image (3 px/mm): wall p50 / p95 and process CPU time per call.
@@ -291,6 +294,60 @@ def real_daemon_path(out_dir: Path, *, write_png: bool = True) -> dict:
     return result
 
 
+#: the scales (px/mm) the labelled piles are segmented at when the scale is given (as a camera
+#: with CameraInfo gives it): around their own, about 3.2 (ankle socks' toe-to-opening spans of
+#: some 640 px for about 200 mm)
+KNOWN_SCALES_PX_PER_MM = (2.5, 3.0, 3.5, 4.0)
+#: the presets compared at a given scale: the daemon's default and the config's "sheet"
+KNOWN_SCALE_PRESETS = ("auto", "sheet")
+
+
+def real_piles_at_known_scales(out_dir: Path, *, write_png: bool = True) -> dict:
+    """The labelled pile photographs (full frames) segmented at each of
+    :data:`KNOWN_SCALES_PX_PER_MM` with each of :data:`KNOWN_SCALE_PRESETS`: regions, socks whose
+    labelled point lies alone in a region, and whether that is one region per sock. The
+    ``sheet`` preset's constants were chosen on the tuning half's (white) piles only."""
+    from bench.real import match_regions
+    from daemon.perception.segment.core import segment_socks
+    from daemon.perception.segment.options import SegmentOptions
+    from daemon.training.real_data import SPLIT_NAME, load_labels, real_socks_dir, where_looked
+
+    root = real_socks_dir()
+    if root is None:
+        return {"skipped": f"real photographs not found ({where_looked()})"}
+    labels = load_labels()
+    result = {"data": "real pile photographs, full frames, labels daemon/training/real_labels.json",
+              "inputs": "segment_socks at a given scale (no scale estimate): what a camera with CameraInfo gives",
+              "split": SPLIT_NAME, "scales_px_per_mm": list(KNOWN_SCALES_PX_PER_MM),
+              "chosen_on": "tune (the white piles) only", "photos": {}}
+    totals = {split: {p: {str(s): 0 for s in KNOWN_SCALES_PX_PER_MM} for p in KNOWN_SCALE_PRESETS}
+              for split in ("tune", "check")}
+    for name, label in sorted(labels.items()):
+        if label["n_socks"] < 2 or label.get("same_image_as"):
+            continue
+        bgr = cv2.imread(str(root / name), cv2.IMREAD_COLOR)
+        if bgr is None:
+            result["photos"][name] = {"skipped": "cannot read"}
+            continue
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        points = np.array([s["point_px"] for s in label["socks"]], float)
+        entry = {"split": label["split"], "socks": label["n_socks"]}
+        for preset in KNOWN_SCALE_PRESETS:
+            for ppm in KNOWN_SCALES_PX_PER_MM:
+                regions = segment_socks(rgb, px_per_mm=ppm, options=SegmentOptions.preset(preset))
+                m = match_regions([r.contour_px for r in regions], points)
+                entry[f"{preset}@{ppm}"] = {"regions": len(regions), "socks_alone": m["exact"],
+                                            "one_per_sock": m["verdict"] == "exact"}
+                totals[label["split"]][preset][str(ppm)] += int(m["verdict"] == "exact")
+                if write_png and preset == "sheet" and ppm == 3.0:
+                    png = out_dir / f"segmentation_sheet_{Path(name).stem.replace('piles-straight_line-', 'pile_')}.png"
+                    cv2.imwrite(str(png), overlay(rgb, regions, long_side_px=800) & np.uint8(0xF8),
+                                [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        result["photos"][name] = entry
+    result["piles_one_region_per_sock"] = totals
+    return result
+
+
 def time_segment(segment, rgb, *, px_per_mm: float, repeats: int) -> dict:
     regions = segment(rgb, px_per_mm=px_per_mm)  # warm-up (imports, caches)
     wall, cpu = [], []
@@ -354,6 +411,7 @@ def evaluate(segment, out_dir: Path, *, quick: bool, write_png: bool = True) -> 
         "synthetic_piles": synthetic_piles(segment, root),
         "real_piles": real_piles(segment, out_dir, write_png=write_png),
         "real_daemon_path": real_daemon_path(out_dir, write_png=write_png),
+        "real_piles_known_scale": real_piles_at_known_scales(out_dir, write_png=write_png),
     }
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     result["loadavg_1_5_15"] = {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}
