@@ -112,9 +112,20 @@ def _hue_bins(rgb: np.ndarray, *, min_saturation: float = 0.15, min_value: float
     return bins
 
 
-def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int) -> SockCrop:
-    """Codes and maps of the sock's bounding box padded by ``pad_px`` (clipped to the image)."""
-    bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
+def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int,
+              within_px: tuple[int, int, int, int] | None = None) -> SockCrop:
+    """Codes and maps of the sock's bounding box padded by ``pad_px`` (clipped to the image).
+
+    ``within_px``: a box ``(x0, y0, x1, y1)`` (x1, y1 exclusive) known to hold every pixel of
+    the mask, e.g. its region's ``bbox_px``: only it is searched for the bounding box (a phone
+    photo's full mask is 12 Mpx for a sock of a few hundred thousand)."""
+    if within_px is None:
+        bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
+    else:
+        wx0, wy0 = max(0, int(within_px[0])), max(0, int(within_px[1]))
+        bx, by, bw, bh = cv2.boundingRect(
+            np.ascontiguousarray(mask[wy0:int(within_px[3]), wx0:int(within_px[2])]).view(np.uint8))
+        bx, by = bx + wx0, by + wy0
     if bw == 0 or bh == 0:
         raise ValueError("the sock mask is empty; need at least one pixel")
     h, w = mask.shape
@@ -132,15 +143,17 @@ def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int) -> SockCrop:
 
 
 def patch_crop(rgb: np.ndarray, mask: np.ndarray, *, px_per_mm: float,
-               patches: PatchSettings = DEFAULT_PATCHES) -> SockCrop:
+               patches: PatchSettings = DEFAULT_PATCHES,
+               within_px: tuple[int, int, int, int] | None = None) -> SockCrop:
     """The crop every patch statistic of this sock reads from.
 
     Patch statistics count sock pixels only, so the crop is the mask's bounding box padded by
     one pixel (the LBP neighbours of its edge pixels): the same features as a crop padded by the
     patch radius, with a fifth to a third fewer pixels for the LBP, hue and grey passes.
-    ``px_per_mm`` and ``patches`` are kept for the callers' signature.
+    ``px_per_mm`` and ``patches`` are kept for the callers' signature; ``within_px`` as in
+    :func:`sock_crop`.
     """
-    return sock_crop(rgb, mask, pad_px=1)
+    return sock_crop(rgb, mask, pad_px=1, within_px=within_px)
 
 
 def _gather(crop: SockCrop, centres_px: np.ndarray, radius_px: float):
@@ -210,17 +223,24 @@ def contour_centres(contour_px: np.ndarray, *, px_per_mm: float,
 
 
 def interior_centres(mask: np.ndarray, *, px_per_mm: float,
-                     patches: PatchSettings = DEFAULT_PATCHES) -> np.ndarray:
-    """Patch centres on a square grid inside the mask (at least half a radius from the edge)."""
+                     patches: PatchSettings = DEFAULT_PATCHES,
+                     origin_px: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Patch centres on a square grid inside the mask (at least half a radius from the edge).
+
+    ``mask`` may be a crop whose pixel (0, 0) is image pixel ``origin_px`` (a :class:`SockCrop`'s
+    ``mask`` and ``origin_px``: the same centres as on the full mask, at a crop's cost; a crop
+    cut at least one pixel beyond the sock, or at the image border, keeps every distance to the
+    background); the centres are in image pixels."""
     step = patches.interior_step_mm * px_per_mm
+    ox, oy = int(origin_px[0]), int(origin_px[1])
     ys, xs = np.nonzero(mask)
-    gx = np.arange(xs.min() + step / 2, xs.max(), step)
-    gy = np.arange(ys.min() + step / 2, ys.max(), step)
+    gx = np.arange(xs.min() + ox + step / 2, xs.max() + ox, step)
+    gy = np.arange(ys.min() + oy + step / 2, ys.max() + oy, step)
     px, py = np.meshgrid(gx, gy)
     pts = np.stack([px.ravel(), py.ravel()], axis=1)
     dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
-    ix = np.round(pts[:, 0]).astype(int)
-    iy = np.round(pts[:, 1]).astype(int)
+    ix = np.round(pts[:, 0]).astype(int) - ox
+    iy = np.round(pts[:, 1]).astype(int) - oy
     keep = dist[iy, ix] >= 0.5 * patches.interior_radius_mm * px_per_mm
     return pts[keep]
 
@@ -394,7 +414,8 @@ class LandmarkDetectors:
 
     def crop(self, rgb: np.ndarray, region: SockRegion, *, px_per_mm: float) -> SockCrop:
         """LBP codes of the sock's padded box, shared by every detector of one fit."""
-        return patch_crop(rgb, region.mask, px_per_mm=px_per_mm, patches=self.patches)
+        return patch_crop(rgb, region.mask, px_per_mm=px_per_mm, patches=self.patches,
+                          within_px=region.bbox_px)
 
     def _probabilities(self, names: list[str], features: np.ndarray) -> list[np.ndarray]:
         """Platt probabilities of several chi2 detectors on the same features, with one
@@ -436,7 +457,8 @@ class LandmarkDetectors:
                 out[name] = (centres, prob)
         need_interior = [c for c in configurations if c == "bunched"]
         if need_interior:
-            centres = interior_centres(region.mask, px_per_mm=px_per_mm, patches=p)
+            centres = interior_centres(crop.mask, px_per_mm=px_per_mm, patches=p,
+                                       origin_px=crop.origin_px)
             if len(centres) == 0:
                 return out
             feats = interior_features(crop, centres, px_per_mm=px_per_mm, patches=p)

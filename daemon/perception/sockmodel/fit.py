@@ -531,8 +531,10 @@ def bunched_cost(obs: SockObservation, params: np.ndarray, kinds: np.ndarray, *,
     """Cost of bunched candidates ``(K, 9)`` (``kinds`` is unused, for a common signature)."""
     legal = geo.bunched_legal(params, px_per_mm=obs.px_per_mm, bounds=bounds)
     polys, pw, lms = geo.bunched_polygon(params)
+    # contour -> model on the corners only (the same curve, half the edges)
     shape, _, nearest = shape_cost_mm(obs, polys, pw, alpha=weights.alpha, segments=segments,
-                                      n_nearest=n_nearest)
+                                      n_nearest=n_nearest,
+                                      edge_polygons=polys[:, geo.BUNCHED_CORNERS])
     app = bunched_appearance_cost(obs, params, lms)
     beta = weights.bunched_beta
     total = beta * shape / weights.shape_scale_mm + (1.0 - beta) * app

@@ -309,6 +309,22 @@ def _edge_shares(outline: np.ndarray) -> np.ndarray:
 _TUBE_EDGE_SHARE = _edge_shares(_TUBE_OUTLINE)
 
 
+def _bunched_corner_indices() -> np.ndarray:
+    """Vertices of :func:`bunched_polygon` that are not inside a straight run: as a closed
+    polygon they trace the same curve (cf. :func:`tube_anchors`), with 24 edges instead of 50."""
+    cap = [*range(_N_ARC), *range(_N_ARC + _N_EDGE, 2 * _N_ARC + _N_EDGE)]     # the two arcs
+    n_cap = 2 * _N_ARC + _N_EDGE
+    cap_b = 2 + _N_STRAIGHT
+    qb_minus = cap_b + n_cap + _N_STRAIGHT
+    cap_a = qb_minus + 2 + _N_STRAIGHT
+    return np.array([0, 1, *(cap_b + i for i in cap), qb_minus, qb_minus + 1,
+                     *(cap_a + i for i in cap)])
+
+
+#: see :func:`_bunched_corner_indices`
+BUNCHED_CORNERS = _bunched_corner_indices()
+
+
 def bunched_polygon(params: np.ndarray, *,
                     inset_px: float = 0.0) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Outline of the bunched model.

@@ -133,7 +133,8 @@ def _check_region(rgb: np.ndarray, region: SockRegion, px_per_mm: float,
     contour = np.asarray(region.contour_px, dtype=np.float64)
     if contour.ndim != 2 or contour.shape[1] != 2:
         raise ValueError(f"region.contour_px needs shape (N, 2), got {contour.shape}")
-    area_mm2 = float(np.count_nonzero(mask)) / px_per_mm ** 2
+    x0, y0, x1, y1 = region.bbox_px            # holds every pixel of the mask
+    area_mm2 = float(np.count_nonzero(mask[max(0, y0):y1, max(0, x0):x1])) / px_per_mm ** 2
     if area_mm2 < settings.min_area_mm2:
         raise CannotFit(f"region too small to be a sock: {area_mm2:.0f} mm^2 "
                         f"(need at least {settings.min_area_mm2:.0f})")

@@ -246,6 +246,46 @@ def test_tube_anchors_trace_the_same_outline_as_the_polygon():
         np.testing.assert_array_equal(lms[name], lms2[name])
 
 
+def test_bunched_corners_trace_the_same_outline_as_the_polygon():
+    rng = np.random.default_rng(6)
+    k = 40
+    half = rng.uniform(15, 40, (k, 2))
+    params = np.column_stack([rng.uniform(0, 200, (k, 2)), rng.uniform(300, 600, (k, 2)),
+                              0.6 * half, half, rng.uniform(80, 200, k)])
+    poly, _, _ = geo.bunched_polygon(params)
+    corners = poly[:, geo.BUNCHED_CORNERS]
+    assert corners.shape == (k, 24, 2)
+    points = rng.uniform(-50, 650, (64, 2))
+    np.testing.assert_allclose(sf.points_to_polygon_distance(points, corners),
+                               sf.points_to_polygon_distance(points, poly), atol=1e-9)
+
+
+def _blob_image(h=300, w=400):
+    import cv2
+
+    mask = np.zeros((h, w), np.uint8)
+    cv2.ellipse(mask, (230, 140), (110, 45), 25, 0, 360, 1, -1)
+    cv2.circle(mask, (150, 120), 30, 1, -1)
+    rgb = np.random.default_rng(3).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    return rgb, mask.astype(bool)
+
+
+def test_crop_and_interior_centres_from_the_region_box_equal_the_full_image_ones():
+    from daemon.perception.segment.core import region_from_mask
+
+    rgb, mask = _blob_image()
+    region = region_from_mask(mask)
+    full = det.sock_crop(rgb, mask, pad_px=1)
+    boxed = det.sock_crop(rgb, mask, pad_px=1, within_px=region.bbox_px)
+    assert full.origin_px == boxed.origin_px
+    for a, b in ((full.codes, boxed.codes), (full.mask, boxed.mask), (full.hue, boxed.hue)):
+        np.testing.assert_array_equal(a, b)
+    on_full = det.interior_centres(mask, px_per_mm=2.0)
+    on_crop = det.interior_centres(boxed.mask, px_per_mm=2.0, origin_px=boxed.origin_px)
+    assert len(on_full) > 10
+    np.testing.assert_array_equal(on_full, on_crop)
+
+
 def test_default_min_improvement_follows_a_slow_real_slope():
     # the cost falls 2e-3 per first step of the x translation (5 px; every point moves), real
     # gains a threshold of 3e-3 would read as none, halving the step until the descent stalls
