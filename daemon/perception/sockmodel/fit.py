@@ -49,29 +49,42 @@ class Grid:
         flat = pts.reshape(-1, 2)
         gx = (flat[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px)
         gy = (flat[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px)
-        out = _bilinear(self.values.reshape(-1), gh, gw, gx, gy, None)
+        cx, cy = _clamp(gx, gw), _clamp(gy, gh)
+        out = _bilinear(self.values.reshape(-1), gh, gw, cx, cy, None)
         if self.outside == "distance":
-            ex = gx - np.minimum(np.maximum(gx, 0.0), gw - 1.0)
-            ey = gy - np.minimum(np.maximum(gy, 0.0), gh - 1.0)
-            out = out + self.cell_px * np.sqrt(ex * ex + ey * ey)
+            ex, ey = gx - cx, gy - cy
+            # the fit's grids hold its candidates with a margin: mostly nothing to add
+            if ex.any() or ey.any():
+                out = out + self.cell_px * np.sqrt(ex * ex + ey * ey)
         return out.reshape(pts.shape[:-1])
+
+
+def _clamp(g: np.ndarray, size: int) -> np.ndarray:
+    """Grid coordinates clamped to [0, size - 1] (np.clip, without its wrapper's cost)."""
+    return np.minimum(np.maximum(g, 0.0), size - 1.0)
 
 
 def _bilinear(flat: np.ndarray, gh: int, gw: int, gx: np.ndarray, gy: np.ndarray,
               channel: np.ndarray | None) -> np.ndarray:
     """Bilinear reads of grids stacked as ``flat`` ((C,) GH, GW raveled) at grid coordinates
-    (gx, gy) (N,), clamped to the border (scipy's ``mode="nearest"``); ``channel`` (N,) or None."""
-    gx = np.minimum(np.maximum(gx, 0.0), gw - 1.0)      # np.clip, without its wrapper's cost
-    gy = np.minimum(np.maximum(gy, 0.0), gh - 1.0)
+    (gx, gy) (N,) already clamped to the border (:func:`_clamp`: scipy's ``mode="nearest"``);
+    ``channel`` (N,) or None."""
     x0 = np.minimum(gx.astype(np.intp), max(gw - 2, 0))
     y0 = np.minimum(gy.astype(np.intp), max(gh - 2, 0))
     fx, fy = gx - x0, gy - y0
     i00 = y0 * gw + x0 if channel is None else (channel * gh + y0) * gw + x0
     dx = 1 if gw > 1 else 0
     dy = gw if gh > 1 else 0
-    top = flat[i00] * (1.0 - fx) + flat[i00 + dx] * fx
-    bottom = flat[i00 + dy] * (1.0 - fx) + flat[i00 + dy + dx] * fx
-    return top * (1.0 - fy) + bottom * fy
+    # the four corners as takes from shifted views (no index arithmetic per corner)
+    wx = 1.0 - fx
+    top = np.take(flat, i00) * wx
+    top += np.take(flat[dx:], i00) * fx
+    bottom = np.take(flat[dy:], i00) * wx
+    bottom += np.take(flat[dy + dx:], i00) * fx
+    top *= 1.0 - fy
+    bottom *= fy
+    top += bottom
+    return top
 
 
 @dataclass(frozen=True)
@@ -114,7 +127,7 @@ class GridStack:
         _, gh, gw = self.values.shape
         gx = (points_px[:, 0] - self.origin_px[0]) * (1.0 / self.cell_px)
         gy = (points_px[:, 1] - self.origin_px[1]) * (1.0 / self.cell_px)
-        return _bilinear(self.values.reshape(-1), gh, gw, gx, gy, channels)
+        return _bilinear(self.values.reshape(-1), gh, gw, _clamp(gx, gw), _clamp(gy, gh), channels)
 
 
 def contour_distance_grid(contour_px: np.ndarray, *, margin_px: float,
@@ -173,27 +186,39 @@ def points_to_polygon_distance(points: np.ndarray, polygons: np.ndarray, *,
     -------
     (K, N) float64
     """
-    return np.sqrt(_squared_edge_distances(points, polygons, segments=segments).min(axis=2))
+    d2 = _squared_edge_distances(points, polygons, segments=segments)
+    if d2.shape[2] > 4:
+        return np.sqrt(d2.min(axis=2))
+    # a reduction over a short last axis costs per row (K * N rows): a few elementwise minima
+    # of its slices are ~10x cheaper, with the same values
+    out = d2[..., 0].copy()
+    for j in range(1, d2.shape[2]):
+        np.minimum(out, d2[..., j], out=out)
+    return np.sqrt(out, out=out)
 
 
 def _squared_edge_distances(points: np.ndarray, polygons: np.ndarray, *,
                             segments: np.ndarray | None = None) -> np.ndarray:
     """Squared distance of each point to each edge: (K, N, M), or (K, N, J) with ``segments``."""
     px, py = points[:, 0], points[:, 1]
-    edges = np.empty(polygons.shape[:2] + (5,))              # (K, M, [ax, ay, ex, ey, 1/|e|^2])
-    edges[..., :2] = polygons
-    np.subtract(polygons[:, 1:], polygons[:, :-1], out=edges[:, :-1, 2:4])
-    np.subtract(polygons[:, 0], polygons[:, -1], out=edges[:, -1, 2:4])
-    ex2 = edges[..., 2] * edges[..., 2]
-    ex2 += edges[..., 3] * edges[..., 3]
-    np.divide(1.0, np.maximum(ex2, 1e-12, out=ex2), out=edges[..., 4])
+    k, m = polygons.shape[:2]
+    edges = np.empty((5, k, m))                              # [ax, ay, ex, ey, 1/|e|^2] (K, M)
+    edges[0] = polygons[..., 0]
+    edges[1] = polygons[..., 1]
+    for c in (0, 1):
+        np.subtract(polygons[:, 1:, c], polygons[:, :-1, c], out=edges[2 + c, :, :-1])
+        np.subtract(polygons[:, 0, c], polygons[:, -1, c], out=edges[2 + c, :, -1])
+    ex2 = edges[2] * edges[2]
+    ex2 += edges[3] * edges[3]
+    np.divide(1.0, np.maximum(ex2, 1e-12, out=ex2), out=edges[4])
     if segments is None:
-        ax, ay, ex, ey, inv = (edges[:, None, :, i] for i in range(5))    # (K, 1, M)
+        ax, ay, ex, ey, inv = (e[:, None, :] for e in edges)                # (K, 1, M)
     else:
-        # one flat take: much faster than a broadcast (K, N, J) fancy index
-        flat = segments + (np.arange(len(polygons)) * polygons.shape[1])[:, None, None]
-        picked = np.take(edges.reshape(-1, 5), flat.ravel(), axis=0).reshape(flat.shape + (5,))
-        ax, ay, ex, ey, inv = (picked[..., i] for i in range(5))           # (K, N, J)
+        # one flat take of the five channels: much faster than a broadcast (K, N, J) fancy
+        # index, and each channel comes out contiguous
+        flat = (segments + (np.arange(k) * m)[:, None, None]).ravel()
+        ax, ay, ex, ey, inv = np.take(edges.reshape(5, -1), flat, axis=1).reshape(
+            (5,) + segments.shape)                                           # (K, N, J) each
     # in place where possible: these (K, N, M) arrays are the fit's largest temporaries
     rx = px[None, :, None] - ax
     ry = py[None, :, None] - ay
@@ -226,10 +251,39 @@ def polygon_distances(points: np.ndarray, polygons: np.ndarray, *,
     distance : (K, N) float64 (as :func:`points_to_polygon_distance`)
     segments : (K, N, J) int, the J edges nearest each point (for ``segments=`` later)
     """
+    distance, nearest = _polygon_distances_lazy(points, polygons, n_nearest=n_nearest)
+    return distance, np.asarray(nearest)
+
+
+class NearestEdges:
+    """Each point's ``n_nearest`` nearest edges of each polygon, (K, N, J) int, worked out only
+    for the rows read: ``nearest[rows]`` gives those rows' edges (an array), ``np.asarray``
+    all of them. The descent reads the rows of its accepted moves only, about a quarter of the
+    exactly scored proposals, and the selection is most of an exact evaluation's extra cost."""
+
+    def __init__(self, squared_distances: np.ndarray, n_nearest: int):
+        self._d2 = squared_distances                    # (K, N, M)
+        self.n_nearest = int(n_nearest)
+
+    def __len__(self) -> int:
+        return len(self._d2)
+
+    def __getitem__(self, rows) -> np.ndarray:
+        d2 = self._d2[rows]
+        return np.argpartition(d2, self.n_nearest - 1, axis=-1)[..., :self.n_nearest]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = self[:]
+        return out if dtype is None else out.astype(dtype)
+
+
+def _polygon_distances_lazy(points: np.ndarray, polygons: np.ndarray, *,
+                            n_nearest: int) -> tuple[np.ndarray, NearestEdges]:
+    """:func:`polygon_distances` with the nearest edges as a :class:`NearestEdges`."""
     if not 1 <= n_nearest <= polygons.shape[1]:
         raise ValueError(f"n_nearest must be in [1, {polygons.shape[1]}], got {n_nearest}")
     d2 = _squared_edge_distances(points, polygons)
-    return np.sqrt(d2.min(axis=2)), np.argpartition(d2, n_nearest - 1, axis=2)[..., :n_nearest]
+    return np.sqrt(d2.min(axis=2)), NearestEdges(d2, n_nearest)
 
 
 def nearest_segments(points: np.ndarray, polygons: np.ndarray, *, n_nearest: int) -> np.ndarray:
@@ -339,7 +393,8 @@ def shape_cost_mm(obs: SockObservation, polygons: np.ndarray, weights: np.ndarra
     -------
     cost_mm : (K,) alpha * d(model -> contour) + (1 - alpha) * d(contour -> model)
     contour_to_model_mm : (K, N) the per-contour-point distances (for confidences)
-    nearest : (K, N, n_nearest) int edge indices, or None when ``n_nearest`` is 0
+    nearest : (K, N, n_nearest) int edge indices as a :class:`NearestEdges` (rows worked out
+        when read), or None when ``n_nearest`` is 0
     """
     model_to_contour = np.sum(obs.distance.sample(polygons) * weights, axis=1)
     nearest = None
@@ -347,7 +402,7 @@ def shape_cost_mm(obs: SockObservation, polygons: np.ndarray, weights: np.ndarra
     if n_nearest > 0:
         if segments is not None:
             raise ValueError("n_nearest needs exact distances (segments=None)")
-        c2m, nearest = polygon_distances(obs.contour_px, edges, n_nearest=n_nearest)
+        c2m, nearest = _polygon_distances_lazy(obs.contour_px, edges, n_nearest=n_nearest)
     else:
         c2m = points_to_polygon_distance(obs.contour_px, edges, segments=segments)
     cost = alpha * model_to_contour + (1.0 - alpha) * c2m.mean(axis=1)
@@ -500,7 +555,7 @@ class CandidateCost:
     shape_mm: np.ndarray       # (K,)
     appearance: np.ndarray     # (K,)
     legal: np.ndarray          # (K,) bool
-    nearest: np.ndarray | None = None   # (K, N, J) nearest model edges (with n_nearest)
+    nearest: NearestEdges | None = None   # (K, N, J) nearest model edges (with n_nearest)
 
 
 def tube_cost(obs: SockObservation, params: np.ndarray, heel_signs: np.ndarray, *,
@@ -599,8 +654,14 @@ def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
         xs = [q[0] for q in layout.point_pairs]
         ys = [q[1] for q in layout.point_pairs]
         px, py = x[:, xs], x[:, ys]
-        cx = px.mean(axis=1, keepdims=True)
-        cy = py.mean(axis=1, keepdims=True)
+        # the centroid as column sums: the same values as .mean(axis=1), without a reduction's
+        # cost per row (a trial batch has hundreds of rows of two or three points)
+        cx, cy = px[:, :1].copy(), py[:, :1].copy()
+        for i in range(1, len(xs)):
+            cx += px[:, i:i + 1]
+            cy += py[:, i:i + 1]
+        cx /= len(xs)
+        cy /= len(xs)
         dx, dy = px - cx, py - cy
         zero = np.zeros(len(x))
         rot = pose.get("rot", zero)[:, None]
@@ -648,8 +709,9 @@ class DescentResult:
 
 
 CostFn = Callable[..., np.ndarray]            # (K, P), (K,), segments=(K, N, J) | None -> (K,)
-#: (S, P), (S,) -> exact costs (S,) and nearest model edges (S, N, J) for the next sweep
-ExactFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: (S, P), (S,) -> exact costs (S,) and nearest model edges (S, N, J) for the next sweep (an
+#: array or anything indexable by rows like one, e.g. a :class:`NearestEdges`)
+ExactFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, "np.ndarray | NearestEdges"]]
 
 
 def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
@@ -703,6 +765,7 @@ def coordinate_descent(cost_fn: CostFn, x0: np.ndarray, kinds: np.ndarray,
         cost, nearest = cost_fn(x, kinds, segments=None), None
     else:
         cost, nearest = exact_fn(x, kinds)
+        nearest = np.array(nearest)              # every start's, updated as moves are taken
     history = [cost.copy()]
     n_eval = n_starts
     alive = np.isfinite(cost)
