@@ -350,6 +350,7 @@ class SockObservation:
     crop_offset_px: tuple[float, float] = (0.0, 0.0)
     _stacks: tuple = field(default=(), repr=False, compare=False)
     _tube_plan: tuple = field(default=(), repr=False, compare=False)
+    _tube_layouts: dict = field(default_factory=dict, repr=False, compare=False)
 
     def to_crop(self, points_px: np.ndarray) -> np.ndarray:
         """Image points (..., 2) in the pixels of ``crop`` (see ``crop_scale``)."""
@@ -474,6 +475,7 @@ def _tube_read_plan(obs: SockObservation):
         weight = np.array([[table[n] for n in _TUBE_TERMS] for _, table in _TUBE_CONFIGS])
         plan = (stack, chan, weight)
     obs._tube_plan = (names, plan)
+    obs._tube_layouts.clear()                    # the read layouts of the old plan
     return plan
 
 
@@ -487,15 +489,26 @@ def _tube_appearance_one_stack(obs: SockObservation, polygons: np.ndarray,
         return None
     stack, chan, weight = plan
     k = len(polygons)
-    cfg = (heel_signs != 0.0).astype(np.intp)            # 0 heel, 1 side (row of _TUBE_CONFIGS)
+    is_side = heel_signs != 0.0
     generic = polygons[:, ::3]
     n_gen = generic.shape[1]
     pts = np.concatenate([landmarks["opening"], landmarks["heel"], landmarks["toe"],
                           generic.reshape(-1, 2)])
-    chans = np.concatenate([chan[cfg, 0], chan[cfg, 1], chan[cfg, 2], np.repeat(chan[cfg, 3], n_gen)])
-    w = np.concatenate([weight[cfg, 0], weight[cfg, 1], weight[cfg, 2],
-                        np.repeat(weight[cfg, 3] / n_gen, n_gen)])
-    rows = np.concatenate([np.arange(k)] * 3 + [np.repeat(np.arange(k), n_gen)])
+    # the read layout depends only on the batch's kinds, which a descent repeats sweep after
+    # sweep: kept per observation for the last few kind patterns
+    key = (k, n_gen, is_side.tobytes())
+    layout = obs._tube_layouts.get(key)
+    if layout is None:
+        cfg = is_side.astype(np.intp)                    # 0 heel, 1 side (row of _TUBE_CONFIGS)
+        layout = (np.concatenate([chan[cfg, 0], chan[cfg, 1], chan[cfg, 2],
+                                  np.repeat(chan[cfg, 3], n_gen)]),
+                  np.concatenate([weight[cfg, 0], weight[cfg, 1], weight[cfg, 2],
+                                  np.repeat(weight[cfg, 3] / n_gen, n_gen)]),
+                  np.concatenate([np.arange(k)] * 3 + [np.repeat(np.arange(k), n_gen)]))
+        if len(obs._tube_layouts) >= 64:
+            obs._tube_layouts.clear()
+        obs._tube_layouts[key] = layout
+    chans, w, rows = layout
     values = stack.sample_channels(pts, chans)
     # the weights of each configuration sum to 1: cost = sum of w * (1 - response)
     return np.bincount(rows, weights=w * (1.0 - values), minlength=k)
