@@ -1,7 +1,9 @@
-"""Input validation shared by the perception core: clear messages on what was wrong."""
+"""Input validation shared by the perception core: clear messages on what was wrong; and the
+bounding box of a mask, which every per-sock stage starts from."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -33,3 +35,18 @@ def check_positive(value, name: str) -> float:
     if not np.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value}")
     return value
+
+
+def mask_box(mask: np.ndarray, *,
+             within_px: tuple[int, int, int, int] | None = None) -> tuple[int, int, int, int]:
+    """Bounding box ``(x, y, w, h)`` of a bool mask (H, W), as ``cv2.boundingRect``.
+
+    ``within_px``: a box ``(x0, y0, x1, y1)`` (x1, y1 exclusive) known to hold every pixel of
+    the mask, e.g. its region's ``bbox_px``: only it is searched (a phone photo's full mask is
+    12 Mpx for a sock of a few hundred thousand)."""
+    if within_px is None:
+        return cv2.boundingRect(mask.view(np.uint8))
+    x0, y0 = max(0, int(within_px[0])), max(0, int(within_px[1]))
+    x, y, w, h = cv2.boundingRect(
+        np.ascontiguousarray(mask[y0:int(within_px[3]), x0:int(within_px[2])]).view(np.uint8))
+    return x + x0, y + y0, w, h

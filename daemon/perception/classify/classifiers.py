@@ -130,7 +130,8 @@ class SockClassifiers:
         # (the cache holds both, so neither address can be reused while it does)
         if not (cache.get("rgb") is rgb and cache.get("region") is region
                 and cache.get("px_per_mm") == float(px_per_mm)):
-            view = sock_view(rgb, region.mask, px_per_mm=px_per_mm, params=self.params)
+            view = sock_view(rgb, region.mask, px_per_mm=px_per_mm, params=self.params,
+                             within_px=region.bbox_px)
             X, _ = patch_lbp_features(view, self.params)
             cache.clear()
             cache.update(rgb=rgb, region=region, px_per_mm=float(px_per_mm), view=view, lbp=X)

@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from daemon.perception.checks import mask_box
 from daemon.perception.classify.svm import SvmModel, svm_arrays, svm_from_arrays
 from daemon.perception.modelio import load_model, save_model
 from daemon.perception.sockmodel.fit import Grid, resample_closed
@@ -114,18 +115,9 @@ def _hue_bins(rgb: np.ndarray, *, min_saturation: float = 0.15, min_value: float
 
 def sock_crop(rgb: np.ndarray, mask: np.ndarray, *, pad_px: int,
               within_px: tuple[int, int, int, int] | None = None) -> SockCrop:
-    """Codes and maps of the sock's bounding box padded by ``pad_px`` (clipped to the image).
-
-    ``within_px``: a box ``(x0, y0, x1, y1)`` (x1, y1 exclusive) known to hold every pixel of
-    the mask, e.g. its region's ``bbox_px``: only it is searched for the bounding box (a phone
-    photo's full mask is 12 Mpx for a sock of a few hundred thousand)."""
-    if within_px is None:
-        bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
-    else:
-        wx0, wy0 = max(0, int(within_px[0])), max(0, int(within_px[1]))
-        bx, by, bw, bh = cv2.boundingRect(
-            np.ascontiguousarray(mask[wy0:int(within_px[3]), wx0:int(within_px[2])]).view(np.uint8))
-        bx, by = bx + wx0, by + wy0
+    """Codes and maps of the sock's bounding box padded by ``pad_px`` (clipped to the image);
+    ``within_px``: a box known to hold the mask (``checks.mask_box``)."""
+    bx, by, bw, bh = mask_box(mask, within_px=within_px)
     if bw == 0 or bh == 0:
         raise ValueError("the sock mask is empty; need at least one pixel")
     h, w = mask.shape
@@ -163,8 +155,9 @@ def _gather(crop: SockCrop, centres_px: np.ndarray, radius_px: float):
     x = c[:, None, 0] + off[None, :, 0]
     y = c[:, None, 1] + off[None, :, 1]
     inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    xi, yi = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
-    return xi, yi, inside & crop.mask[yi, xi], off.shape[0]
+    # flat indices into the crop's raveled maps: one take per map instead of a 2-D fancy index
+    flat = np.clip(y, 0, h - 1) * w + np.clip(x, 0, w - 1)
+    return flat, inside & np.take(crop.mask.reshape(-1), flat), off.shape[0]
 
 
 def _binned(values: np.ndarray, valid: np.ndarray, n_bins: int) -> np.ndarray:
@@ -177,11 +170,11 @@ def _binned(values: np.ndarray, valid: np.ndarray, n_bins: int) -> np.ndarray:
 def _patch_means(crop: SockCrop, centres_px: np.ndarray, *, radius_px: float):
     """LBP histograms (P, n_bins), disc fills (P,), grey level / the sock's (P,) and hue
     chi-squared distance to the sock's (P,), in one pass over the patch pixels."""
-    xi, yi, valid, n_off = _gather(crop, centres_px, radius_px)
-    hist = _binned(crop.codes[yi, xi], valid, N_BINS[LBP_METHOD])
+    flat, valid, n_off = _gather(crop, centres_px, radius_px)
+    hist = _binned(np.take(crop.codes.reshape(-1), flat), valid, N_BINS[LBP_METHOD])
     n = np.maximum(valid.sum(axis=1), 1)
-    mean_gray = np.where(valid, crop.gray[yi, xi], 0.0).sum(axis=1) / n
-    hue = _binned(crop.hue[yi, xi], valid, N_COLOUR_BINS)
+    mean_gray = np.where(valid, np.take(crop.gray.reshape(-1), flat), 0.0).sum(axis=1) / n
+    hue = _binned(np.take(crop.hue.reshape(-1), flat), valid, N_COLOUR_BINS)
     num = (hue - crop.sock_hue) ** 2
     den = hue + crop.sock_hue
     chi = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0).sum(axis=1)

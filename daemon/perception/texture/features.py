@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from daemon.perception.checks import check_mask, check_positive, check_rgb
+from daemon.perception.checks import check_mask, check_positive, check_rgb, mask_box
 from daemon.perception.texture.hog import hog_descriptor
 from daemon.perception.texture.lbp import N_BINS, local_binary_pattern
 from daemon.perception.texture.patches import (
@@ -73,17 +73,19 @@ class SockView:
     px_per_mm: float
 
 
-def sock_view(rgb, mask, *, px_per_mm: float, params: FeatureParams = FeatureParams()) -> SockView:
+def sock_view(rgb, mask, *, px_per_mm: float, params: FeatureParams = FeatureParams(),
+              within_px: tuple[int, int, int, int] | None = None) -> SockView:
     """Cut the sock out of the image (bbox + margin) and resample it to ``params.px_per_mm``.
 
     Parameters
     ----------
     rgb : (H, W, 3) uint8; mask : (H, W) bool, the sock's pixels; px_per_mm : image scale
+    within_px : a box known to hold the mask (``checks.mask_box``), e.g. its region's bbox_px
     """
     rgb = check_rgb(rgb)
     mask = check_mask(mask, rgb.shape[:2])
     px_per_mm = check_positive(px_per_mm, "px_per_mm")
-    bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
+    bx, by, bw, bh = mask_box(mask, within_px=within_px)
     if bw == 0 or bh == 0:
         raise ValueError("the sock mask is empty")
     margin = int(np.ceil(params.patch_size_mm * px_per_mm / 2)) + 2

@@ -271,10 +271,12 @@ def _blob_image(h=300, w=400):
 
 
 def test_crop_and_interior_centres_from_the_region_box_equal_the_full_image_ones():
+    from daemon.perception.checks import mask_box
     from daemon.perception.segment.core import region_from_mask
 
     rgb, mask = _blob_image()
     region = region_from_mask(mask)
+    assert mask_box(mask, within_px=region.bbox_px) == mask_box(mask)
     full = det.sock_crop(rgb, mask, pad_px=1)
     boxed = det.sock_crop(rgb, mask, pad_px=1, within_px=region.bbox_px)
     assert full.origin_px == boxed.origin_px
