@@ -651,6 +651,16 @@ def apply_move(x: np.ndarray, coord: Coordinate, delta: np.ndarray,
 _POSE_KINDS = ("tx", "ty", "rot", "scale")
 
 
+def _as_index(indices: list[int]) -> slice | list[int]:
+    """Column indices as a slice where they are evenly spaced and increasing (a view, not a
+    fancy-index copy; the same elements), else as they are."""
+    if len(indices) >= 1:
+        step = indices[1] - indices[0] if len(indices) > 1 else 1
+        if step > 0 and all(b - a == step for a, b in zip(indices, indices[1:])):
+            return slice(indices[0], indices[-1] + 1, step)
+    return indices
+
+
 def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
                 layout: ModelLayout) -> np.ndarray:
     """Move candidates ``x`` (I, P) by ``deltas`` (I, C) along each of ``coords`` -> (I, P).
@@ -664,17 +674,18 @@ def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
     out = x.copy()
     pose = {c.kind: deltas[:, i] for i, c in enumerate(coords) if c.kind in _POSE_KINDS}
     if pose:
-        xs = [q[0] for q in layout.point_pairs]
-        ys = [q[1] for q in layout.point_pairs]
+        n_points = len(layout.point_pairs)
+        xs = _as_index([q[0] for q in layout.point_pairs])
+        ys = _as_index([q[1] for q in layout.point_pairs])
         px, py = x[:, xs], x[:, ys]
         # the centroid as column sums: the same values as .mean(axis=1), without a reduction's
         # cost per row (a trial batch has hundreds of rows of two or three points)
         cx, cy = px[:, :1].copy(), py[:, :1].copy()
-        for i in range(1, len(xs)):
+        for i in range(1, n_points):
             cx += px[:, i:i + 1]
             cy += py[:, i:i + 1]
-        cx /= len(xs)
-        cy /= len(xs)
+        cx /= n_points
+        cy /= n_points
         dx, dy = px - cx, py - cy
         zero = np.zeros(len(x))
         rot = pose.get("rot", zero)[:, None]
@@ -683,11 +694,12 @@ def apply_moves(x: np.ndarray, coords: list[Coordinate], deltas: np.ndarray,
         out[:, xs] = cx + pose.get("tx", zero)[:, None] + c * dx - s * dy
         out[:, ys] = cy + pose.get("ty", zero)[:, None] + s * dx + c * dy
         if "scale" in pose:
-            out[:, list(layout.length_indices)] *= f
+            out[:, _as_index(list(layout.length_indices))] *= f
     cols = [i for i, c in enumerate(coords) if c.kind == "param"]
     index = [coords[i].index for i in cols]
     if len(set(index)) == len(index):
-        out[:, index] += deltas[:, cols]          # each parameter once: one fancy add
+        # each parameter once: one add (on views where the indices are evenly spaced)
+        out[:, _as_index(index)] += deltas[:, _as_index(cols)]
     else:
         for i, j in zip(cols, index):
             out[:, j] += deltas[:, i]
