@@ -997,26 +997,63 @@ def mode_pool(by_mode: dict, ids: list, *, rng, cross_pairs: bool) -> tuple[np.n
     return x, pick
 
 
-def learn_mode_model(train_by_mode: dict, ids: list, keys: list, *, layout,
-                     precision_target: float, seed: int) -> dict:
-    """The mode-aware pairing model from the training pool rendered in every flat mode.
-
-    Weights: one logistic model (``learn_mode_cue_weights``) on the mate / non-mate pairs of the
-    pool all sideways (same mode) and of the pool with each pair's socks in two different modes
-    (cross mode). Stray threshold: on the pool with every sock in a random mode of its own
-    (a third of the pairs share a mode), matched with the modes known. Weights learn from
-    :func:`learning_subset`; the threshold sees the whole pool, multipacks interchangeable."""
-    rng = np.random.default_rng(seed)
+def _mode_weights(train_by_mode: dict, ids: list, keys: list, *, layout, rng) -> dict:
+    """The mode-aware cue weights (``learn_mode_cue_weights``) from a pool rendered in every
+    flat mode: mate / non-mate pairs of the pool all sideways and of the pool with each pair's
+    socks in two different modes, on :func:`learning_subset`."""
     sub = learning_subset(ids, keys)
     sub_ids = [ids[i] for i in sub]
     sub_by_mode = {m: x[sub] for m, x in train_by_mode.items()}
     x_cross, m_cross = mode_pool(sub_by_mode, sub_ids, rng=rng, cross_pairs=True)
-    fit = learn_mode_cue_weights([(sub_by_mode["sideways"], sub_ids, ["sideways"] * len(sub)),
-                                  (x_cross, sub_ids, m_cross)], layout=layout, rng=rng)
-    x_mix, m_mix = mode_pool(train_by_mode, ids, rng=rng, cross_pairs=False)
-    stray = learn_stray_threshold(x_mix, keys, cue_weights=fit["cue_weights"], layout=layout,
-                                  precision_target=precision_target, modes=m_mix,
-                                  cross_mode_weights=fit["cross_mode_cue_weights"])
+    return learn_mode_cue_weights([(sub_by_mode["sideways"], sub_ids, ["sideways"] * len(sub)),
+                                   (x_cross, sub_ids, m_cross)], layout=layout, rng=rng)
+
+
+#: folds of the training pool (by product) the stray threshold is learned on, each scored with
+#: the weights the other folds learned
+STRAY_FOLDS = 2
+
+
+def held_out_stray_threshold(train_by_mode: dict, ids: list, keys: list, *, layout,
+                             precision_target: float, seed: int, folds: int = STRAY_FOLDS) -> dict:
+    """The stray cost learned where the costs are like a new pool's: the training pool split by
+    product into ``folds`` (two: :func:`split_by_product`); on each fold, with the weights the
+    other fold learned, the threshold of :func:`learn_stray_threshold` (every sock in a random
+    flat mode of its own, modes known, multipacks interchangeable); the mean of the folds'.
+    On the pool its weights were fitted on, mates cost less than on any other, and a threshold
+    learned there is too strict for new socks."""
+    if folds != 2:
+        raise ValueError(f"folds must be 2 (split_by_product halves), got {folds}")
+    halves = split_by_product(ids, keys, rng=np.random.default_rng([seed, 29]))
+    per_fold = []
+    for k, (learn, score) in enumerate((halves, halves[::-1])):
+        rng = np.random.default_rng([seed, 31, k])
+        fit = _mode_weights({m: x[learn] for m, x in train_by_mode.items()}, [ids[i] for i in learn],
+                            [keys[i] for i in learn], layout=layout, rng=rng)
+        x_mix, m_mix = mode_pool({m: x[score] for m, x in train_by_mode.items()}, [ids[i] for i in score],
+                                 rng=rng, cross_pairs=False)
+        per_fold.append(learn_stray_threshold(x_mix, [keys[i] for i in score], cue_weights=fit["cue_weights"],
+                                              layout=layout, precision_target=precision_target,
+                                              modes=m_mix, cross_mode_weights=fit["cross_mode_cue_weights"]))
+    return {"stray_cost": float(np.mean([f["stray_cost"] for f in per_fold])),
+            "train_precision": float(np.mean([f["train_precision"] for f in per_fold])),
+            "train_recall": float(np.mean([f["train_recall"] for f in per_fold])),
+            "precision_target": precision_target, "folds": per_fold,
+            "rule": "the training pool split by product into two halves; on each, the stray cost "
+                    "of learn_stray_threshold with the weights the other half learned; the mean"}
+
+
+def learn_mode_model(train_by_mode: dict, ids: list, keys: list, *, layout,
+                     precision_target: float, seed: int) -> dict:
+    """The mode-aware pairing model from the training pool rendered in every flat mode.
+
+    Weights: :func:`_mode_weights` on the whole pool. Stray threshold:
+    :func:`held_out_stray_threshold` (each half of the pool scored with the other half's
+    weights)."""
+    rng = np.random.default_rng(seed)
+    fit = _mode_weights(train_by_mode, ids, keys, layout=layout, rng=rng)
+    stray = held_out_stray_threshold(train_by_mode, ids, keys, layout=layout,
+                                     precision_target=precision_target, seed=seed)
     return {"signature_version": SIGNATURE_VERSION, "cost_power": fit["cost_power"],
             "cue_weights": fit["cue_weights"],
             "cross_mode_cue_weights": fit["cross_mode_cue_weights"],
@@ -1025,7 +1062,7 @@ def learn_mode_model(train_by_mode: dict, ids: list, keys: list, *, layout,
             "cue_weight_fit": {k: v for k, v in fit.items()
                                if k not in ("cue_weights", "cross_mode_cue_weights",
                                             "confidence_intercept", "cost_power")},
-            "stray_threshold": dict(stray, pool="training pool, every sock in a random flat "
+            "stray_threshold": dict(stray, pool="training pool halves, every sock in a random flat "
                                                 "mode of its own, modes known")}
 
 
