@@ -195,6 +195,18 @@ def sheet_watershed(lab: np.ndarray, score: np.ndarray, gradient: np.ndarray, *,
         it, candidates ``candidate_score_factor`` times it)
     max_area_mm2 : float, merged regions stay within one sock's area
 
+    Other parameters
+    ----------------
+    core_sigma, candidate_sigma : float, lightness above the sheet (its robust sigmas) of a core
+        and of a pixel that may be sock (never the sheet's marker)
+    core_open_mm, min_core_mm2 : float, the opening that cleans the cores and the least core
+    edge_sigma : float, gradient (in its median) of a strong edge, where cores are cut
+    sheet_gap_mm : float, the sheet's marker lies at least this far from every core
+    min_line_mm, line_reach_mm, valley_sigma, min_piece_mm2 : float, the merge's shortest shared
+        line, how far across a line it looks, the depth of a shadow line, the least sock piece
+        (:func:`_merge_unless_separated`)
+    exclude_score_factor : float, pixels this many thresholds unlike the sheet are never sheet
+
     Returns
     -------
     labels : (H, W) int32, 0 sheet (and the lines between socks), 1..n socks (not renumbered:
