@@ -73,7 +73,10 @@ def test_short_scenario_completes_across_processes(tmp_path, extra):
 
 def test_ctrl_c_stops_daemon_and_simulator(tmp_path):
     cmd = [sys.executable, "-m", "daemon.cli", "run", "--rerun", "off", "--run-dir", str(tmp_path)]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # as from a terminal: a suite started in the background (CI, `nohup ... &`) hands its
+    # children SIGINT ignored, and Python then never raises KeyboardInterrupt
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     out = []
     try:
         deadline = time.monotonic() + 120
