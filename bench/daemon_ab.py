@@ -22,12 +22,7 @@ STAGES = ("decode", "scale", "segment", "bunched", "inside_out", "fit", "total")
 
 
 def _daemon(repo: Path, tag: str, *, camera_info: bool) -> db.DaemonUnderTest:
-    here = db.REPO
-    db.REPO = repo                      # the daemon subprocess runs from (and imports) this repo
-    try:
-        return db.DaemonUnderTest(key_tag=tag, camera_info=camera_info)
-    finally:
-        db.REPO = here
+    return db.DaemonUnderTest(key_tag=tag, camera_info=camera_info, repo=repo)
 
 
 def run(base_repo: Path, *, quick: bool) -> dict:

@@ -156,7 +156,7 @@ class DaemonUnderTest:
     """
 
     def __init__(self, *, rerun: str = "off", extra: tuple[str, ...] = (), key_tag: str | None = None,
-                 inventory_path: Path | None = None, camera_info: bool = True):
+                 inventory_path: Path | None = None, camera_info: bool = True, repo: Path = REPO):
         import zenoh
 
         from daemon.node.zenoh_io import shm_image_publisher
@@ -181,7 +181,8 @@ class DaemonUnderTest:
             args += ["--grpc-port", str(_free_port()), "--web-port", str(_free_port())]
         self.args = args[3:]
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        # ``repo``: the checkout the daemon runs from and imports (another one for an A/B)
+        self.proc = subprocess.Popen(args, cwd=repo, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                      text=True)
         self.session = zenoh.open(net.zenoh_config(connect=[self.endpoint]))
         self.messages: dict[int, tuple[dict, int]] = {}

@@ -91,21 +91,40 @@ def lightness_above_sheet(lab: np.ndarray, *, px_per_mm: float, exclude: np.ndar
     sheet_small = cv2.GaussianBlur(opened, (0, 0), max(0.5, disk_px * f / 4))
     sigma_px = max(0.5, sigma_mm * px_per_mm * f)
     weight = shrink((~exclude).astype(np.float32))
-    z = np.zeros((h, w), np.float32)
-    for _ in range(rounds + 1):
+
+    def measured(sheet_small, weight):
+        """Lightness above the sheet in the robust sigmas of the pixels ``weight`` holds."""
         above = light - grow(sheet_small)
         values = above[grow(weight) > 0.5]
         if values.size < 16:
             values = above.ravel()
         centre = float(np.median(values))
         spread = max(1.4826 * float(np.median(np.abs(values - centre))), min_spread)
-        z = ((above - centre) / spread).astype(np.float32)
+        return ((above - centre) / spread).astype(np.float32)
+
+    for _ in range(rounds):
+        z = measured(sheet_small, weight)
         inliers = (np.abs(z) < inlier_sigma) & ~exclude
         weight = cv2.erode(shrink(inliers.astype(np.float32)), np.ones((3, 3), np.uint8))
         num = cv2.GaussianBlur(small * weight, (0, 0), sigma_px)
         den = cv2.GaussianBlur(weight, (0, 0), sigma_px)
         sheet_small = np.where(den > 1e-3, num / np.maximum(den, 1e-3), sheet_small).astype(np.float32)
-    return z
+    return measured(sheet_small, weight)
+
+
+#: what :func:`_labels_around` gives where no label >= 1 is near: above any label (float32
+#: holds every integer up to it exactly)
+_NO_LABEL = 2 ** 24
+
+
+def _labels_around(labels: np.ndarray, reach_px: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The largest label and the smallest label >= 1 within ``reach_px`` of each pixel
+    (itself included): two (H, W) int64 arrays, the second :data:`_NO_LABEL` where there is none."""
+    kernel = np.ones((2 * reach_px + 1, 2 * reach_px + 1), np.uint8)
+    lab = labels.astype(np.float32)
+    largest = cv2.dilate(lab, kernel)
+    smallest = cv2.erode(np.where(labels > 0, lab, np.float32(_NO_LABEL)).astype(np.float32), kernel)
+    return largest.astype(np.int64), smallest.astype(np.int64)
 
 
 def _merge_unless_separated(labels: np.ndarray, lighter: np.ndarray, sheet_like: np.ndarray, *,
@@ -119,12 +138,10 @@ def _merge_unless_separated(labels: np.ndarray, lighter: np.ndarray, sheet_like:
     n = int(labels.max())
     if n < 2:
         return labels
-    kernel = np.ones((2 * reach_px + 1, 2 * reach_px + 1), np.uint8)
     line = labels == 0
     # the labels on both sides of each line pixel: the largest and the smallest within
     # ``reach_px`` (the sheet may have flooded a stripe between two pieces of one sock)
-    hi = cv2.dilate(labels.astype(np.float32), kernel).astype(np.int64)
-    lo = cv2.erode(np.where(line, np.float32(n + 1), labels.astype(np.float32)), kernel).astype(np.int64)
+    hi, lo = _labels_around(labels, reach_px)
     between = line & (lo >= 1) & (lo <= n) & (hi > lo)
     a, b = lo[between], hi[between]
     key = a * (n + 1) + b
@@ -248,12 +265,8 @@ def sheet_watershed(lab: np.ndarray, score: np.ndarray, gradient: np.ndarray, *,
 def cut_apart(labels: np.ndarray) -> np.ndarray:
     """The foreground of ``labels`` with a line of at least one pixel between different labels
     (8-connected components of the result never join two labels): (H, W) bool."""
-    lab = labels.astype(np.float32)
-    kernel = np.ones((3, 3), np.uint8)
-    hi = cv2.dilate(lab, kernel)
-    # the smallest label around, the sheet left out
-    lo = cv2.erode(np.where(labels > 0, lab, np.float32(np.inf)).astype(np.float32), kernel)
-    return (labels > 0) & (hi <= lab) & (lo >= lab)
+    hi, lo = _labels_around(labels)
+    return (labels > 0) & (hi <= labels) & (lo >= labels)
 
 
 def touching_labels(labels: np.ndarray, *, gap_px: int = 2) -> set[int]:
@@ -261,9 +274,6 @@ def touching_labels(labels: np.ndarray, *, gap_px: int = 2) -> set[int]:
     one another (the lines :func:`cut_apart` draws are a pixel or two wide)."""
     if gap_px < 1:
         raise ValueError(f"gap_px must be >= 1, got {gap_px}")
-    kernel = np.ones((2 * gap_px + 1, 2 * gap_px + 1), np.uint8)
-    lab = labels.astype(np.float32)
-    hi = cv2.dilate(lab, kernel)
-    lo = cv2.erode(np.where(labels > 0, lab, np.float32(np.inf)).astype(np.float32), kernel)
-    near = (labels > 0) & ((hi > lab) | (lo < lab))
+    hi, lo = _labels_around(labels, gap_px)
+    near = (labels > 0) & ((hi > labels) | (lo < labels))
     return {int(v) for v in np.unique(labels[near])}
